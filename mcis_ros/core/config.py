@@ -1,0 +1,187 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Frozen configuration dataclasses: the only place where defaults live.
+
+Every config validates itself on construction and raises ``ConfigError`` naming the field.
+Build variants with ``dataclasses.replace`` (which re-validates) or ``from_dict`` (which
+rejects unknown keys).
+"""
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, Type, TypeVar
+
+T = TypeVar('T')
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range or of the wrong type; the message names it."""
+
+
+def _check(cond: bool, name: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f'{name}: {msg}')
+
+
+def from_dict(cls: Type[T], values: Mapping[str, Any]) -> T:
+    """Build ``cls`` from a mapping; unknown keys are an error, missing keys take defaults."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f'{cls.__name__}: unknown keys {", ".join(unknown)}')
+    kwargs = {}
+    for key, value in values.items():
+        ftype = fields[key].type
+        sub = ftype if isinstance(ftype, type) and dataclasses.is_dataclass(ftype) else None
+        if sub is not None and isinstance(value, Mapping):
+            value = from_dict(sub, value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f'{cls.__name__}: {exc}') from exc
+
+
+def to_dict(cfg: Any) -> Dict[str, Any]:
+    """Plain-dict form of a config dataclass (tuples become lists), for JSON."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            v = to_dict(v)
+        elif isinstance(v, tuple):
+            v = list(v)
+        out[f.name] = v
+    return out
+
+
+@dataclass(frozen=True)
+class ClipConfig:
+    """
+    Live clip protocol.
+
+    Each step generates ``clip_frames`` new frames after an inpainted prefix of the last
+    ``prefix_frames`` frames; the model window is their sum.
+    """
+
+    clip_frames: int = 30
+    prefix_frames: int = 10
+    fps: float = 30.0
+
+    def __post_init__(self):
+        _check(isinstance(self.clip_frames, int) and self.clip_frames >= 1, 'clip_frames',
+               'must be an integer >= 1')
+        _check(isinstance(self.prefix_frames, int) and self.prefix_frames >= 0,
+               'prefix_frames', 'must be an integer >= 0')
+        _check(self.fps > 0, 'fps', 'must be > 0')
+
+    @property
+    def window(self) -> int:
+        """Frames the model sees per person."""
+        return self.clip_frames + self.prefix_frames
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Denoiser architecture (InterGen's design at a configurable size)."""
+
+    feature_dim: int = 262
+    latent_dim: int = 128
+    num_layers: int = 4
+    num_heads: int = 4
+    ff_dim: int = 256
+    dropout: float = 0.1
+    cond_dim: int = 0          # 0: no condition input; InterGen's text path uses 768
+    max_frames: int = 512      # positional table size
+    obs_embedding: bool = True  # tell the network which frames are observed (inpainting)
+    add_zero_attn: bool = True  # as InterGen's nn.MultiheadAttention
+
+    def __post_init__(self):
+        for name in ('feature_dim', 'latent_dim', 'num_layers', 'num_heads', 'ff_dim',
+                     'max_frames'):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
+        _check(self.latent_dim % self.num_heads == 0, 'num_heads', 'must divide latent_dim')
+        _check(0.0 <= self.dropout < 1.0, 'dropout', 'must be in [0, 1)')
+        _check(isinstance(self.cond_dim, int) and self.cond_dim >= 0, 'cond_dim',
+               'must be an integer >= 0')
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    """Noise schedule and sampler."""
+
+    train_steps: int = 1000
+    schedule: str = 'cosine'
+    sample_steps: int = 10   # DDIM steps at inference
+    eta: float = 0.0         # DDIM stochasticity (0 = deterministic)
+
+    def __post_init__(self):
+        _check(isinstance(self.train_steps, int) and self.train_steps >= 2, 'train_steps',
+               'must be an integer >= 2')
+        _check(self.schedule in ('cosine', 'linear'), 'schedule', "must be 'cosine' or 'linear'")
+        _check(isinstance(self.sample_steps, int) and 1 <= self.sample_steps <= self.train_steps,
+               'sample_steps', f'must be an integer in [1, {self.train_steps}]')
+        _check(0.0 <= self.eta <= 1.0, 'eta', 'must be in [0, 1]')
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """InterGen's loss weights (spec section 5.4); see docs/model.md where changed."""
+
+    simple: float = 1.0
+    velocity: float = 30.0
+    bone_length: float = 10.0
+    foot_contact: float = 30.0
+    distance_map: float = 3.0
+    joint_affinity: float = 3.0
+    relative_orientation: float = 0.01
+    t_bar: int = 700            # geometric terms only for t <= t_bar
+    dm_threshold_m: float = 1.0
+    ja_threshold_m: float = 0.1
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check(getattr(self, f.name) >= 0, f.name, 'must be >= 0')
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Model training run."""
+
+    batch_size: int = 32
+    lr: float = 2e-4
+    weight_decay: float = 2e-5
+    grad_clip: float = 0.5
+    iterations: int = 20000
+    warmup_iterations: int = 500
+    obs_prob: float = 0.8        # fraction of samples trained with an observed prefix
+    seed: int = 0
+    log_every: int = 50
+    val_every: int = 1000
+    checkpoint_every: int = 1000
+    threads: int = 2
+
+    def __post_init__(self):
+        for name in ('batch_size', 'iterations', 'log_every', 'val_every', 'checkpoint_every',
+                     'threads'):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
+        _check(self.lr > 0, 'lr', 'must be > 0')
+        _check(0.0 <= self.obs_prob <= 1.0, 'obs_prob', 'must be in [0, 1]')
+        _check(self.warmup_iterations >= 0, 'warmup_iterations', 'must be >= 0')

@@ -1,0 +1,160 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Forward and inverse kinematics of the 22-joint skeleton.
+
+A pose is (root position (3,), local rotations (22, 3, 3)); local rotation j is relative to
+joint j's parent, and joint 0's local rotation is its global orientation. Rotations map rest
+pose vectors (skeleton offsets) to the posed frame: p_c = p_j + G_j @ offset_c.
+"""
+
+from typing import Tuple
+
+from mcis_ros.core.motion.rotations import kabsch, normalize, rotation_between
+from mcis_ros.core.motion.skeleton import (
+    HINGE_JOINTS, NUM_JOINTS, PARENTS, Skeleton, SPINE_TWIST)
+import numpy as np
+
+CHILDREN = tuple(tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
+
+
+def global_from_local(local_rot: np.ndarray) -> np.ndarray:
+    """Global joint rotations (..., 22, 3, 3) from local ones."""
+    glob = np.empty_like(np.asarray(local_rot, dtype=np.float64))
+    glob[..., 0, :, :] = local_rot[..., 0, :, :]
+    for j in range(1, NUM_JOINTS):
+        glob[..., j, :, :] = glob[..., PARENTS[j], :, :] @ local_rot[..., j, :, :]
+    return glob
+
+
+def local_from_global(global_rot: np.ndarray) -> np.ndarray:
+    """Local joint rotations (..., 22, 3, 3) from global ones."""
+    g = np.asarray(global_rot, dtype=np.float64)
+    local = np.empty_like(g)
+    local[..., 0, :, :] = g[..., 0, :, :]
+    parents = list(PARENTS[1:])
+    local[..., 1:, :, :] = np.swapaxes(g[..., parents, :, :], -1, -2) @ g[..., 1:, :, :]
+    return local
+
+
+def forward_kinematics(skeleton: Skeleton, root_pos: np.ndarray,
+                       local_rot: np.ndarray) -> np.ndarray:
+    """Joint positions (..., 22, 3) from root positions (..., 3) and local rotations."""
+    glob = global_from_local(local_rot)
+    pos = np.empty(glob.shape[:-2] + (3,))
+    pos[..., 0, :] = root_pos
+    off = skeleton.offsets_m
+    for j in range(1, NUM_JOINTS):
+        p = PARENTS[j]
+        pos[..., j, :] = pos[..., p, :] + glob[..., p, :, :] @ off[j]
+    return pos
+
+
+def _fit_multi_child(skeleton: Skeleton, pos: np.ndarray, j: int) -> np.ndarray:
+    """Global rotation of a branching joint: Kabsch of its child offsets onto the data."""
+    kids = list(CHILDREN[j])
+    src = np.broadcast_to(skeleton.offsets_m[kids], pos.shape[:-2] + (len(kids), 3))
+    dst = pos[..., kids, :] - pos[..., j:j + 1, :]
+    # Children at similar distances; add the cross product of the first two as a third,
+    # well-conditioned direction so that planar child sets still fix the rotation.
+    src_n = normalize(src)
+    dst_n = normalize(dst)
+    src_x = normalize(np.cross(src_n[..., 0, :], src_n[..., 1, :]))[..., None, :]
+    dst_x = normalize(np.cross(dst_n[..., 0, :], dst_n[..., 1, :]))[..., None, :]
+    return kabsch(np.concatenate([src_n, src_x], -2), np.concatenate([dst_n, dst_x], -2))
+
+
+def _hinge_secondary(pos: np.ndarray, swing_rot: np.ndarray, j: int, c: int,
+                     rest_axis: np.ndarray, bone_dir: np.ndarray) -> np.ndarray:
+    """Direction fixing the twist of joint j: the bend axis of its hinge child c."""
+    g = CHILDREN[c][0]
+    upper = pos[..., c, :] - pos[..., j, :]
+    lower = pos[..., g, :] - pos[..., c, :]
+    axis_now = np.cross(upper, lower)
+    sin_bend = np.linalg.norm(axis_now, axis=-1) / np.maximum(
+        np.linalg.norm(upper, axis=-1) * np.linalg.norm(lower, axis=-1), 1e-9)
+    # Blend to the swing-only solution when the limb is nearly straight (bend < ~15 deg).
+    w = np.clip(sin_bend / 0.26, 0.0, 1.0)[..., None]
+    swing_axis = swing_rot @ rest_axis
+    return _orthogonal_unit(w * normalize(axis_now) + (1.0 - w) * swing_axis, bone_dir,
+                            swing_axis)
+
+
+def _orthogonal_unit(v: np.ndarray, bone_dir: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """``v`` made orthogonal to ``bone_dir`` and unit length (``fallback`` if degenerate)."""
+    v = v - np.sum(v * bone_dir, -1, keepdims=True) * bone_dir
+    degenerate = np.linalg.norm(v, axis=-1, keepdims=True) < 1e-6
+    fb = fallback - np.sum(fallback * bone_dir, -1, keepdims=True) * bone_dir
+    return normalize(np.where(degenerate, fb, v))
+
+
+def _triad(rest_bone: np.ndarray, rest_second: np.ndarray, bone_dir: np.ndarray,
+           second: np.ndarray) -> np.ndarray:
+    """Rotation taking the rest bone exactly onto ``bone_dir`` and rest_second towards second."""
+    rest_bone = normalize(rest_bone)
+    rest_second = normalize(rest_second - np.dot(rest_second, rest_bone) * rest_bone)
+    src = np.stack([rest_bone, rest_second, np.cross(rest_bone, rest_second)])
+    dst = np.stack([bone_dir, second, np.cross(bone_dir, second)], -2)
+    return dst.swapaxes(-1, -2) @ src
+
+
+def inverse_kinematics(skeleton: Skeleton,
+                       positions: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Root positions and local rotations whose FK best reproduces ``positions`` (..., 22, 3).
+
+    Branching joints (pelvis, spine3) are fitted by Kabsch over their children; single-child
+    joints point their bone exactly at the child. Twist about a bone comes from the bend
+    plane of knees and elbows where they are bent (the skeleton's hinge axes), is spread
+    evenly along the spine between pelvis and spine3, and is otherwise inherited from the
+    parent (minimal swing). Leaves (feet, head, wrists) keep their parent's orientation.
+    FK(IK(p)) == p up to float error when p has this skeleton's bone lengths.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f'positions must be (..., {NUM_JOINTS}, 3), got {pos.shape}')
+    batch = pos.shape[:-2]
+    glob = np.empty(batch + (NUM_JOINTS, 3, 3))
+    off = skeleton.offsets_m
+    branching = {j: _fit_multi_child(skeleton, pos, j)
+                 for j in range(NUM_JOINTS) if len(CHILDREN[j]) > 1}
+    lateral = np.array([1.0, 0.0, 0.0])
+    for j in range(NUM_JOINTS):
+        kids = CHILDREN[j]
+        parent_rot = glob[..., PARENTS[j], :, :] if j > 0 else np.broadcast_to(
+            np.eye(3), batch + (3, 3))
+        if j in branching:
+            glob[..., j, :, :] = branching[j]
+            continue
+        if not kids:
+            glob[..., j, :, :] = parent_rot
+            continue
+        c = kids[0]
+        want = pos[..., c, :] - pos[..., j, :]
+        bone_dir = normalize(want)
+        # Minimal swing from the parent's frame (the rest offset as the parent carries it).
+        swing = rotation_between(parent_rot @ off[c], want) @ parent_rot
+        if c in HINGE_JOINTS:
+            rest_axis = skeleton.hinge_axis(c)
+            second = _hinge_secondary(pos, swing, j, c, rest_axis, bone_dir)
+            glob[..., j, :, :] = _triad(off[c], rest_axis, bone_dir, second)
+        elif j in SPINE_TWIST:
+            lo, hi, frac = SPINE_TWIST[j]
+            side = (1.0 - frac) * (branching[lo] @ lateral) + frac * (branching[hi] @ lateral)
+            second = _orthogonal_unit(side, bone_dir, swing @ lateral)
+            glob[..., j, :, :] = _triad(off[c], lateral, bone_dir, second)
+        else:
+            glob[..., j, :, :] = swing
+    return pos[..., 0, :].copy(), local_from_global(glob)
