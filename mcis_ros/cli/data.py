@@ -16,9 +16,9 @@
 
 from pathlib import Path
 
-from mcis_ros.cli.common import CliError, existing_dir, print_json
+from mcis_ros.cli.common import CliError, existing_dir, positive_int, print_json
 from mcis_ros.core import paths
-from mcis_ros.core.motion import salsa
+from mcis_ros.core.motion import interhuman, salsa
 from mcis_ros.core.motion.asf_amc import MocapFormatError
 from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split, \
     save_motion_set
@@ -54,6 +54,25 @@ def register(sub) -> None:
                        help='split file to report per-split numbers (default: shipped)')
     stats.add_argument('--json', action='store_true', help='print JSON')
     stats.set_defaults(func=_stats)
+
+    ih = dsub.add_parser(
+        'import-interhuman', help='convert InterHuman clips into a processed set',
+        description='Convert InterHuman motions_processed/person1|person2/<id>.npy and '
+                    'annots/<id>.txt into a processed set (Y up, per-person floor, fitted '
+                    'skeletons, IK rotations, 30 fps), with the split and captions as JSON '
+                    'next to it. InterHuman is CC BY-NC-SA: keep the output local.')
+    ih.add_argument('data_root', type=Path, metavar='DATA_ROOT',
+                    help='InterHuman folder with motions_processed/, annots/, train.txt ...')
+    ih.add_argument('--out', type=Path, required=True, help='output .npz')
+    ih.add_argument('--captions', metavar='REGEX', default=None,
+                    help=r'keep clips whose captions match (case-insensitive), e.g. \bdanc\w*')
+    ih.add_argument('--min-caption-matches', type=positive_int, default=None, metavar='N',
+                    help='caption lines that must match --captions (default: 1)')
+    ih.add_argument('--min-frames', type=positive_int, default=None, metavar='N',
+                    help='skip shorter clips (default: the model window + 1)')
+    ih.add_argument('--limit', type=positive_int, default=None, metavar='N',
+                    help='stop after N kept clips')
+    ih.set_defaults(func=_import_interhuman)
 
 
 def _prepare(args) -> int:
@@ -96,4 +115,49 @@ def _stats(args) -> int:
                 print(f'{k:14s} {v}')
         for k, v in out['splits'].items():
             print(f'{k:14s} {v["pairs"]} pairs, {v["frames"]} frames')
+    return 0
+
+
+def _import_interhuman(args) -> int:
+    if not args.data_root.is_dir():
+        raise CliError(f'InterHuman folder not found: {args.data_root}')
+    if args.out.suffix != '.npz' or args.out.is_dir():
+        raise CliError(f'--out must be a .npz file path, got {args.out}')
+    if args.min_caption_matches is not None and args.captions is None:
+        raise CliError('--min-caption-matches needs --captions')
+    try:
+        if args.captions is not None:
+            interhuman.compile_caption_filter(args.captions)
+        result = interhuman.import_interhuman(
+            args.data_root, captions=args.captions,
+            min_caption_matches=args.min_caption_matches or 1, min_frames=args.min_frames,
+            limit=args.limit, progress=lambda m: print(m, flush=True))
+    except (interhuman.InterHumanError, ValueError, OSError) as exc:
+        raise CliError(str(exc)) from exc
+    summary = result.summary()
+    skipped = ', '.join(f'{n} {r}' for r, n in summary['skipped'].items()) or 'none'
+    if not result.kept:
+        raise CliError(f'no clip kept of {summary["examined"]} examined; skipped: {skipped}')
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        save_motion_set(result.motion_set, args.out)
+        written = interhuman.write_sidecars(result, args.out)
+    except OSError as exc:
+        raise CliError(f'cannot write {args.out}: {exc}') from exc
+    stats = result.motion_set.stats()
+    print(f'kept {summary["kept"]} of {summary["examined"]} clips examined '
+          f'({summary["available"]} in person1/): {stats["frames"]} frames, '
+          f'{stats["seconds"]} s at {stats["fps"]:g} fps')
+    print(f'skipped: {skipped}; clips need {result.min_frames} frames')
+    for reason, ids in result.skipped.items():
+        more = f' (+{len(ids) - 10} more)' if len(ids) > 10 else ''
+        print(f'  {reason}: {" ".join(ids[:10])}{more}')
+    print(f'wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)')
+    if 'split' in written:
+        sizes = ', '.join(f'{k} {v}' for k, v in summary['split'].items())
+        print(f'wrote {written["split"]} ({sizes})')
+    else:
+        print('no train/val/test.txt under DATA_ROOT: no split file written')
+    print(f'wrote {written["captions"]}')
+    print('InterHuman is CC BY-NC-SA 4.0: keep these files local, do not redistribute')
     return 0
