@@ -1,0 +1,21 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Offline pictures of motion: GIF, MP4 and PNG renders of multi-character sequences.
+
+``mcis_ros.viz.render`` draws a ``MotionSequence`` with matplotlib's Agg canvas (no display);
+``mcis render`` is its command line. Importing this package loads nothing heavy: matplotlib
+is imported by ``mcis_ros.viz.render`` only.
+"""
