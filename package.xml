@@ -30,13 +30,11 @@
   <exec_depend>python3-imageio</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
-  <!-- No rosdep keys exist for these; install them with pip (see README). -->
-  <exec_depend>python3-torch-pip</exec_depend>
-  <exec_depend>python3-safetensors-pip</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-gymnasium-pip</exec_depend>
   <exec_depend>python3-stable-baselines3-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- safetensors and mcap have no rosdep key: `pip install safetensors mcap` (README). -->
   <exec_depend>robot_state_publisher</exec_depend>
   <exec_depend>rviz2</exec_depend>
 

@@ -12,14 +12,20 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+from pathlib import Path
+
 import pytest
 
 ament_copyright = pytest.importorskip(
     'ament_copyright.main', reason='ament_copyright is not installed (ROS machines only)')
 
+ROOT = Path(__file__).resolve().parents[1]
+LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
+          if (ROOT / p).exists()]
+
 
 @pytest.mark.copyright
 @pytest.mark.linter
 def test_copyright():
-    rc = ament_copyright.main(argv=['mcis_ros', 'test', 'launch', 'setup.py'])
+    rc = ament_copyright.main(argv=LINTED)
     assert rc == 0, 'Found errors'

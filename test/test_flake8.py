@@ -12,11 +12,15 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+from pathlib import Path
+
 import pytest
 
 ament_flake8 = pytest.importorskip('ament_flake8.main', reason='ament_flake8 is not installed')
 
-LINTED = ['mcis_ros', 'test', 'launch', 'setup.py']
+ROOT = Path(__file__).resolve().parents[1]
+LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
+          if (ROOT / p).exists()]
 
 
 @pytest.mark.flake8

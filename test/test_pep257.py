@@ -12,13 +12,19 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+from pathlib import Path
+
 import pytest
 
 ament_pep257 = pytest.importorskip('ament_pep257.main', reason='ament_pep257 is not installed')
+
+ROOT = Path(__file__).resolve().parents[1]
+LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
+          if (ROOT / p).exists()]
 
 
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
-    rc = ament_pep257.main(argv=['mcis_ros', 'test', 'launch', 'setup.py'])
+    rc = ament_pep257.main(argv=LINTED)
     assert rc == 0, 'Found code style errors / warnings'

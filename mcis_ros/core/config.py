@@ -105,7 +105,8 @@ class ModelConfig:
     num_layers: int = 4
     num_heads: int = 4
     ff_dim: int = 256
-    dropout: float = 0.1
+    dropout: float = 0.1        # feed-forward dropout (InterGen: 0.1)
+    attn_dropout: float = 0.0   # attention dropout (InterGen: 0.1; 0 here: 25 % faster on CPU)
     cond_dim: int = 0          # 0: no condition input; InterGen's text path uses 768
     max_frames: int = 512      # positional table size
     obs_embedding: bool = True  # tell the network which frames are observed (inpainting)
@@ -118,6 +119,7 @@ class ModelConfig:
             _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
         _check(self.latent_dim % self.num_heads == 0, 'num_heads', 'must divide latent_dim')
         _check(0.0 <= self.dropout < 1.0, 'dropout', 'must be in [0, 1)')
+        _check(0.0 <= self.attn_dropout < 1.0, 'attn_dropout', 'must be in [0, 1)')
         _check(isinstance(self.cond_dim, int) and self.cond_dim >= 0, 'cond_dim',
                'must be an integer >= 0')
 
@@ -165,12 +167,13 @@ class TrainConfig:
     """Model training run."""
 
     batch_size: int = 32
-    lr: float = 2e-4
+    lr: float = 3e-4
     weight_decay: float = 2e-5
     grad_clip: float = 0.5
-    iterations: int = 20000
+    iterations: int = 14000
     warmup_iterations: int = 500
     obs_prob: float = 0.8        # fraction of samples trained with an observed prefix
+    ema_decay: float = 0.999     # EMA of weights (0 disables); the EMA weights are shipped
     seed: int = 0
     log_every: int = 50
     val_every: int = 1000
@@ -184,4 +187,5 @@ class TrainConfig:
             _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
         _check(self.lr > 0, 'lr', 'must be > 0')
         _check(0.0 <= self.obs_prob <= 1.0, 'obs_prob', 'must be in [0, 1]')
+        _check(0.0 <= self.ema_decay < 1.0, 'ema_decay', 'must be in [0, 1)')
         _check(self.warmup_iterations >= 0, 'warmup_iterations', 'must be >= 0')

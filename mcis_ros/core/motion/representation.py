@@ -78,16 +78,30 @@ def facing_direction(positions: np.ndarray) -> np.ndarray:
     return normalize(forward)
 
 
-def canonical_frame(pose: np.ndarray) -> CanonicalFrame:
-    """Canonical frame of a pose (..., 22, 3): pelvis x/z to the origin, facing +Z."""
-    fwd = facing_direction(pose)
-    yaw = np.arctan2(fwd[..., 0], fwd[..., 2])  # angle from +Z towards +X
+def heading_frame(origin_m: np.ndarray, heading_rad: np.ndarray) -> CanonicalFrame:
+    """
+    Build the frame that maps a pose at ``origin_m`` facing ``heading_rad`` to canonical.
+
+    A heading of 0 faces +Z; positive angles turn towards +X. Only x/z of the origin count.
+    """
+    yaw = np.asarray(heading_rad, dtype=np.float64)
     c, s = np.cos(-yaw), np.sin(-yaw)
     zero, one = np.zeros_like(c), np.ones_like(c)
     rot = np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1),
                     np.stack([-s, zero, c], -1)], -2)
-    origin = pose[..., 0, :] * np.array([1.0, 0.0, 1.0])
+    origin = np.asarray(origin_m, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
     return CanonicalFrame(rotation=rot, origin_m=origin)
+
+
+def heading_of(pose: np.ndarray) -> np.ndarray:
+    """Return the heading angle (...,) of poses (..., 22, 3): 0 faces +Z, + towards +X."""
+    fwd = facing_direction(pose)
+    return np.arctan2(fwd[..., 0], fwd[..., 2])
+
+
+def canonical_frame(pose: np.ndarray) -> CanonicalFrame:
+    """Return the canonical frame of a pose (..., 22, 3): pelvis x/z to the origin, facing +Z."""
+    return heading_frame(pose[..., 0, :], heading_of(pose))
 
 
 def foot_contacts(positions: np.ndarray) -> np.ndarray:
@@ -139,6 +153,30 @@ def pair_features(pos_a: np.ndarray, rot_a: np.ndarray, pos_b: np.ndarray,
         rot[..., 0, :, :] = frame.rotation[..., None, :, :] @ rot[..., 0, :, :]
         out.append(person_features(canon, rot))
     return np.stack(out, axis=-2), frame
+
+
+def transform_features(features: np.ndarray, frame: CanonicalFrame,
+                       to_world: bool) -> np.ndarray:
+    """
+    Map features (..., T, 262) between a canonical frame and the world frame.
+
+    Positions are transformed as points, velocities as vectors; local rotations (of joints
+    1..21) and contacts do not depend on the frame. ``frame`` has the batch dims of
+    ``features`` minus the frame axis.
+    """
+    f = np.array(features, dtype=np.float64, copy=True)
+    lead = f.shape[:-1]
+    pos = f[..., POS_SLICE].reshape(lead[:-1] + (-1, 3))  # (..., T*22, 3)
+    vel = f[..., VEL_SLICE].reshape(lead[:-1] + (-1, 3))
+    if to_world:
+        pos = frame.to_world(pos)
+        vel = frame.rotate_to_world(vel)
+    else:
+        pos = frame.to_canonical(pos)
+        vel = vel @ np.swapaxes(frame.rotation, -1, -2)
+    f[..., POS_SLICE] = pos.reshape(lead + (66,))
+    f[..., VEL_SLICE] = vel.reshape(lead + (66,))
+    return f
 
 
 def feature_positions(features: np.ndarray) -> np.ndarray:

@@ -1,0 +1,106 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``mcis train``: train the two-person diffusion model (and, later, the planner)."""
+
+import dataclasses
+import json
+from pathlib import Path
+import shutil
+
+from mcis_ros.cli.common import CliError, non_negative_int, positive_float, positive_int
+from mcis_ros.core import paths
+from mcis_ros.core.config import (
+    ClipConfig, ConfigError, DiffusionConfig, LossConfig, ModelConfig, TrainConfig)
+
+
+def register(sub) -> None:
+    """Add ``mcis train`` and its subcommands."""
+    p = sub.add_parser('train', help='train the diffusion model or the planner',
+                       description='Train the models that ship with mcis_ros.')
+    tsub = p.add_subparsers(dest='train_command', metavar='SUBCOMMAND')
+    tsub.required = True
+    m = tsub.add_parser(
+        'model', help='train the two-person diffusion model',
+        description='Train the two-person denoiser on random windows of a processed motion '
+                    'set (mirroring and person-order swap), seeded and resumable. Writes '
+                    'OUT/log.csv, OUT/loss.png, OUT/state.* (resume) and OUT/model.{json,'
+                    'safetensors}. Defaults are those of the shipped model (core/config.py).')
+    m.add_argument('--out', type=Path, default=Path('runs/model'), help='run folder')
+    m.add_argument('--data', type=Path, default=None, help='processed .npz (default: shipped)')
+    m.add_argument('--split', type=Path, default=None, help='split JSON (default: shipped)')
+    m.add_argument('--iterations', type=positive_int, default=None)
+    m.add_argument('--batch-size', type=positive_int, default=None)
+    m.add_argument('--lr', type=positive_float, default=None)
+    m.add_argument('--seed', type=non_negative_int, default=None)
+    m.add_argument('--threads', type=positive_int, default=None)
+    m.add_argument('--latent-dim', type=positive_int, default=None)
+    m.add_argument('--layers', type=positive_int, default=None)
+    m.add_argument('--clip-frames', type=positive_int, default=None,
+                   help='new frames per clip (w)')
+    m.add_argument('--prefix-frames', type=non_negative_int, default=None,
+                   help='inpainted prefix frames (k)')
+    m.add_argument('--no-resume', action='store_true',
+                   help='start over even if OUT holds a resumable state')
+    m.add_argument('--ship', action='store_true',
+                   help='copy the finished model to the package (mcis_ros/assets/weights)')
+    m.add_argument('--quiet', action='store_true', help='no progress bar')
+    m.set_defaults(func=_train_model)
+
+
+def _override(cfg, **values):
+    values = {k: v for k, v in values.items() if v is not None}
+    return dataclasses.replace(cfg, **values) if values else cfg
+
+
+def _train_model(args) -> int:
+    from mcis_ros.core.model.train import Trainer, TrainSetup
+    from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
+    try:
+        setup = TrainSetup(
+            model=_override(ModelConfig(), latent_dim=args.latent_dim,
+                            num_layers=args.layers),
+            diffusion=DiffusionConfig(),
+            clip=_override(ClipConfig(), clip_frames=args.clip_frames,
+                           prefix_frames=args.prefix_frames),
+            loss=LossConfig(),
+            train=_override(TrainConfig(), iterations=args.iterations,
+                            batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                            threads=args.threads))
+    except ConfigError as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        data = load_motion_set(args.data or paths.find(paths.DEFAULT_DATA))
+        split = load_split(args.split or paths.find(paths.DEFAULT_SPLIT))
+        train_set = data.subset(split['train'])
+        val_set = data.subset(split['val'])
+    except (DatasetError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        trainer = Trainer(setup, train_set, val_set, args.out)
+        bundle = trainer.run(resume=not args.no_resume, progress=not args.quiet)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    stem = args.out / 'model'
+    print(f'wrote {stem}.json / .safetensors ({bundle.model.num_parameters()} parameters, '
+          f'{bundle.train_info["train_seconds"]:.0f} s of training), log {args.out}/log.csv, '
+          f'curve {args.out}/loss.png')
+    if args.ship:
+        dest = paths.PACKAGE_DIR / 'assets' / paths.DEFAULT_MODEL
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        for suffix in ('.json', '.safetensors'):
+            shutil.copyfile(stem.with_suffix(suffix), dest.with_suffix(suffix))
+        meta = json.loads(dest.with_suffix('.json').read_text())
+        print(f'shipped to {dest}.* (data {meta["data_version"]})')
+    return 0

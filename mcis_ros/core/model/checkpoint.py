@@ -1,0 +1,155 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Self-describing model checkpoints: ``<stem>.safetensors`` + ``<stem>.json``.
+
+The JSON holds everything needed to rebuild and use the network: ``format``/``format_version``,
+the architecture (``model``), the diffusion and clip settings, the normaliser statistics,
+``data_version`` and free-form ``train`` metadata. Loading is strict: every tensor of the
+architecture must be in the file with the same shape and nothing else may be; weights are read
+with safetensors only (no pickle anywhere).
+"""
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+from typing import Any, Dict, Optional, Union
+
+from mcis_ros.core.config import (
+    ClipConfig, ConfigError, DiffusionConfig, from_dict, ModelConfig, to_dict)
+from mcis_ros.core.model.denoiser import InterDenoiser
+from mcis_ros.core.motion.representation import Normalizer
+import numpy as np
+from safetensors.torch import load_file, save_file
+import torch
+
+FORMAT = 'mcis-model'
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """The checkpoint is missing, malformed, or does not match its configuration."""
+
+
+@dataclass
+class ModelBundle:
+    """A denoiser with what it needs at inference: configs and normaliser."""
+
+    model: InterDenoiser
+    model_cfg: ModelConfig
+    diffusion_cfg: DiffusionConfig
+    clip_cfg: ClipConfig
+    normalizer: Normalizer
+    data_version: str = 'unknown'
+    train_info: Dict[str, Any] = field(default_factory=dict)
+
+
+def _stem(path: Union[str, Path]) -> Path:
+    p = Path(path)
+    return p.with_suffix('') if p.suffix in ('.json', '.safetensors') else p
+
+
+def save_bundle(bundle: ModelBundle, path: Union[str, Path]) -> Path:
+    """Write ``<stem>.safetensors`` and ``<stem>.json``; return the stem."""
+    stem = _stem(path)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().contiguous().cpu() for k, v in bundle.model.state_dict().items()}
+    save_file(tensors, str(stem.with_suffix('.safetensors')),
+              metadata={'format': FORMAT, 'format_version': str(FORMAT_VERSION)})
+    meta = {
+        'format': FORMAT,
+        'format_version': FORMAT_VERSION,
+        'model': to_dict(bundle.model_cfg),
+        'diffusion': to_dict(bundle.diffusion_cfg),
+        'clip': to_dict(bundle.clip_cfg),
+        'normalizer': {'mean': bundle.normalizer.mean.tolist(),
+                       'std': bundle.normalizer.std.tolist()},
+        'data_version': bundle.data_version,
+        'train': bundle.train_info,
+        'num_parameters': bundle.model.num_parameters(),
+    }
+    stem.with_suffix('.json').write_text(json.dumps(meta, indent=1))
+    return stem
+
+
+def read_config(path: Union[str, Path]) -> Dict[str, Any]:
+    """Read and check the JSON half of a checkpoint."""
+    stem = _stem(path)
+    jpath = stem.with_suffix('.json')
+    try:
+        meta = json.loads(jpath.read_text())
+    except OSError as exc:
+        raise CheckpointError(f'{jpath}: cannot read model config ({exc.strerror})') from exc
+    except ValueError as exc:
+        raise CheckpointError(f'{jpath}: not valid JSON ({exc})') from exc
+    if meta.get('format') != FORMAT:
+        raise CheckpointError(f'{jpath}: not an {FORMAT} config')
+    if meta.get('format_version') != FORMAT_VERSION:
+        raise CheckpointError(f'{jpath}: format version {meta.get("format_version")}, '
+                              f'this code reads {FORMAT_VERSION}')
+    return meta
+
+
+def load_bundle(path: Union[str, Path], diffusion_overrides: Optional[Dict[str, Any]] = None
+                ) -> ModelBundle:
+    """
+    Load a checkpoint strictly; the model is returned in eval mode.
+
+    ``diffusion_overrides`` replaces sampler settings (e.g. ``{'sample_steps': 6}``).
+    """
+    stem = _stem(path)
+    meta = read_config(stem)
+    try:
+        model_cfg = from_dict(ModelConfig, meta['model'])
+        diff = dict(meta.get('diffusion', {}))
+        diff.update(diffusion_overrides or {})
+        diffusion_cfg = from_dict(DiffusionConfig, diff)
+        clip_cfg = from_dict(ClipConfig, meta.get('clip', {}))
+        normalizer = Normalizer(np.asarray(meta['normalizer']['mean']),
+                                np.asarray(meta['normalizer']['std']))
+    except (KeyError, ConfigError, ValueError) as exc:
+        raise CheckpointError(f'{stem}.json: invalid config: {exc}') from exc
+    wpath = stem.with_suffix('.safetensors')
+    try:
+        tensors = load_file(str(wpath))
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise CheckpointError(f'{wpath}: cannot read weights ({exc})') from exc
+    model = InterDenoiser(model_cfg)
+    load_state_strict(model, tensors, source=str(wpath))
+    model.eval()
+    return ModelBundle(model, model_cfg, diffusion_cfg, clip_cfg, normalizer,
+                       meta.get('data_version', 'unknown'), meta.get('train', {}))
+
+
+def load_state_strict(model: torch.nn.Module, tensors: Dict[str, torch.Tensor],
+                      source: str = 'weights') -> None:
+    """Copy ``tensors`` into ``model``; any missing, unexpected or misshaped key is an error."""
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    shapes = sorted(f'{k}: file {tuple(tensors[k].shape)} vs model {tuple(v.shape)}'
+                    for k, v in expected.items()
+                    if k in tensors and tuple(tensors[k].shape) != tuple(v.shape))
+    problems = []
+    if missing:
+        problems.append(f'missing {len(missing)} keys (e.g. {", ".join(missing[:3])})')
+    if unexpected:
+        problems.append(f'unexpected {len(unexpected)} keys (e.g. {", ".join(unexpected[:3])})')
+    if shapes:
+        problems.append(f'{len(shapes)} shape mismatches (e.g. {"; ".join(shapes[:3])})')
+    if problems:
+        raise CheckpointError(f'{source} does not match the configured architecture: '
+                              + '; '.join(problems))
+    model.load_state_dict(tensors, strict=True)

@@ -1,0 +1,129 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The live clip protocol for one or many pairs at once.
+
+A character's history is kept as 262-d feature rows in the WORLD frame (positions and
+velocities in world coordinates; rotations and contacts as they are). To generate the next
+clip of a pair, the window of ``prefix_frames + clip_frames`` frames is set up in person A's
+canonical frame at the first prefix frame, each person's OWN last ``prefix_frames`` rows are
+the observed (inpainted) frames, and the model fills the rest; the result is mapped back to
+world. A first clip (no history) generates the whole window from noise and places it with a
+given world frame. Both are batched over pairs.
+"""
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from mcis_ros.core.model.checkpoint import ModelBundle
+from mcis_ros.core.motion.representation import (
+    canonical_frame, CanonicalFrame, feature_positions, transform_features)
+from mcis_ros.core.sampler.ddim import sample
+from mcis_ros.core.sampler.schedule import NoiseSchedule
+import numpy as np
+import torch
+
+# guidance(x0_norm (B,T,2,F), step, t, context) -> x0_norm; context describes the batch.
+ClipGuidance = Callable[[torch.Tensor, int, int, 'ClipContext'], torch.Tensor]
+
+
+@dataclass
+class ClipContext:
+    """What a guidance callback needs to know about the batch being generated."""
+
+    frame: CanonicalFrame      # per-pair canonical frame, batch (B,)
+    observed_mask: np.ndarray  # (B, T, 2) bool
+    prefix_frames: int
+    bundle: ModelBundle
+
+
+class PairClipSampler:
+    """Generate clips for batches of pairs with a trained model bundle."""
+
+    def __init__(self, bundle: ModelBundle, steps: Optional[int] = None,
+                 spacing: str = 'trailing', eta: Optional[float] = None, threads: int = 0):
+        self.bundle = bundle
+        dcfg = bundle.diffusion_cfg
+        self.steps = int(steps or dcfg.sample_steps)
+        self.spacing = spacing
+        self.eta = dcfg.eta if eta is None else float(eta)
+        self.schedule = NoiseSchedule(dcfg.train_steps, dcfg.schedule)
+        self.clip = bundle.clip_cfg
+        if threads:
+            torch.set_num_threads(threads)
+
+    @property
+    def window(self) -> int:
+        """Return the frames per person in one model window."""
+        return self.clip.window
+
+    def _run(self, observed_c: Optional[np.ndarray], mask: Optional[np.ndarray],
+             frame: CanonicalFrame, generator: torch.Generator,
+             guidance: Optional[ClipGuidance]) -> np.ndarray:
+        nz = self.bundle.normalizer
+        b = frame.origin_m.shape[0]
+        shape = (b, self.window, 2, nz.mean.shape[0])
+        obs_t = mask_t = None
+        if observed_c is not None:
+            obs_t = nz.normalize(torch.from_numpy(observed_c.astype(np.float32)))
+            mask_t = torch.from_numpy(mask)
+        ctx = ClipContext(frame, mask if mask is not None else np.zeros((b, self.window, 2),
+                                                                        bool),
+                          self.clip.prefix_frames, self.bundle)
+        gfn = None if guidance is None else (lambda x0, i, t: guidance(x0, i, t, ctx))
+        with torch.inference_mode():
+            x0 = sample(self.bundle.model, self.schedule, shape, self.steps, self.spacing,
+                        self.eta, None, obs_t, mask_t, gfn, generator)
+        feats_c = nz.denormalize(x0).double().numpy()  # (B, T, 2, F) canonical
+        # Back to world: persons share their pair's frame.
+        return np.stack([transform_features(feats_c[:, :, p], frame, to_world=True)
+                         for p in range(2)], axis=2)
+
+    def first_clip(self, frame: CanonicalFrame, generator: torch.Generator,
+                   guidance: Optional[ClipGuidance] = None) -> np.ndarray:
+        """
+        Generate whole windows with no history; return world features (B, T, 2, 262).
+
+        ``frame`` (batch B) places each generated pair: canonical origin/heading of A.
+        """
+        return self._run(None, None, frame, generator, guidance)
+
+    def next_clip(self, history_a: np.ndarray, history_b: np.ndarray,
+                  generator: torch.Generator, guidance: Optional[ClipGuidance] = None,
+                  has_history: Optional[np.ndarray] = None) -> np.ndarray:
+        """
+        Generate the next ``clip_frames`` frames of B pairs; return world features (B, w, 2, F).
+
+        ``history_a``/``history_b``: (B, k, 262) each person's own last k world-frame rows.
+        ``has_history`` (B, 2) bool marks persons without a usable history (e.g. a partner
+        that just joined): their prefix is generated rather than observed.
+        """
+        k = self.clip.prefix_frames
+        b = history_a.shape[0]
+        if history_a.shape[1] != k or history_b.shape[1] != k:
+            raise ValueError(f'history must hold the last {k} frames of each person')
+        hist = np.stack([history_a, history_b], axis=2)  # (B, k, 2, F) world
+        present = np.ones((b, 2), bool) if has_history is None else np.asarray(has_history)
+        # Canonical frame from person A's first prefix pose (B if A has no history).
+        ref = np.where(present[:, 0, None, None], feature_positions(hist[:, 0, 0]),
+                       feature_positions(hist[:, 0, 1]))
+        frame = canonical_frame(ref)
+        observed = np.zeros((b, self.window, 2, hist.shape[-1]))
+        for p in range(2):
+            observed[:, :k, p] = transform_features(hist[:, :, p], frame, to_world=False)
+        mask = np.zeros((b, self.window, 2), bool)
+        mask[:, :k] = present[:, None, :]
+        feats = self._run(observed, mask, frame, generator, guidance)
+        return feats[:, k:]
