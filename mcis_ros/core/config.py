@@ -170,7 +170,7 @@ class TrainConfig:
     lr: float = 3e-4
     weight_decay: float = 2e-5
     grad_clip: float = 0.5
-    iterations: int = 14000
+    iterations: int = 20000
     warmup_iterations: int = 500
     obs_prob: float = 0.8        # fraction of samples trained with an observed prefix
     ema_decay: float = 0.999     # EMA of weights (0 disables); the EMA weights are shipped
