@@ -29,7 +29,7 @@ from typing import Callable, Optional
 
 from mcis_ros.core.model.checkpoint import ModelBundle
 from mcis_ros.core.motion.representation import (
-    canonical_frame, CanonicalFrame, feature_positions, transform_features)
+    canonical_frame, CanonicalFrame, feature_positions, heading_frame, transform_features)
 from mcis_ros.core.sampler.ddim import sample
 from mcis_ros.core.sampler.schedule import NoiseSchedule
 import numpy as np
@@ -111,6 +111,8 @@ class PairClipSampler:
         that just joined): their prefix is generated rather than observed.
         """
         k = self.clip.prefix_frames
+        if k < 1:
+            raise ValueError('continuing a clip needs prefix_frames >= 1')
         b = history_a.shape[0]
         if history_a.shape[1] != k or history_b.shape[1] != k:
             raise ValueError(f'history must hold the last {k} frames of each person')
@@ -127,3 +129,22 @@ class PairClipSampler:
         mask[:, :k] = present[:, None, :]
         feats = self._run(observed, mask, frame, generator, guidance)
         return feats[:, k:]
+
+
+def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips: int,
+                            seed: int = 0) -> np.ndarray:
+    """
+    Chain clips into long two-person sequences; return world features (B, T, 2, 262).
+
+    The first clip is a whole window placed at the origin facing +Z; each following clip is
+    inpainted from the last ``prefix_frames`` rows. T = window + (num_clips - 1) * clip_frames.
+    """
+    gen = torch.Generator().manual_seed(int(seed))
+    k = sampler.clip.prefix_frames
+    frame = heading_frame(np.zeros((num_pairs, 3)), np.zeros(num_pairs))
+    feats = sampler.first_clip(frame, gen)
+    for _ in range(num_clips - 1):
+        hist = feats[:, -k:] if k else feats[:, :0]
+        nxt = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen)
+        feats = np.concatenate([feats, nxt], axis=1)
+    return feats
