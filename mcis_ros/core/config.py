@@ -189,3 +189,58 @@ class TrainConfig:
         _check(0.0 <= self.obs_prob <= 1.0, 'obs_prob', 'must be in [0, 1]')
         _check(0.0 <= self.ema_decay < 1.0, 'ema_decay', 'must be in [0, 1)')
         _check(self.warmup_iterations >= 0, 'warmup_iterations', 'must be >= 0')
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """
+    Classifier guidance of the seed's interaction space (Section 3.3, Algorithm 1).
+
+    Per denoising step x0 <- x0 + grad d with d = social_scale * d_social - smooth_scale *
+    d_smooth (d_social <= 0 penalises hips closer than sqrt(tau) to other groups; d_smooth is
+    the squared joint acceleration across the clip boundary). Gradients are analytic.
+    """
+
+    enabled: bool = True
+    tau_m2: float = 1.0            # social threshold on the SQUARED hip distance (m^2)
+    social_scale: float = 0.15     # step on d_social per denoising step
+    smooth_scale: float = 0.05     # step on d_smooth per denoising step (stable below 1/16)
+    smooth_window: int = 10        # frames around the clip boundary (the seed: ten frames)
+    max_step_m: float = 0.25       # cap of one social push per frame and step (m)
+
+    def __post_init__(self):
+        _check(self.tau_m2 > 0, 'tau_m2', 'must be > 0')
+        for name in ('social_scale', 'smooth_scale', 'max_step_m'):
+            _check(getattr(self, name) >= 0, name, 'must be >= 0')
+        # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
+        _check(self.smooth_scale < 1.0 / 16.0, 'smooth_scale',
+               'must be < 1/16 (larger steps make the smoothing oscillate)')
+        _check(isinstance(self.smooth_window, int) and self.smooth_window >= 3,
+               'smooth_window', 'must be an integer >= 3')
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The coordinatable interaction space: groups, clusters, virtual characters, layout."""
+
+    max_characters: int = 256
+    generation: str = 'batched'      # 'batched' (default) or 'sequential' (Algorithm 1 order)
+    cluster_hysteresis_m: float = 0.75  # a re-clustering must save this much per cluster
+    max_pair_distance_m: float = 4.0  # half-groups farther apart are not merged
+    cluster_spacing_m: float = 4.0   # initial layout: distance between cluster centres
+    group_offset_m: float = 1.1      # initial layout: group anchor offset from its cluster centre
+    spawn_distance_m: float = 2.0    # automatic placement distance from a cluster
+    history_frames: int = 0          # frames kept per character (0: keep everything)
+    guidance: GuidanceConfig = GuidanceConfig()
+
+    def __post_init__(self):
+        _check(isinstance(self.max_characters, int) and self.max_characters >= 1,
+               'max_characters', 'must be an integer >= 1')
+        _check(self.generation in ('batched', 'sequential'), 'generation',
+               "must be 'batched' or 'sequential'")
+        for name in ('cluster_hysteresis_m', 'max_pair_distance_m', 'cluster_spacing_m',
+                     'group_offset_m', 'spawn_distance_m'):
+            _check(getattr(self, name) >= 0, name, 'must be >= 0')
+        _check(isinstance(self.history_frames, int) and self.history_frames >= 0,
+               'history_frames', 'must be an integer >= 0')
+        _check(isinstance(self.guidance, GuidanceConfig), 'guidance', 'must be a GuidanceConfig')

@@ -1,0 +1,151 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Classifier guidance of the interaction space (the seed's Section 3.3), analytic gradients.
+
+For a group (i, j) being generated, per denoising step (Algorithm 1, "x0 <- x0 + grad d"):
+
+* social distance (the seed's d(M_ij, M')): for each of the group's hips h and each other
+  character's hip q in the groups that guide it, ``min(|h - q|^2 - tau, 0)``, summed over
+  frames and averaged over the other characters *that come within 2 sqrt(tau)* (the seed
+  averages over all of M'; in a large scene that dilutes a collision with one neighbour by the
+  number of groups, so the average is taken over the neighbourhood instead). Distances are
+  horizontal (x/z): guidance should move people apart on the floor, not lift them. Its
+  gradient 2 (h - q) inside the threshold is applied as a translation of the whole body
+  (all 22 joints) at that frame, capped at ``max_step_m``, with step ``social_scale``
+  (ascent: d_social <= 0 and 0 is best).
+* smoothness (the seed's d(M_ij, M^{t-1}_ij) = sum |acc|^2): squared second differences of all
+  joint positions over ``smooth_window`` frames around the clip boundary; gradient
+  2 D2^T D2 p, step ``smooth_scale`` (descent), applied to generated frames only.
+
+Both act on the position channels of the normalised x0 and keep the velocity channels
+consistent (v_f = p_{f+1} - p_f). Gradients are analytic: no autograd, no backward pass.
+"""
+
+from typing import Optional
+
+from mcis_ros.core.config import GuidanceConfig
+from mcis_ros.core.motion.representation import Normalizer, POS_SLICE, VEL_SLICE
+import numpy as np
+import torch
+
+_XZ = [0, 2]
+
+
+class PositionChannels:
+    """Read and shift joint positions inside normalised (B, T, 2, F) features."""
+
+    def __init__(self, normalizer: Normalizer):
+        self.mean = torch.from_numpy(normalizer.mean.astype(np.float32))
+        self.std = torch.from_numpy(normalizer.std.astype(np.float32))
+        self.pos_std = self.std[POS_SLICE].view(22, 3)
+        self.pos_mean = self.mean[POS_SLICE].view(22, 3)
+        self.vel_std = self.std[VEL_SLICE].view(22, 3)
+
+    def positions(self, x0: torch.Tensor) -> torch.Tensor:
+        """Return the metric (B, T, 2, 22, 3) joint positions, in the pair's canonical frame."""
+        return x0[..., POS_SLICE].unflatten(-1, (22, 3)) * self.pos_std + self.pos_mean
+
+    def shift(self, x0: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        """Return x0 with positions moved by ``delta`` (B, T, 2, 22, 3) metres."""
+        vel = torch.zeros_like(delta)
+        vel[:, :-1] = delta[:, 1:] - delta[:, :-1]
+        out = x0.clone()
+        out[..., POS_SLICE] += (delta / self.pos_std).flatten(-2)
+        out[..., VEL_SLICE] += (vel / self.vel_std).flatten(-2)
+        return out
+
+
+def social_push(hips_xz: torch.Tensor, others_xz: torch.Tensor, others_valid: torch.Tensor,
+                tau_m2: float) -> torch.Tensor:
+    """
+    Return the gradient of d_social w.r.t. the group's hips: (B, T, 2, 2) metres.
+
+    ``hips_xz`` (B, T, 2, 2): the group's pelvis x/z; ``others_xz`` (B, M, T, 2): other
+    characters' pelvis x/z in the same frame; ``others_valid`` (B, M) bool.
+    """
+    diff = hips_xz[:, None] - others_xz[:, :, :, None]  # (B, M, T, 2, 2)
+    d2 = (diff ** 2).sum(-1)  # (B, M, T, 2)
+    inside = (d2 < tau_m2) & others_valid[:, :, None, None]
+    near = ((d2 < 4.0 * tau_m2) & others_valid[:, :, None, None]).any(dim=2)  # (B, M, 2)
+    count = near.sum(dim=1).clamp_min(1).to(hips_xz.dtype)  # (B, 2)
+    grad = (2.0 * diff * inside[..., None]).sum(dim=1)  # (B, T, 2, 2)
+    return grad / count[:, None, :, None]
+
+
+def social_energy(hips_xz: torch.Tensor, others_xz: torch.Tensor, others_valid: torch.Tensor,
+                  tau_m2: float) -> torch.Tensor:
+    """Return d_social per batch row (B,) (<= 0; 0 when nobody is within sqrt(tau))."""
+    diff = hips_xz[:, None] - others_xz[:, :, :, None]
+    d2 = (diff ** 2).sum(-1)
+    valid = others_valid[:, :, None, None]
+    near = ((d2 < 4.0 * tau_m2) & valid).any(dim=2)
+    count = near.sum(dim=1).clamp_min(1).to(hips_xz.dtype)
+    pen = torch.clamp(d2 - tau_m2, max=0.0) * valid
+    return (pen.sum(dim=(1, 2)) / count).sum(-1)
+
+
+def smooth_gradient(pos: torch.Tensor, boundary: int, window: int) -> torch.Tensor:
+    """
+    Return the gradient of sum |a_f|^2 over the window around ``boundary`` w.r.t. positions.
+
+    ``pos`` (B, T, 2, 22, 3); a_f = p_{f+1} - 2 p_f + p_{f-1} for f in
+    [boundary - window // 2, boundary + window // 2) clipped to [1, T-1).
+    """
+    t = pos.shape[1]
+    lo = max(1, boundary - window // 2)
+    hi = min(t - 1, boundary + (window + 1) // 2)
+    grad = torch.zeros_like(pos)
+    if hi <= lo:
+        return grad
+    acc = pos[:, lo + 1:hi + 1] - 2.0 * pos[:, lo:hi] + pos[:, lo - 1:hi - 1]  # a_lo..a_hi-1
+    # d/dp_g of sum_f |a_f|^2 = 2 (a_{g+1} - 2 a_g + a_{g-1}), each a term only in the window.
+    grad[:, lo - 1:hi - 1] += 2.0 * acc
+    grad[:, lo:hi] += -4.0 * acc
+    grad[:, lo + 1:hi + 1] += 2.0 * acc
+    return grad
+
+
+class InteractionGuidance:
+    """The guidance callback of one generation call (both terms, one batch of groups)."""
+
+    def __init__(self, cfg: GuidanceConfig, normalizer: Normalizer, prefix_frames: int):
+        self.cfg = cfg
+        self.channels = PositionChannels(normalizer)
+        self.prefix = prefix_frames
+
+    def apply(self, x0: torch.Tensor, others_xz: Optional[torch.Tensor],
+              others_valid: Optional[torch.Tensor], free: torch.Tensor) -> torch.Tensor:
+        """
+        Return the guided x0 (one denoising step).
+
+        ``others_xz`` (B, M, T, 2) other characters' hips in each row's canonical frame (None:
+        no social term); ``free`` (B, T, 2) float, 1 for generated (not observed) frames.
+        """
+        cfg = self.cfg
+        if not cfg.enabled:
+            return x0
+        pos = self.channels.positions(x0)
+        delta = torch.zeros_like(pos)
+        if others_xz is not None and cfg.social_scale > 0 and bool(others_valid.any()):
+            push = cfg.social_scale * social_push(pos[..., 0, _XZ], others_xz, others_valid,
+                                                  cfg.tau_m2)
+            norm = push.norm(dim=-1, keepdim=True)
+            push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
+            delta[..., _XZ] += push[:, :, :, None, :]  # translate all joints
+        if cfg.smooth_scale > 0 and self.prefix > 0:
+            delta -= cfg.smooth_scale * smooth_gradient(pos, self.prefix, cfg.smooth_window)
+        delta = delta * free[..., None, None]
+        return self.channels.shift(x0, delta)

@@ -1,0 +1,635 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The coordinatable interaction space (the seed's Section 3.3): N characters, clip by clip.
+
+One :class:`InteractionScene` serves the offline tools, the RL environment and the live
+synthesis node. State: characters with stable ids and their own motion history (262-d rows
+in the world frame), the current two-character groups and the 4-character clusters.
+
+One :meth:`InteractionScene.step` produces the next clip for every character given a plan
+(a pairing index per cluster): re-group by the plan, take each character's OWN last k frames as
+the inpainting prefix (also when its partner changed), map each pair into the model's
+canonical frame and back, and generate all groups, guided by the social-distance and
+smoothness terms (``guidance.py``). ``generation='sequential'`` follows Algorithm 1 literally
+(group after group, each guided by the groups already generated this step);
+``generation='batched'`` generates all groups in one batch, each guided by the other groups'
+x0 estimates from the previous denoising step.
+
+Virtual characters fill groups and clusters that are short of real ones. They are generated
+like everybody else, flagged, never reported as real, and recycled: a character that leaves
+becomes virtual (so its partner's motion stays continuous), and a character that joins without
+a spawn pose takes over a virtual character (and its motion). Surplus virtual characters are
+dropped; see :meth:`InteractionScene.rebalance`.
+"""
+
+from dataclasses import dataclass, field
+import itertools
+import math
+import time
+from typing import Dict, FrozenSet, List, Mapping, Optional, Sequence, Tuple
+
+from mcis_ros.core.config import SceneConfig
+from mcis_ros.core.interaction.clustering import (
+    cluster_groups, compact_half_groups, Group, Members, pairing_groups, pairing_index)
+from mcis_ros.core.interaction.guidance import InteractionGuidance
+from mcis_ros.core.motion.representation import (
+    CanonicalFrame, feature_positions, heading_frame, heading_of, POS_SLICE)
+from mcis_ros.core.motion.sequence import MotionSequence
+from mcis_ros.core.motion.skeleton import NUM_JOINTS, Skeleton
+from mcis_ros.core.sampler.clips import ClipContext, PairClipSampler
+import numpy as np
+import torch
+
+
+class SceneError(ValueError):
+    """A request the scene cannot carry out; the scene is unchanged when it is raised."""
+
+
+@dataclass
+class Character:
+    """One character: id, flags, own motion history (world-frame 262-d rows)."""
+
+    cid: str
+    virtual: bool
+    rank: int
+    history: np.ndarray          # (H, 262)
+    skeleton: Optional[Skeleton] = None
+    joined_frame: int = 0        # scene frame at which it entered the streams
+
+    @property
+    def pelvis_xz(self) -> np.ndarray:
+        """Return the current pelvis x/z (m)."""
+        return self.history[-1, [0, 2]].astype(np.float64)
+
+    @property
+    def heading(self) -> float:
+        """Return the current heading angle (rad, 0 = +Z)."""
+        return float(heading_of(feature_positions(self.history[-1])))
+
+
+@dataclass
+class StepResult:
+    """What one step produced."""
+
+    clip_index: int
+    start_frame: int
+    positions: Dict[str, np.ndarray]     # id -> (w, 22, 3) world positions of the new frames
+    groups: List[Group]                  # the groups that generated this clip
+    clusters: Dict[int, Members]         # clusters after the step (for the next plan)
+    virtual: Dict[str, bool]
+    model_seconds: float
+    regrouped: List[str] = field(default_factory=list)  # characters whose partner changed
+    ignored_decisions: int = 0           # plan entries for unknown clusters
+    undecided_clusters: int = 0          # clusters without a decision (kept their groups)
+
+
+@dataclass
+class _ClipRecord:
+    start: int
+    length: int
+    partners: Dict[str, str]
+    clusters: Dict[str, int]
+    virtual: Dict[str, bool]
+    positions: Dict[str, np.ndarray]
+
+
+class InteractionScene:
+    """The interaction space of N characters; see the module docstring."""
+
+    def __init__(self, sampler: PairClipSampler, cfg: SceneConfig = SceneConfig(),
+                 seed: int = 0, layout: str = 'grid', record: bool = True):
+        if layout not in ('grid', 'origin'):
+            raise SceneError(f"layout must be 'grid' or 'origin', got {layout!r}")
+        self.sampler = sampler
+        self.cfg = cfg
+        self.layout = layout
+        self.record = record
+        self.k = sampler.clip.prefix_frames
+        self.w = sampler.clip.clip_frames
+        if self.k < 1:
+            raise SceneError('the interaction space needs prefix_frames >= 1')
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.rng = np.random.default_rng(seed)
+        self.guidance = InteractionGuidance(cfg.guidance, sampler.bundle.normalizer, self.k)
+        self.characters: Dict[str, Character] = {}
+        self.groups: List[Group] = []
+        self.clusters: Dict[int, Members] = {}
+        self.frame = 0
+        self.clip_index = 0
+        self._next_cluster_id = 0
+        self._rank = itertools.count()
+        self._virtual_names = itertools.count()
+        self._real_names = itertools.count()
+        self.clips: List[_ClipRecord] = []
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def real_ids(self) -> List[str]:
+        """Return the ids of real characters in creation order."""
+        return [c.cid for c in sorted(self.characters.values(), key=lambda c: c.rank)
+                if not c.virtual]
+
+    @property
+    def virtual_ids(self) -> List[str]:
+        """Return the ids of virtual characters in creation order."""
+        return [c.cid for c in sorted(self.characters.values(), key=lambda c: c.rank)
+                if c.virtual]
+
+    def partner_of(self, cid: str) -> Optional[str]:
+        """Return the current partner of a character (None if it has no group)."""
+        for a, b in self.groups:
+            if cid in (a, b):
+                return b if cid == a else a
+        return None
+
+    def cluster_of(self, cid: str) -> Optional[int]:
+        """Return the id of the cluster a character is in."""
+        for k, members in self.clusters.items():
+            if cid in members:
+                return k
+        return None
+
+    def current_pairing(self, cluster_id: int) -> int:
+        """Return the pairing index the current groups form in a cluster."""
+        return pairing_index(self.clusters[cluster_id], self.groups)
+
+    def recent_positions(self, cid: str, frames: int) -> np.ndarray:
+        """Return the last ``frames`` world positions (frames, 22, 3) of a character."""
+        ch = self._get(cid)
+        return feature_positions(ch.history[-frames:])
+
+    # ------------------------------------------------------------------ setup
+    def reset(self, num_characters: int, ids: Optional[Sequence[str]] = None) -> StepResult:
+        """Start a scene of real characters: lay out groups and generate the first clip."""
+        if not isinstance(num_characters, int) or num_characters < 1:
+            raise SceneError(f'need at least one character, got {num_characters!r}')
+        if num_characters > self.cfg.max_characters:
+            raise SceneError(f'{num_characters} characters exceed max_characters='
+                             f'{self.cfg.max_characters}')
+        ids = list(ids) if ids is not None else [self._fresh_real_id() for _ in
+                                                 range(num_characters)]
+        if len(ids) != num_characters or len(set(ids)) != num_characters:
+            raise SceneError('ids must be unique, one per character')
+        self.characters.clear()
+        self.groups, self.clusters, self.clips = [], {}, []
+        self.frame = self.clip_index = 0
+        names = list(ids)
+        if len(names) % 2:
+            names.append(self._fresh_virtual_id())
+        if (len(names) // 2) % 2:
+            names += [self._fresh_virtual_id(), self._fresh_virtual_id()]
+        virtual = {n: n not in ids for n in names}
+        groups = [(names[i], names[i + 1]) for i in range(0, len(names), 2)]
+        anchors, headings = self._layout(len(groups))
+        feats = self.sampler.first_clip(heading_frame(anchors, headings), self.generator,
+                                        self._first_clip_guidance(len(groups)))
+        for g, (a, b) in enumerate(groups):
+            for p, cid in enumerate((a, b)):
+                self._create(cid, virtual[cid], feats[g, :, p])
+        self.groups = groups
+        self.clusters, self._next_cluster_id = cluster_groups(
+            groups, self._positions_xz(), self._order(), {}, 0, 0.0)
+        result = self._finish_clip(groups, 0, feats.shape[1], 0.0, [], 0, 0)
+        return result
+
+    def _layout(self, num_groups: int) -> Tuple[np.ndarray, np.ndarray]:
+        """Return group anchors (G, 3) and headings (G,) of the initial layout."""
+        anchors = np.zeros((num_groups, 3))
+        headings = np.zeros(num_groups)
+        if self.layout == 'origin':
+            return anchors, headings  # InterGen baseline: every pair in its own frame
+        num_clusters = num_groups // 2
+        side = int(math.ceil(math.sqrt(num_clusters)))
+        s = self.cfg.cluster_spacing_m
+        for c in range(num_clusters):
+            cx = (c % side - (side - 1) / 2.0) * s
+            cz = (c // side - (side - 1) / 2.0) * s
+            for j, sign in enumerate((-1.0, 1.0)):
+                anchors[2 * c + j] = (cx + sign * self.cfg.group_offset_m, 0.0, cz)
+                headings[2 * c + j] = 0.0 if sign < 0 else math.pi
+        return anchors, headings
+
+    def _create(self, cid: str, virtual: bool, rows: np.ndarray) -> Character:
+        ch = Character(cid, virtual, next(self._rank), np.asarray(rows, dtype=np.float32),
+                       Skeleton.from_positions(feature_positions(rows), name=cid), self.frame)
+        self.characters[cid] = ch
+        return ch
+
+    # ------------------------------------------------------------------ join / leave
+    def add_character(self, cid: Optional[str] = None,
+                      pose: Optional[Sequence[float]] = None) -> str:
+        """
+        Add a real character; return its id. Takes effect from the next clip.
+
+        ``pose`` = (x_m, z_m, heading_rad) in the motion frame (Y up; heading 0 faces +Z). With
+        a pose, a new character (and a virtual partner) is generated there. Without one, the
+        newcomer takes over a virtual character (and its motion), or appears
+        ``spawn_distance_m`` beyond the scene if there is none. Raises SceneError (and
+        changes nothing) on a duplicate id, a full scene or a malformed pose.
+        """
+        if cid is not None and (not isinstance(cid, str) or not cid.strip()):
+            raise SceneError('character id must be a non-empty string')
+        if cid is not None and cid in self.characters:
+            raise SceneError(f'duplicate id: {cid!r} already exists')
+        if len(self.real_ids) + 1 > self.cfg.max_characters:
+            raise SceneError(f'scene is full (max_characters={self.cfg.max_characters})')
+        if pose is not None:
+            p = np.asarray(pose, dtype=np.float64)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise SceneError('spawn pose must be three finite numbers (x_m, z_m, '
+                                 'heading_rad)')
+        if not self.characters:
+            raise SceneError('the scene has not been reset yet')
+        new_id = cid if cid is not None else self._fresh_real_id()
+        if pose is None:
+            donor = self._virtual_to_recycle()
+            if donor is not None:
+                self._rename(donor, new_id, virtual=False)
+                self.rebalance()
+                return new_id
+            pose = self._auto_spawn_pose()
+        self._spawn_pairs([(new_id, False), (self._fresh_virtual_id(), True)],
+                          np.asarray(pose, dtype=np.float64))
+        self.rebalance()
+        return new_id
+
+    def remove_character(self, cid: str) -> None:
+        """Remove a real character; its partner gets a virtual partner from the next clip."""
+        ch = self.characters.get(cid)
+        if ch is None:
+            raise SceneError(f'unknown id: {cid!r}')
+        if ch.virtual:
+            raise SceneError(f'{cid!r} is a virtual character, not one that can leave')
+        # The leaver continues as a virtual character so that nobody's motion jumps.
+        self._rename(cid, self._fresh_virtual_id(), virtual=True)
+        self.rebalance()
+
+    def _virtual_to_recycle(self) -> Optional[str]:
+        """Return the virtual character a newcomer should take over, if any."""
+        virt = {c: self.characters[c].virtual for c in self.characters}
+        halves = [g for g in self.groups if virt[g[0]] != virt[g[1]]]
+        if halves:
+            return halves[0][0] if virt[halves[0][0]] else halves[0][1]
+        vv = [g for g in self.groups if virt[g[0]] and virt[g[1]]]
+        return vv[0][0] if vv else None
+
+    def _auto_spawn_pose(self) -> np.ndarray:
+        xz = np.array([c.pelvis_xz for c in self.characters.values()])
+        centre = xz.mean(0)
+        radius = float(np.max(np.linalg.norm(xz - centre, axis=-1))) if len(xz) else 0.0
+        angle = float(self.rng.uniform(0, 2 * math.pi))
+        direction = np.array([math.sin(angle), math.cos(angle)])
+        pos = centre + direction * (radius + self.cfg.spawn_distance_m)
+        return np.array([pos[0], pos[1], angle + math.pi])  # face the scene
+
+    def _rename(self, old: str, new: str, virtual: bool) -> None:
+        ch = self.characters.pop(old)
+        ch.cid = new
+        ch.virtual = virtual
+        ch.joined_frame = self.frame
+        self.characters[new] = ch
+        self.groups = [tuple(new if c == old else c for c in g) for g in self.groups]
+        self.clusters = {k: tuple(new if c == old else c for c in m)
+                         for k, m in self.clusters.items()}
+
+    def _spawn_pairs(self, pair: Sequence[Tuple[str, bool]], pose: np.ndarray) -> None:
+        """Generate a new group at ``pose`` (first clip) whose last frame starts the newcomers."""
+        frame = heading_frame(np.array([[pose[0], 0.0, pose[1]]]), np.array([pose[2]]))
+        feats = self.sampler.first_clip(frame, self.generator)[0]  # (T, 2, F)
+        # Put person A's pelvis at the spawn point on the last generated frame.
+        shift = np.array([pose[0], pose[1]]) - feats[-1, 0, [0, 2]]
+        rows = feats.copy()
+        pos = rows[..., POS_SLICE].reshape(rows.shape[:-1] + (NUM_JOINTS, 3))
+        pos[..., 0] += shift[0]
+        pos[..., 2] += shift[1]
+        rows[..., POS_SLICE] = pos.reshape(rows.shape[:-1] + (NUM_JOINTS * 3,))
+        for p, (cid, virtual) in enumerate(pair):
+            self._create(cid, virtual, rows[:, p])
+        self.groups = self.groups + [(pair[0][0], pair[1][0])]
+
+    # ------------------------------------------------------------------ virtual balance
+    def rebalance(self) -> None:
+        """
+        Restore the invariants: every character in a group of two, every group in a cluster.
+
+        1. Real characters with virtual partners are paired with each other (closest first,
+           within ``max_pair_distance_m``); their virtual partners form a group of two.
+        2. Groups of two virtual characters beyond what the clusters need are dropped
+           (farthest from any real character first); one is generated if an odd number of
+           groups remains.
+        3. Clusters are recomputed with the greedy rule and hysteresis (``clustering.py``).
+        """
+        virt = {c: ch.virtual for c, ch in self.characters.items()}
+        xz = self._positions_xz()
+        groups = compact_half_groups(self.groups, virt, xz, self.cfg.max_pair_distance_m)
+        with_real = [g for g in groups if not (virt[g[0]] and virt[g[1]])]
+        all_virtual = [g for g in groups if virt[g[0]] and virt[g[1]]]
+        need = (len(with_real) % 2) if with_real else 0
+        if len(all_virtual) > need:
+            real_xz = np.array([xz[c] for c in virt if not virt[c]]).reshape(-1, 2)
+
+            def remoteness(g):
+                if not len(real_xz):
+                    return 0.0
+                centre = (xz[g[0]] + xz[g[1]]) / 2.0
+                return float(np.min(np.linalg.norm(real_xz - centre, axis=-1)))
+
+            all_virtual.sort(key=remoteness)
+            for g in all_virtual[need:]:
+                for c in g:
+                    del self.characters[c]
+            all_virtual = all_virtual[:need]
+        self.groups = with_real + all_virtual
+        if need and not all_virtual:
+            self._spawn_pairs([(self._fresh_virtual_id(), True),
+                               (self._fresh_virtual_id(), True)], self._filler_pose(with_real))
+        self._recluster()
+
+    def _filler_pose(self, with_real: List[Group]) -> np.ndarray:
+        """Return where a filler group of two virtual characters is generated."""
+        xz = self._positions_xz()
+        centres = np.array([(xz[a] + xz[b]) / 2.0 for a, b in with_real])
+        scene_centre = centres.mean(0)
+        # The group farthest from the others is the one left without a cluster mate.
+        d = np.linalg.norm(centres[:, None] - centres[None, :], axis=-1)
+        d[np.diag_indices_from(d)] = np.inf
+        lonely = int(np.argmax(d.min(axis=1))) if len(centres) > 1 else 0
+        direction = centres[lonely] - scene_centre
+        if np.linalg.norm(direction) < 1e-6:
+            direction = np.array([1.0, 0.0])
+        direction = direction / np.linalg.norm(direction)
+        pos = centres[lonely] + direction * self.cfg.spawn_distance_m
+        return np.array([pos[0], pos[1], math.atan2(-direction[0], -direction[1])])
+
+    def _recluster(self) -> None:
+        previous = {k: frozenset(m) for k, m in self.clusters.items()}
+        self.clusters, self._next_cluster_id = cluster_groups(
+            self.groups, self._positions_xz(), self._order(), previous,
+            self._next_cluster_id, self.cfg.cluster_hysteresis_m)
+
+    # ------------------------------------------------------------------ stepping
+    def apply_plan(self, plan: Optional[Mapping[int, int]]) -> Tuple[List[Group], int, int]:
+        """
+        Return the groups for the next clip, plus (ignored, undecided) counts.
+
+        ``plan`` maps cluster ids to pairing indices (0, 1, 2); clusters without a decision
+        keep their current pairing; decisions for unknown clusters are ignored and counted.
+        """
+        plan = dict(plan or {})
+        for v in plan.values():
+            if v not in (0, 1, 2):
+                raise SceneError(f'pairing index must be 0, 1 or 2, got {v!r}')
+        ignored = sum(1 for k in plan if k not in self.clusters)
+        undecided = 0
+        groups: List[Group] = []
+        virt = {c: ch.virtual for c, ch in self.characters.items()}
+        for k, members in self.clusters.items():
+            idx = plan.get(k)
+            if idx is None:
+                undecided += 1
+                idx = pairing_index(members, self.groups)
+            for g in pairing_groups(members, idx):
+                # Person A (the canonical reference) is the real one, else the older one.
+                a, b = g
+                if virt[a] and not virt[b]:
+                    a, b = b, a
+                groups.append((a, b))
+        return groups, ignored, undecided
+
+    def step(self, plan: Optional[Mapping[int, int]] = None) -> StepResult:
+        """Generate the next clip for every character under ``plan`` (see apply_plan)."""
+        if not self.characters:
+            raise SceneError('the scene has not been reset yet')
+        groups, ignored, undecided = self.apply_plan(plan)
+        before = {c: self.partner_of(c) for c in self.characters}
+        hist_a = np.stack([self.characters[a].history[-self.k:] for a, _ in groups])
+        hist_b = np.stack([self.characters[b].history[-self.k:] for _, b in groups])
+        t0 = time.perf_counter()
+        if self.cfg.generation == 'batched' or len(groups) == 1:
+            feats = self.sampler.next_clip(hist_a, hist_b, self.generator,
+                                           self._batched_guidance(hist_a, hist_b))
+        else:
+            feats = self._sequential(hist_a, hist_b)
+        model_s = time.perf_counter() - t0
+        for g, (a, b) in enumerate(groups):
+            for p, cid in enumerate((a, b)):
+                ch = self.characters[cid]
+                ch.history = np.concatenate([ch.history, feats[g, :, p].astype(np.float32)])
+                if self.cfg.history_frames:
+                    ch.history = ch.history[-max(self.cfg.history_frames, self.k):]
+        self.groups = groups
+        regrouped = [c for c in self.characters if before.get(c) != self.partner_of(c)]
+        start = self.frame
+        self.rebalance()
+        return self._finish_clip(groups, start, self.w, model_s, regrouped, ignored,
+                                 undecided)
+
+    def _finish_clip(self, groups, start, length, model_s, regrouped, ignored,
+                     undecided) -> StepResult:
+        positions = {}
+        for a, b in groups:
+            for cid in (a, b):
+                if cid in self.characters:
+                    positions[cid] = feature_positions(self.characters[cid].history[-length:])
+        partners = {}
+        for a, b in groups:
+            partners[a], partners[b] = b, a
+        clusters_of = {c: k for k, m in self.clusters.items() for c in m}
+        virtual = {c: ch.virtual for c, ch in self.characters.items()}
+        if self.record:
+            self.clips.append(_ClipRecord(start, length, partners, clusters_of,
+                                          dict(virtual), positions))
+        self.frame = start + length
+        result = StepResult(self.clip_index, start, positions, list(groups),
+                            dict(self.clusters), virtual, model_s, regrouped, ignored,
+                            undecided)
+        self.clip_index += 1
+        return result
+
+    # ------------------------------------------------------------------ guidance
+    def _first_clip_guidance(self, num_groups: int):
+        """Batched social guidance for the first clip (no smoothness term: no prefix)."""
+        if not self.cfg.guidance.enabled or num_groups < 2:
+            return None
+        state = {'prev': None}
+
+        def guide(x0, step, t, ctx: ClipContext):
+            hips_w = self._hips_world(x0, ctx.frame)
+            prev = state['prev']
+            state['prev'] = hips_w
+            if prev is None:
+                return x0
+            others, valid = _others_in_frames(prev, ctx.frame)
+            free = torch.ones(x0.shape[:3])
+            return self.guidance.apply(x0, others, valid, free)
+
+        return guide
+
+    def _batched_guidance(self, hist_a: np.ndarray, hist_b: np.ndarray):
+        if not self.cfg.guidance.enabled:
+            return None
+        k = self.k
+        window = self.sampler.window
+        # Estimates before the first denoising step: the prefix, then the last prefix pose held.
+        hips = np.stack([hist_a[:, :, [0, 2]], hist_b[:, :, [0, 2]]], axis=2)  # (G, k, 2, 2)
+        est = np.concatenate([hips, np.repeat(hips[:, -1:], window - k, axis=1)], axis=1)
+        state = {'prev': torch.from_numpy(est.astype(np.float32))}
+
+        def guide(x0, step, t, ctx: ClipContext):
+            others, valid = _others_in_frames(state['prev'], ctx.frame)
+            free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
+            out = self.guidance.apply(x0, others, valid, free)
+            state['prev'] = self._hips_world(out, ctx.frame)
+            return out
+
+        return guide
+
+    def _sequential(self, hist_a: np.ndarray, hist_b: np.ndarray) -> np.ndarray:
+        """Algorithm 1: groups one after another, each guided by those generated before."""
+        outs = []
+        done_hips: List[np.ndarray] = []  # (window, 2, 2) world hips of generated groups
+        for g in range(hist_a.shape[0]):
+            guide = self._guided_by(done_hips) if self.cfg.guidance.enabled else None
+            feats = self.sampler.next_clip(hist_a[g:g + 1], hist_b[g:g + 1], self.generator,
+                                           guide)
+            outs.append(feats[0])
+            window = np.concatenate([np.stack([hist_a[g], hist_b[g]], axis=1), feats[0]])
+            done_hips.append(window[:, :, [0, 2]])
+        return np.stack(outs)
+
+    def _guided_by(self, done_hips: List[np.ndarray]):
+        """Return the guidance of one group against the groups M' generated before it."""
+        others_w = None
+        if done_hips:
+            done = torch.from_numpy(np.stack(done_hips).astype(np.float32))  # (n, T, 2, 2)
+            others_w = done.permute(0, 2, 1, 3).reshape(1, -1, done.shape[1], 2)
+
+        def guide(x0, step, t, ctx: ClipContext):
+            free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
+            if others_w is None:
+                return self.guidance.apply(x0, None, None, free)
+            others = _to_frame(others_w, ctx.frame)
+            valid = torch.ones(others.shape[:2], dtype=torch.bool)
+            return self.guidance.apply(x0, others, valid, free)
+
+        return guide
+
+    def _hips_world(self, x0: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
+        """Return world pelvis x/z (B, T, 2, 2) of normalised canonical x0 (B, T, 2, F)."""
+        pos = self.guidance.channels.positions(x0)[..., 0, :]  # (B, T, 2, 3)
+        rot = torch.from_numpy(frame.rotation.astype(np.float32))  # (B, 3, 3)
+        origin = torch.from_numpy(frame.origin_m.astype(np.float32))
+        world = torch.einsum('btpi,bij->btpj', pos, rot) + origin[:, None, None, :]
+        return world[..., [0, 2]]
+
+    # ------------------------------------------------------------------ helpers
+    def _positions_xz(self) -> Dict[str, np.ndarray]:
+        return {c: ch.pelvis_xz for c, ch in self.characters.items()}
+
+    def _order(self) -> Dict[str, int]:
+        return {c: ch.rank for c, ch in self.characters.items()}
+
+    def _get(self, cid: str) -> Character:
+        if cid not in self.characters:
+            raise SceneError(f'unknown id: {cid!r}')
+        return self.characters[cid]
+
+    def _fresh_real_id(self) -> str:
+        while True:
+            name = f'c{next(self._real_names)}'
+            if name not in self.characters:
+                return name
+
+    def _fresh_virtual_id(self) -> str:
+        while True:
+            name = f'virtual_{next(self._virtual_names)}'
+            if name not in self.characters:
+                return name
+
+    # ------------------------------------------------------------------ export
+    def to_sequence(self, meta: Optional[Dict[str, object]] = None) -> MotionSequence:
+        """Return everything recorded so far as a MotionSequence (inactive frames padded)."""
+        if not self.clips:
+            raise SceneError('nothing recorded yet')
+        ids: List[str] = []
+        for clip in self.clips:
+            for cid in clip.positions:
+                if cid not in ids:
+                    ids.append(cid)
+        total = self.clips[-1].start + self.clips[-1].length
+        pos = np.full((len(ids), total, NUM_JOINTS, 3), np.nan, dtype=np.float32)
+        k = len(self.clips)
+        partners = np.full((k, len(ids)), -1, np.int64)
+        clusters = np.full((k, len(ids)), -1, np.int64)
+        active = np.zeros((k, len(ids)), bool)
+        virtual = np.zeros(len(ids), bool)
+        row = {cid: i for i, cid in enumerate(ids)}
+        for n, clip in enumerate(self.clips):
+            for cid, p in clip.positions.items():
+                i = row[cid]
+                pos[i, clip.start:clip.start + clip.length] = p
+                active[n, i] = True
+                partners[n, i] = row.get(clip.partners.get(cid), -1)
+                clusters[n, i] = clip.clusters.get(cid, -1)
+                virtual[i] = clip.virtual.get(cid, False)
+        # Pad frames where a character was not present with its nearest pose.
+        for i in range(len(ids)):
+            valid = np.flatnonzero(np.isfinite(pos[i, :, 0, 0]))
+            near = valid[np.clip(np.searchsorted(valid, np.arange(total)), 0, valid.size - 1)]
+            pos[i] = pos[i, near]
+        return MotionSequence(pos, self.sampler.clip.fps, ids, virtual=virtual,
+                              clip_starts=np.array([c.start for c in self.clips]),
+                              partners=partners, clusters=clusters, active=active,
+                              meta=dict(meta or {}))
+
+
+def _to_frame(points_w: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
+    """Map world x/z points (B, M, T, 2) into each row's canonical frame (rows = frames)."""
+    r = torch.from_numpy(frame.rotation[:, [0, 2]][:, :, [0, 2]].astype(np.float32))  # (B,2,2)
+    o = torch.from_numpy(frame.origin_m[:, [0, 2]].astype(np.float32))  # (B, 2)
+    return torch.einsum('bmtj,bij->bmti', points_w - o[:, None, None, :], r)
+
+
+def _others_in_frames(hips_w: torch.Tensor, frame: CanonicalFrame):
+    """
+    Return every other group's hips in each group's canonical frame, and a validity mask.
+
+    ``hips_w`` (G, T, 2, 2) world pelvis x/z of all groups; returns (G, 2G, T, 2) and a
+    (G, 2G) mask that excludes each row's own two characters.
+    """
+    g, t = hips_w.shape[:2]
+    flat = hips_w.permute(0, 2, 1, 3).reshape(1, 2 * g, t, 2).expand(g, -1, -1, -1)
+    others = _to_frame(flat, frame)
+    valid = torch.ones(g, 2 * g, dtype=torch.bool)
+    rows = torch.arange(g)
+    valid[rows, 2 * rows] = False
+    valid[rows, 2 * rows + 1] = False
+    return others, valid
+
+
+def plan_keep(scene: InteractionScene) -> Dict[int, int]:
+    """Return the plan that keeps every cluster's current pairing."""
+    return {k: scene.current_pairing(k) for k in scene.clusters}
+
+
+def plan_random(scene: InteractionScene, rng: np.random.Generator) -> Dict[int, int]:
+    """Return a plan with a uniformly random pairing per cluster (the seed's InterGen-dagger)."""
+    return {k: int(rng.integers(0, 3)) for k in scene.clusters}
+
+
+def members_frozen(clusters: Mapping[int, Members]) -> Dict[int, FrozenSet[str]]:
+    """Return cluster members as frozensets (for comparisons)."""
+    return {k: frozenset(m) for k, m in clusters.items()}
