@@ -1,0 +1,134 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``mcis generate``: offline multi-character scenes from the interaction space."""
+
+import dataclasses
+from pathlib import Path
+import time
+
+from mcis_ros.cli.common import CliError, non_negative_int, positive_int
+from mcis_ros.core import paths
+from mcis_ros.core.config import ConfigError, GuidanceConfig, SceneConfig
+
+MODES = ('space', 'intergen')
+POLICIES = ('keep', 'random', 'learned')
+
+
+def register(sub) -> None:
+    """Add ``mcis generate``."""
+    p = sub.add_parser(
+        'generate', help='generate a multi-character scene offline',
+        description='Generate N characters for T clips with the interaction space and write a '
+                    'sequence file (positions, groups per clip, clusters, virtual flags, '
+                    'metadata). --mode intergen is the "InterGen" baseline of the seed: every '
+                    'pair in its own canonical frame, no guidance, no re-grouping; --mode space '
+                    'with --policy random is its "InterGen-dagger" row.')
+    p.add_argument('--characters', type=positive_int, required=True, help='real characters')
+    p.add_argument('--clips', type=positive_int, required=True,
+                   help='clips after the first (each clip_frames long)')
+    p.add_argument('--policy', choices=POLICIES, default='random',
+                   help='re-grouping policy per cluster (default: random)')
+    p.add_argument('--mode', choices=MODES, default='space')
+    p.add_argument('--seed', type=non_negative_int, default=0)
+    p.add_argument('--generation', choices=('batched', 'sequential'), default=None,
+                   help='group generation order (default: SceneConfig)')
+    p.add_argument('--steps', type=positive_int, default=None, help='DDIM steps')
+    p.add_argument('--no-guidance', action='store_true', help='switch classifier guidance off')
+    p.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
+    p.add_argument('--planner', type=Path, default=None,
+                   help='planner weights for --policy learned (default: shipped)')
+    p.add_argument('--out', type=Path, required=True, help='output sequence .npz')
+    p.set_defaults(func=_generate)
+
+
+def build_scene(model=None, steps=None, generation=None, guidance=True, mode='space', seed=0,
+                threads=0):
+    """Return an InteractionScene set up as ``mcis generate`` does (shared with eval/bench)."""
+    from mcis_ros.core.interaction.scene import InteractionScene
+    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    from mcis_ros.core.sampler.clips import PairClipSampler
+    try:
+        bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
+    except (CheckpointError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    cfg = SceneConfig()
+    try:
+        if generation:
+            cfg = dataclasses.replace(cfg, generation=generation)
+        if not guidance or mode == 'intergen':
+            cfg = dataclasses.replace(cfg, guidance=GuidanceConfig(enabled=False))
+    except ConfigError as exc:
+        raise CliError(str(exc)) from exc
+    sampler = PairClipSampler(bundle, steps=steps, threads=threads)
+    return InteractionScene(sampler, cfg, seed=seed,
+                            layout='origin' if mode == 'intergen' else 'grid')
+
+
+def make_policy(name: str, seed: int, planner=None):
+    """Return ``plan(scene) -> {cluster: pairing}`` for a policy name."""
+    import numpy as np
+    from mcis_ros.core.interaction.scene import plan_keep, plan_random
+    if name == 'keep':
+        return plan_keep
+    if name == 'random':
+        rng = np.random.default_rng(seed + 7919)
+        return lambda scene: plan_random(scene, rng)
+    if name == 'learned':
+        try:
+            from mcis_ros.core.planner.policy import load_planner
+        except ImportError as exc:
+            raise CliError('the learned planner is not available in this build') from exc
+        try:
+            policy = load_planner(planner or paths.find(paths.DEFAULT_PLANNER))
+        except (OSError, ValueError) as exc:
+            raise CliError(str(exc)) from exc
+        return policy.plan
+    raise CliError(f'unknown policy {name!r}')
+
+
+def run_scene(scene, characters: int, clips: int, plan_fn):
+    """Reset the scene and step it ``clips`` times; return the recorded sequence meta."""
+    from mcis_ros.core.interaction.scene import SceneError
+    t0 = time.perf_counter()
+    try:
+        scene.reset(characters)
+        for _ in range(clips):
+            scene.step(plan_fn(scene))
+    except SceneError as exc:
+        raise CliError(str(exc)) from exc
+    return time.perf_counter() - t0
+
+
+def _generate(args) -> int:
+    if args.mode == 'intergen' and args.policy != 'keep':
+        print('note: --mode intergen has no re-grouping; using --policy keep')
+        args.policy = 'keep'
+    if args.out.suffix != '.npz':
+        raise CliError(f'{args.out}: the output must be a .npz sequence file')
+    scene = build_scene(args.model, args.steps, args.generation, not args.no_guidance,
+                        args.mode, args.seed)
+    plan_fn = make_policy(args.policy, args.seed, args.planner)
+    seconds = run_scene(scene, args.characters, args.clips, plan_fn)
+    meta = {'generator': 'mcis generate', 'characters': args.characters, 'clips': args.clips,
+            'policy': args.policy, 'mode': args.mode, 'seed': args.seed,
+            'generation': scene.cfg.generation, 'guidance': scene.cfg.guidance.enabled,
+            'steps': scene.sampler.steps, 'wall_seconds': round(seconds, 2),
+            'name': f'{args.mode} {args.policy} N={args.characters} seed={args.seed}'}
+    seq = scene.to_sequence(meta)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    seq.save(args.out)
+    print(f'wrote {args.out}: {seq.num_characters} characters ({int(seq.virtual.sum())} virtual),'
+          f' {seq.num_frames} frames, {len(seq.clip_starts)} clips in {seconds:.1f} s')
+    return 0
