@@ -179,6 +179,10 @@ def read_amc(path, skeleton: AsfSkeleton) -> Dict[str, np.ndarray]:
             frames[-1][name] = [float(v) for v in tok[1:]]
         except ValueError as exc:
             raise MocapFormatError(f'{path}:{lineno}: non-numeric value in {line!r}') from exc
+        ndof = len(skeleton.root_order) if name == 'root' else len(skeleton.bones[name].dofs)
+        if len(frames[-1][name]) != ndof:
+            raise MocapFormatError(f'{path}:{lineno}: bone {name} has '
+                                   f'{len(frames[-1][name])} values, want {ndof}')
     if not frames:
         raise MocapFormatError(f'{path}: no frames')
     out: Dict[str, np.ndarray] = {}

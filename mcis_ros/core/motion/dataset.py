@@ -210,6 +210,7 @@ class WindowSampler:
         pos, rot, starts = [], [], []
         offset = 0
         variants = [False, True] if mirror else [False]
+        self.num_variants = len(variants)  # the mirrored starts are the second equal part
         for mirrored in variants:
             for take in motion_set.takes:
                 if take.num_frames < window + 1:
@@ -252,7 +253,8 @@ class WindowSampler:
 
     def all_windows(self, stride: int, batch: int = 256):
         """Iterate over every ``stride``-th window, both person orders, in batches."""
-        chosen = self.starts[::stride]
+        # Stride each variant on its own so that the mirrored copies are the same windows.
+        chosen = np.concatenate([s[::stride] for s in np.split(self.starts, self.num_variants)])
         orders = [False, True] if self.swap else [False]
         for swap in orders:
             for i in range(0, chosen.size, batch):
