@@ -1,0 +1,256 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``mcis eval``: measure generated motion against the held-out test takes.
+
+``mcis eval model`` generates chained two-person sequences with the diffusion model and
+computes the same metrics (``mcis_ros.core.metrics``) on them and on the test takes of the
+processed data set; see ``MODEL_DESCRIPTION`` for exactly which windows each side uses.
+"""
+
+import argparse
+import math
+from pathlib import Path
+import time
+from typing import Dict, List, Sequence
+
+from mcis_ros.cli.common import (
+    CliError, non_negative_int, positive_float, positive_int, print_json)
+from mcis_ros.core import metrics, paths
+from mcis_ros.core.metrics.kinematic import JERK_STENCIL
+import numpy as np
+
+DEFAULT_PAIRS = 16
+DEFAULT_SECONDS = 10.0
+DEFAULT_FD_SECONDS = 2.0
+
+MODEL_DESCRIPTION = """\
+Generate --pairs chained two-person sequences of --seconds each with the diffusion model
+(first clip from noise at the origin, then each clip inpainted from the last prefix frames)
+and compare them with the held-out TEST takes of the processed data set.
+
+Per-sequence metrics ("model": the generated sequences; "data": the test takes cut into
+windows of the same number of frames, ceil(L / frames) evenly spaced windows per take of L
+frames, so every frame is covered):
+  foot_skate               mean horizontal foot speed in contact (m/s)
+  bone_length_cv           coefficient of variation of bone lengths over a sequence
+  penetration_rate         fraction of frames with the two pelvises < 0.3 m apart
+  partner_distance_mean_m  mean horizontal pelvis distance (m)
+  hip_distance_m2          the paper's HD for a pair: mean squared pelvis distance (m^2)
+  transition_smoothness    peak jerk (m/frame^3) around the model's clip boundaries; data:
+                           the same frames of each window (no cut there: the natural level)
+frechet_distance: kinematic features (metrics.KINEMATIC_FEATURE_NAMES) of sliding windows
+of --fd-seconds (stride half a window), z-scored with the test windows' statistics. Model:
+generated windows vs test windows. Data: as many train-take windows as the model has
+(random, --seed; all if fewer) vs test windows, i.e. what held-out real motion scores.
+"""
+
+
+def register(sub) -> None:
+    """Add ``mcis eval`` and its subcommands."""
+    p = sub.add_parser('eval', help='evaluate the model against held-out data',
+                       description='Evaluate generated motion against held-out data.')
+    esub = p.add_subparsers(dest='eval_command', metavar='SUBCOMMAND')
+    esub.required = True
+    m = esub.add_parser('model', help='metrics of the two-person model vs the test takes',
+                        description=MODEL_DESCRIPTION,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    m.add_argument('--model', type=Path, default=None, metavar='STEM',
+                   help=f'model checkpoint stem (default: the shipped {paths.DEFAULT_MODEL})')
+    m.add_argument('--data', type=Path, default=None,
+                   help='processed data set (default: the shipped one)')
+    m.add_argument('--split', type=Path, default=None,
+                   help='split JSON naming the test and train takes (default: shipped)')
+    m.add_argument('--pairs', type=positive_int, default=DEFAULT_PAIRS,
+                   help=f'generated sequences (default {DEFAULT_PAIRS})')
+    m.add_argument('--seconds', type=positive_float, default=DEFAULT_SECONDS,
+                   help=f'length of each sequence and data window (default {DEFAULT_SECONDS:g})')
+    m.add_argument('--fd-seconds', type=positive_float, default=DEFAULT_FD_SECONDS,
+                   help='window length of the Frechet-distance features '
+                        f'(default {DEFAULT_FD_SECONDS:g})')
+    m.add_argument('--seed', type=non_negative_int, default=0,
+                   help='seed of the generation and of the train-window draw (default 0)')
+    m.add_argument('--steps', type=positive_int, default=None,
+                   help="DDIM sampler steps (default: the model's own)")
+    m.add_argument('--threads', type=non_negative_int, default=0,
+                   help='torch CPU threads, 0: leave as is (default)')
+    m.add_argument('--json', action='store_true', help='print one JSON document')
+    m.set_defaults(func=_eval_model)
+
+
+def spread_starts(length: int, frames: int) -> List[int]:
+    """Return ceil(length / frames) window starts evenly spread over [0, length - frames]."""
+    if length < frames:
+        return []
+    n = max(1, math.ceil(length / frames))
+    return [int(s) for s in np.round(np.linspace(0, length - frames, n))]
+
+
+def sliding_windows(sequences: Sequence, frames: int, stride: int):
+    """Cut sequences of pair positions (T, 2, 22, 3) into windows (N, frames, 2, 22, 3)."""
+    out = [seq[s:s + frames] for seq in sequences
+           for s in range(0, seq.shape[0] - frames + 1, stride)]
+    return np.stack(out) if out else np.zeros((0, frames, 2, 22, 3))
+
+
+def sequence_metrics(pos, fps: float, boundaries: Sequence[int]) -> Dict[str, float]:
+    """Compute the per-sequence metrics of pair positions (B, T, 2, 22, 3)."""
+    persons = np.swapaxes(pos, 1, 2)  # (B, 2, T, 22, 3)
+    peaks = [metrics.transition_smoothness(p, boundaries).per_transition for p in persons] \
+        if len(boundaries) else []
+    return {
+        'foot_skate': metrics.foot_skate(persons, fps),
+        'bone_length_cv': metrics.bone_length_cv(persons),
+        'penetration_rate': metrics.pair_penetration_rate(pos),
+        'partner_distance_mean_m': metrics.partner_distance(pos),
+        'hip_distance_m2': float(np.mean([metrics.hip_distance(p) for p in persons])),
+        'transition_smoothness': float(np.mean(np.concatenate(peaks))) if peaks else math.nan,
+    }
+
+
+def _finite(x):
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def _eval_model(args) -> int:
+    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
+    from mcis_ros.core.motion.representation import feature_positions
+    from mcis_ros.core.sampler.clips import generate_pair_sequences, PairClipSampler
+
+    try:
+        stem = args.model if args.model is not None else paths.find(paths.DEFAULT_MODEL)
+        bundle = load_bundle(stem)
+        data_path = args.data or paths.find(paths.DEFAULT_DATA)
+        split_path = args.split or paths.find(paths.DEFAULT_SPLIT)
+        data = load_motion_set(data_path)
+        split = load_split(split_path)
+        test_set = data.subset(split['test'])
+        train_set = data.subset(split['train'])
+    except (CheckpointError, DatasetError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    clip = bundle.clip_cfg
+    fps = float(clip.fps)
+    if abs(fps - data.fps) > 1e-6:
+        raise CliError(f'the model runs at {fps:g} fps but the data set at {data.fps:g} fps')
+    frames = int(round(args.seconds * fps))
+    fd_frames = int(round(args.fd_seconds * fps))
+    if frames < JERK_STENCIL:
+        raise CliError(f'--seconds {args.seconds:g} is {frames} frames; need at least 4')
+    if not 2 <= fd_frames <= frames:
+        raise CliError(f'--fd-seconds {args.fd_seconds:g} is {fd_frames} frames; need 2 to '
+                       f'{frames} (--seconds)')
+    if not test_set.takes or not train_set.takes:
+        raise CliError(f'{split_path}: the split needs test and train takes')
+    longest = max(t.num_frames for t in test_set.takes)
+    if longest < frames:
+        raise CliError(f'--seconds {args.seconds:g} ({frames} frames) is longer than every '
+                       f'test take (longest {longest} frames)')
+    num_clips = 1 + max(0, math.ceil((frames - clip.window) / clip.clip_frames))
+    if num_clips > 1 and clip.prefix_frames < 1:
+        raise CliError(f'{stem}: a model without prefix frames cannot chain clips; '
+                       f'--seconds must be at most {clip.window / fps:g}')
+    boundaries = [clip.window + k * clip.clip_frames for k in range(num_clips - 1)]
+
+    # Model side: chained sequences, trimmed to the requested length.
+    t0 = time.monotonic()
+    try:
+        sampler = PairClipSampler(bundle, steps=args.steps, threads=args.threads)
+        feats = generate_pair_sequences(sampler, args.pairs, num_clips, seed=args.seed)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    gen_s = time.monotonic() - t0
+    model_pos = feature_positions(feats[:, :frames])  # (B, T, 2, 22, 3)
+
+    # Data side: the test takes as windows of the same length.
+    takes = [np.swapaxes(t.positions, 0, 1) for t in test_set.takes]  # (L, 2, 22, 3) each
+    starts = {t.name: spread_starts(t.num_frames, frames) for t in test_set.takes}
+    data_pos = np.stack([seq[s:s + frames] for seq, t in zip(takes, test_set.takes)
+                         for s in starts[t.name]])
+
+    model_m = sequence_metrics(model_pos, fps, boundaries)
+    data_m = sequence_metrics(data_pos, fps, boundaries)
+
+    # Frechet distance on kinematic features of shorter sliding windows.
+    stride = max(1, fd_frames // 2)
+    win_model = sliding_windows(list(model_pos), fd_frames, stride)
+    win_test = sliding_windows(takes, fd_frames, stride)
+    win_train = sliding_windows([np.swapaxes(t.positions, 0, 1) for t in train_set.takes],
+                                fd_frames, stride)
+    rng = np.random.default_rng(args.seed)
+    if win_train.shape[0] > win_model.shape[0]:
+        pick = np.sort(rng.choice(win_train.shape[0], win_model.shape[0], replace=False))
+        win_train = win_train[pick]
+    counts = {'model_windows': int(win_model.shape[0]), 'test_windows': int(win_test.shape[0]),
+              'train_windows': int(win_train.shape[0])}
+    if min(counts.values()) < 2:
+        raise CliError(f'the Frechet distance needs at least 2 windows per side, got {counts}; '
+                       'use more --pairs or a shorter --fd-seconds')
+    f_test = metrics.kinematic_features(win_test, fps)
+    f_model = metrics.standardize(metrics.kinematic_features(win_model, fps), f_test)
+    f_train = metrics.standardize(metrics.kinematic_features(win_train, fps), f_test)
+    f_test = metrics.standardize(f_test, f_test)
+    model_m['frechet_distance'] = metrics.frechet_distance(f_model, f_test)
+    data_m['frechet_distance'] = metrics.frechet_distance(f_train, f_test)
+
+    report = {name: {'model': _finite(model_m[name]), 'data': _finite(data_m[name])}
+              for name in model_m}
+    report['meta'] = {
+        'model': str(stem),
+        'model_data_version': bundle.data_version,
+        'model_parameters': int(bundle.model.num_parameters()),
+        'data': str(data_path),
+        'data_version': data.data_version,
+        'split': str(split_path),
+        'test_takes': [t.name for t in test_set.takes],
+        'fps': fps,
+        'pairs': int(args.pairs),
+        'seconds': frames / fps,
+        'frames': frames,
+        'clips': num_clips,
+        'clip_frames': clip.clip_frames,
+        'prefix_frames': clip.prefix_frames,
+        'clip_boundaries': boundaries,
+        'steps': int(sampler.steps),
+        'eta': float(sampler.eta),
+        'seeds': {'generation': int(args.seed), 'train_windows': int(args.seed)},
+        'generation_s': round(gen_s, 3),
+        'data_windows': int(data_pos.shape[0]),
+        'data_window_starts': starts,
+        'transition_window': metrics.DEFAULT_TS_WINDOW,
+        'frechet': dict(counts, window_frames=fd_frames, stride_frames=stride,
+                        features=list(metrics.KINEMATIC_FEATURE_NAMES),
+                        standardized_by='test windows',
+                        data_side='train windows (as many as the model has) vs test windows'),
+    }
+    if args.json:
+        print_json(report)
+    else:
+        _print_table(report)
+    return 0
+
+
+def _print_table(report) -> None:
+    meta = report['meta']
+    print(f'model {meta["model"]} ({meta["steps"]} steps, seed {meta["seeds"]["generation"]}),'
+          f' {meta["pairs"]} x {meta["frames"]} frames vs {meta["data_windows"]} windows of '
+          f'the test takes of {meta["data_version"]}')
+    print(f'{"metric":<26}{"model":>12}{"data":>12}')
+    for name, vals in report.items():
+        if name == 'meta':
+            continue
+        cells = ''.join(f'{"-" if v is None else format(v, ".4g"):>12}'
+                        for v in (vals['model'], vals['data']))
+        print(f'{name:<26}{cells}')
