@@ -22,7 +22,7 @@ rejects unknown keys).
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Dict, Mapping, Type, TypeVar
+from typing import Any, Dict, Mapping, Tuple, Type, TypeVar
 
 T = TypeVar('T')
 
@@ -244,3 +244,39 @@ class SceneConfig:
         _check(isinstance(self.history_frames, int) and self.history_frames >= 0,
                'history_frames', 'must be an integer >= 0')
         _check(isinstance(self.guidance, GuidanceConfig), 'guidance', 'must be a GuidanceConfig')
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Transition planner: MDP settings, policy network and PPO training."""
+
+    obs_frames: int = 8             # frames sampled from the last clip per member
+    memory: int = 2                 # decisions remembered: 'novel' = not among the last K
+    smooth_scale_ms2: float = 2.0   # r_smooth = exp(-|acc_t - acc_t+1|^2 / scale^2)
+    episode_clips: int = 12         # decisions per training episode
+    train_sample_steps: int = 4     # DDIM steps of the environment while training
+    hidden: Tuple[int, ...] = (64, 64)
+    total_timesteps: int = 12000
+    learning_rate: float = 3e-4
+    n_steps: int = 240
+    batch_size: int = 60
+    n_epochs: int = 10
+    gamma: float = 0.9
+    ent_coef: float = 0.01
+    eval_every: int = 960           # timesteps between held-out evaluations
+    eval_episodes: int = 4
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ('obs_frames', 'memory', 'episode_clips', 'train_sample_steps',
+                     'total_timesteps', 'n_steps', 'batch_size', 'n_epochs', 'eval_every',
+                     'eval_episodes'):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
+        _check(self.obs_frames >= 2, 'obs_frames', 'must be >= 2')
+        _check(self.smooth_scale_ms2 > 0, 'smooth_scale_ms2', 'must be > 0')
+        _check(len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1
+                                             for h in self.hidden),
+               'hidden', 'must be a non-empty tuple of positive integers')
+        _check(0.0 < self.gamma <= 1.0, 'gamma', 'must be in (0, 1]')
+        _check(self.learning_rate > 0, 'learning_rate', 'must be > 0')
