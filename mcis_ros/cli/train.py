@@ -58,6 +58,25 @@ def register(sub) -> None:
     m.add_argument('--quiet', action='store_true', help='no progress bar')
     m.set_defaults(func=_train_model)
 
+    pl = tsub.add_parser(
+        'planner', help='train the transition planner with PPO',
+        description='Train the per-cluster transition planner by reinforcement learning '
+                    '(stable-baselines3 PPO) in the interaction space with four characters: '
+                    'reward r_smooth + r_div (see mcis_ros/core/planner/features.py). Writes '
+                    'OUT/progress.csv, OUT/eval.csv (held-out seeds vs. a random policy), '
+                    'OUT/learning.png and OUT/planner.{json,safetensors}.')
+    pl.add_argument('--out', type=Path, default=Path('runs/planner'), help='run folder')
+    pl.add_argument('--model', type=Path, default=None, help='diffusion model (default: shipped)')
+    pl.add_argument('--timesteps', type=positive_int, default=None,
+                    help='environment steps (clips)')
+    pl.add_argument('--sample-steps', type=positive_int, default=None,
+                    help='DDIM steps of the environment while training')
+    pl.add_argument('--seed', type=non_negative_int, default=None)
+    pl.add_argument('--ship', action='store_true',
+                    help='copy the trained planner to the package (mcis_ros/assets/weights)')
+    pl.add_argument('--quiet', action='store_true', help='no progress bar')
+    pl.set_defaults(func=_train_planner)
+
 
 def _override(cfg, **values):
     values = {k: v for k, v in values.items() if v is not None}
@@ -103,4 +122,33 @@ def _train_model(args) -> int:
             shutil.copyfile(stem.with_suffix(suffix), dest.with_suffix(suffix))
         meta = json.loads(dest.with_suffix('.json').read_text())
         print(f'shipped to {dest}.* (data {meta["data_version"]})')
+    return 0
+
+
+def _train_planner(args) -> int:
+    import torch
+    from mcis_ros.core.config import PlannerConfig
+    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    from mcis_ros.core.planner.train import train_planner
+    try:
+        cfg = _override(PlannerConfig(), total_timesteps=args.timesteps,
+                        train_sample_steps=args.sample_steps, seed=args.seed)
+    except ConfigError as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        bundle = load_bundle(args.model or paths.find(paths.DEFAULT_MODEL))
+    except (CheckpointError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    torch.set_num_threads(2)
+    stem = train_planner(bundle, cfg, args.out, progress=not args.quiet, log=print)
+    meta = json.loads(stem.with_suffix('.json').read_text())['meta']
+    print(f'wrote {stem}.json / .safetensors in {meta["train_seconds"]:.0f} s: held-out return '
+          f'{meta["final_return_mean"]:.3f} vs random {meta["random_return_mean"]:.3f}; '
+          f'curve {args.out}/learning.png')
+    if args.ship:
+        dest = paths.PACKAGE_DIR / 'assets' / paths.DEFAULT_PLANNER
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        for suffix in ('.json', '.safetensors'):
+            shutil.copyfile(stem.with_suffix(suffix), dest.with_suffix(suffix))
+        print(f'shipped to {dest}.*')
     return 0

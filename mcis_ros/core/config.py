@@ -252,7 +252,7 @@ class PlannerConfig:
 
     obs_frames: int = 8             # frames sampled from the last clip per member
     memory: int = 2                 # decisions remembered: 'novel' = not among the last K
-    smooth_scale_ms2: float = 2.0   # r_smooth = exp(-|acc_t - acc_t+1|^2 / scale^2)
+    smooth_scale_ms2: float = 6.0   # r_smooth = exp(-|acc_t - acc_t+1|^2 / scale^2); data: ~6
     episode_clips: int = 12         # decisions per training episode
     train_sample_steps: int = 4     # DDIM steps of the environment while training
     hidden: Tuple[int, ...] = (64, 64)
