@@ -42,8 +42,10 @@ import time
 from typing import Dict, FrozenSet, List, Mapping, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import SceneConfig
+from mcis_ros.core.interaction.balance import (
+    CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
 from mcis_ros.core.interaction.clustering import (
-    cluster_groups, compact_half_groups, Group, Members, pairing_groups, pairing_index)
+    cluster_groups, Group, Members, pairing_groups, pairing_index)
 from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.motion.representation import (
     CanonicalFrame, feature_positions, heading_frame, heading_of, POS_SLICE)
@@ -321,64 +323,50 @@ class InteractionScene:
         self.groups = self.groups + [(pair[0][0], pair[1][0])]
 
     # ------------------------------------------------------------------ virtual balance
-    def rebalance(self) -> None:
+    def snapshot(self) -> SceneSnapshot:
+        """Return the state that balancing and clustering need (see ``balance.py``)."""
+        chars = {c: CharacterState(ch.virtual, ch.rank, tuple(float(v) for v in ch.pelvis_xz),
+                                   ch.heading) for c, ch in self.characters.items()}
+        return SceneSnapshot(self.clip_index, chars, list(self.groups), dict(self.clusters),
+                             self._next_cluster_id)
+
+    def rebalance(self) -> RebalancePlan:
+        """Restore every invariant with the scene's own plan (``balance.plan_rebalance``)."""
+        plan = plan_rebalance(self.snapshot(), self.cfg)
+        self.apply_rebalance(plan)
+        return plan
+
+    def apply_rebalance(self, plan: RebalancePlan) -> None:
         """
-        Restore the invariants: every character in a group of two, every group in a cluster.
+        Carry out a rebalance plan (e.g. one computed by the clustering node).
 
-        1. Real characters with virtual partners are paired with each other (closest first,
-           within ``max_pair_distance_m``); their virtual partners form a group of two.
-        2. Groups of two virtual characters beyond what the clusters need are dropped
-           (farthest from any real character first); one is generated if an odd number of
-           groups remains.
-        3. Clusters are recomputed with the greedy rule and hysteresis (``clustering.py``).
+        Raises SceneError and changes nothing if the plan is stale (another clip) or does not
+        fit the current characters: dropped ids must be virtual, spawned ids new, and the
+        groups must hold every remaining character exactly once.
         """
-        virt = {c: ch.virtual for c, ch in self.characters.items()}
-        xz = self._positions_xz()
-        groups = compact_half_groups(self.groups, virt, xz, self.cfg.max_pair_distance_m)
-        with_real = [g for g in groups if not (virt[g[0]] and virt[g[1]])]
-        all_virtual = [g for g in groups if virt[g[0]] and virt[g[1]]]
-        need = (len(with_real) % 2) if with_real else 0
-        if len(all_virtual) > need:
-            real_xz = np.array([xz[c] for c in virt if not virt[c]]).reshape(-1, 2)
-
-            def remoteness(g):
-                if not len(real_xz):
-                    return 0.0
-                centre = (xz[g[0]] + xz[g[1]]) / 2.0
-                return float(np.min(np.linalg.norm(real_xz - centre, axis=-1)))
-
-            all_virtual.sort(key=remoteness)
-            for g in all_virtual[need:]:
-                for c in g:
-                    del self.characters[c]
-            all_virtual = all_virtual[:need]
-        self.groups = with_real + all_virtual
-        if need and not all_virtual:
-            self._spawn_pairs([(self._fresh_virtual_id(), True),
-                               (self._fresh_virtual_id(), True)], self._filler_pose(with_real))
-        self._recluster()
-
-    def _filler_pose(self, with_real: List[Group]) -> np.ndarray:
-        """Return where a filler group of two virtual characters is generated."""
-        xz = self._positions_xz()
-        centres = np.array([(xz[a] + xz[b]) / 2.0 for a, b in with_real])
-        scene_centre = centres.mean(0)
-        # The group farthest from the others is the one left without a cluster mate.
-        d = np.linalg.norm(centres[:, None] - centres[None, :], axis=-1)
-        d[np.diag_indices_from(d)] = np.inf
-        lonely = int(np.argmax(d.min(axis=1))) if len(centres) > 1 else 0
-        direction = centres[lonely] - scene_centre
-        if np.linalg.norm(direction) < 1e-6:
-            direction = np.array([1.0, 0.0])
-        direction = direction / np.linalg.norm(direction)
-        pos = centres[lonely] + direction * self.cfg.spawn_distance_m
-        return np.array([pos[0], pos[1], math.atan2(-direction[0], -direction[1])])
-
-    def _recluster(self) -> None:
-        previous = {k: frozenset(m) for k, m in self.clusters.items()}
-        self.clusters, self._next_cluster_id = cluster_groups(
-            self.groups, self._positions_xz(), self._order(), previous,
-            self._next_cluster_id, self.cfg.cluster_hysteresis_m)
+        if plan.clip != self.clip_index:
+            raise SceneError(f'plan is for clip {plan.clip}, the scene is at {self.clip_index}')
+        spawned = {c for g, _ in plan.spawn for c in g}
+        for c in plan.drop:
+            if c not in self.characters or not self.characters[c].virtual:
+                raise SceneError(f'plan drops {c!r}, which is not a virtual character here')
+        if spawned & set(self.characters):
+            raise SceneError('plan spawns ids that already exist')
+        remaining = (set(self.characters) - set(plan.drop)) | spawned
+        listed = [c for g in plan.groups for c in g]
+        if sorted(listed) != sorted(remaining):
+            raise SceneError('plan groups do not hold every character exactly once')
+        clustered = sorted(c for m in plan.clusters.values() for c in m)
+        if clustered != sorted(remaining) or any(len(m) != 4 for m in plan.clusters.values()):
+            raise SceneError('plan clusters do not cover every character in fours')
+        for c in plan.drop:
+            del self.characters[c]
+        self.groups = [g for g in plan.groups if not (set(g) & spawned)]
+        for group, pose in plan.spawn:
+            self._spawn_pairs([(group[0], True), (group[1], True)], np.asarray(pose))
+        self.groups = [tuple(g) for g in plan.groups]
+        self.clusters = {k: tuple(m) for k, m in plan.clusters.items()}
+        self._next_cluster_id = plan.next_cluster_id
 
     # ------------------------------------------------------------------ stepping
     def apply_plan(self, plan: Optional[Mapping[int, int]]) -> Tuple[List[Group], int, int]:
