@@ -21,7 +21,7 @@ rejects unknown keys).
 """
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Tuple, Type, TypeVar
 
 T = TypeVar('T')
@@ -34,6 +34,19 @@ class ConfigError(ValueError):
 def _check(cond: bool, name: str, msg: str) -> None:
     if not cond:
         raise ConfigError(f'{name}: {msg}')
+
+
+def doc(default: Any, help_text: str) -> Any:
+    """Return a dataclass field with a default and a one-line description (ROS, YAML, CLI)."""
+    return field(default=default, metadata={'help': help_text})
+
+
+def field_help(cls: Type[Any], name: str) -> str:
+    """Return the description of a config field ('' if it has none)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return str(f.metadata.get('help', ''))
+    raise KeyError(name)
 
 
 def from_dict(cls: Type[T], values: Mapping[str, Any]) -> T:
@@ -201,12 +214,12 @@ class GuidanceConfig:
     the squared joint acceleration across the clip boundary). Gradients are analytic.
     """
 
-    enabled: bool = True
-    tau_m2: float = 1.0            # social threshold on the SQUARED hip distance (m^2)
-    social_scale: float = 0.15     # step on d_social per denoising step
-    smooth_scale: float = 0.05     # step on d_smooth per denoising step (stable below 1/16)
-    smooth_window: int = 10        # frames around the clip boundary (the seed: ten frames)
-    max_step_m: float = 0.25       # cap of one social push per frame and step (m)
+    enabled: bool = doc(True, 'apply classifier guidance while denoising')
+    tau_m2: float = doc(1.0, 'social threshold tau on the SQUARED hip distance (m^2)')
+    social_scale: float = doc(0.15, 'step on the social-distance term per denoising step')
+    smooth_scale: float = doc(0.05, 'step on the acceleration term per denoising step (< 1/16)')
+    smooth_window: int = doc(10, 'frames around the clip boundary of the acceleration term')
+    max_step_m: float = doc(0.25, 'cap of one social push per frame and denoising step (m)')
 
     def __post_init__(self):
         _check(self.tau_m2 > 0, 'tau_m2', 'must be > 0')
@@ -223,14 +236,15 @@ class GuidanceConfig:
 class SceneConfig:
     """The coordinatable interaction space: groups, clusters, virtual characters, layout."""
 
-    max_characters: int = 256
-    generation: str = 'batched'      # 'batched' (default) or 'sequential' (Algorithm 1 order)
-    cluster_hysteresis_m: float = 0.75  # a re-clustering must save this much per cluster
-    max_pair_distance_m: float = 4.0  # half-groups farther apart are not merged
-    cluster_spacing_m: float = 4.0   # initial layout: distance between cluster centres
-    group_offset_m: float = 1.1      # initial layout: group anchor offset from its cluster centre
-    spawn_distance_m: float = 2.0    # automatic placement distance from a cluster
-    history_frames: int = 0          # frames kept per character (0: keep everything)
+    max_characters: int = doc(256, 'most real characters the scene accepts')
+    generation: str = doc('batched', "group generation: 'batched' or 'sequential' (Algorithm 1)")
+    cluster_hysteresis_m: float = doc(0.75, 'a re-clustering must save this much per cluster (m)')
+    max_pair_distance_m: float = doc(4.0, 'real characters with virtual partners farther '
+                                          'apart are not paired (m)')
+    cluster_spacing_m: float = doc(4.0, 'initial layout: distance between cluster centres (m)')
+    group_offset_m: float = doc(1.1, 'initial layout: group offset from its cluster centre (m)')
+    spawn_distance_m: float = doc(2.0, 'automatic placement distance beyond the scene (m)')
+    history_frames: int = doc(0, 'frames kept per character (0: everything)')
     guidance: GuidanceConfig = GuidanceConfig()
 
     def __post_init__(self):
@@ -280,3 +294,69 @@ class PlannerConfig:
                'hidden', 'must be a non-empty tuple of positive integers')
         _check(0.0 < self.gamma <= 1.0, 'gamma', 'must be in (0, 1]')
         _check(self.learning_rate > 0, 'learning_rate', 'must be > 0')
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """The live synthesis node: stream timing, model settings, frames."""
+
+    characters: int = doc(8, 'real characters at start')
+    seed: int = doc(0, 'random seed of the scene (noise, layout)')
+    fps: float = doc(30.0, 'joint-state stream rate (Hz); must equal the model frame rate')
+    model: str = doc('', 'model checkpoint stem (empty: the shipped model)')
+    sample_steps: int = doc(8, 'DDIM steps per clip')
+    lookahead_clips: int = doc(1, 'clips generated ahead of playback')
+    cluster_timeout_s: float = doc(0.15, 'wait this long for the clustering node (s)')
+    decision_timeout_s: float = doc(0.3, 'wait this long for planner decisions (s)')
+    frame_id: str = doc('world', 'fixed frame of all published poses')
+    threads: int = doc(2, 'torch threads of the generation worker')
+    publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
+
+    def __post_init__(self):
+        _check(isinstance(self.characters, int) and self.characters >= 1, 'characters',
+               'must be an integer >= 1')
+        _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')
+        _check(self.fps > 0, 'fps', 'must be > 0')
+        _check(isinstance(self.sample_steps, int) and self.sample_steps >= 1, 'sample_steps',
+               'must be an integer >= 1')
+        _check(isinstance(self.lookahead_clips, int) and self.lookahead_clips >= 1,
+               'lookahead_clips', 'must be an integer >= 1')
+        for name in ('cluster_timeout_s', 'decision_timeout_s'):
+            _check(getattr(self, name) >= 0, name, 'must be >= 0')
+        _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
+               'must be a non-empty string')
+        _check(isinstance(self.threads, int) and self.threads >= 1, 'threads',
+               'must be an integer >= 1')
+
+
+@dataclass(frozen=True)
+class PlannerNodeConfig:
+    """The planner node: which policy decides the re-grouping of each cluster."""
+
+    policy: str = doc('learned', "re-grouping policy: 'learned', 'random' or 'keep'")
+    planner: str = doc('', 'planner weights stem (empty: the shipped planner)')
+    seed: int = doc(0, 'seed of the random policy')
+
+    def __post_init__(self):
+        _check(self.policy in ('learned', 'random', 'keep'), 'policy',
+               "must be 'learned', 'random' or 'keep'")
+        _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')
+
+
+@dataclass(frozen=True)
+class VisualizerConfig:
+    """The RViz marker node."""
+
+    rate_hz: float = doc(15.0, 'marker publishing rate (Hz)')
+    frame_id: str = doc('world', 'frame of the markers')
+    virtual: str = doc('ghost', "virtual characters: 'ghost', 'hide' or 'show'")
+    labels: bool = doc(True, 'draw name labels')
+    partner_lines: bool = doc(True, 'draw a line between partners')
+    cluster_outlines: bool = doc(True, 'draw an outline around each 4-cluster')
+
+    def __post_init__(self):
+        _check(self.rate_hz > 0, 'rate_hz', 'must be > 0')
+        _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
+               'must be a non-empty string')
+        _check(self.virtual in ('ghost', 'hide', 'show'), 'virtual',
+               "must be 'ghost', 'hide' or 'show'")
