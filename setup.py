@@ -52,6 +52,10 @@ setup(
     entry_points={
         'console_scripts': [
             'mcis = mcis_ros.cli.main:main',
+            'synthesis = mcis_ros.nodes.synthesis:main',
+            'planner = mcis_ros.nodes.planner:main',
+            'clustering = mcis_ros.nodes.clustering:main',
+            'visualizer = mcis_ros.nodes.visualizer:main',
         ],
     },
 )

@@ -397,8 +397,14 @@ class InteractionScene:
                 groups.append((a, b))
         return groups, ignored, undecided
 
-    def step(self, plan: Optional[Mapping[int, int]] = None) -> StepResult:
-        """Generate the next clip for every character under ``plan`` (see apply_plan)."""
+    def step(self, plan: Optional[Mapping[int, int]] = None,
+             rebalance: bool = True) -> StepResult:
+        """
+        Generate the next clip for every character under ``plan`` (see apply_plan).
+
+        With ``rebalance`` (offline use) the scene then restores its invariants itself; the
+        live node passes False and applies the clustering node's plan (``apply_rebalance``).
+        """
         if not self.characters:
             raise SceneError('the scene has not been reset yet')
         groups, ignored, undecided = self.apply_plan(plan)
@@ -421,7 +427,8 @@ class InteractionScene:
         self.groups = groups
         regrouped = [c for c in self.characters if before.get(c) != self.partner_of(c)]
         start = self.frame
-        self.rebalance()
+        if rebalance:
+            self.rebalance()
         return self._finish_clip(groups, start, self.w, model_s, regrouped, ignored,
                                  undecided)
 

@@ -58,9 +58,10 @@ the shared axis and the last angle zero; the pose is still reproduced exactly.
 from typing import Dict, List, Sequence, Tuple
 import xml.etree.ElementTree as ET
 
-from mcis_ros.core.motion.frames import rotation_to_rep103, to_rep103
+from mcis_ros.core.motion.frames import (
+    from_rep103, rotation_from_rep103, rotation_to_rep103, to_rep103)
 from mcis_ros.core.motion.kinematics import CHILDREN, inverse_kinematics
-from mcis_ros.core.motion.rotations import matrix_to_euler, rotation_between
+from mcis_ros.core.motion.rotations import euler_to_matrix, matrix_to_euler, rotation_between
 from mcis_ros.core.motion.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 import numpy as np
 
@@ -146,6 +147,47 @@ def positions_to_joint_positions(skeleton: Skeleton, positions: np.ndarray) -> n
     """Return joint values (..., 69) for joint positions (..., 22, 3) via inverse kinematics."""
     root, rot = inverse_kinematics(skeleton, positions)
     return pose_to_joint_positions(skeleton, root, rot)
+
+
+def joint_positions_to_pose(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return (root_pos (..., 3), local_rot (..., 22, 3, 3)) in the data frame from joint values.
+
+    The inverse of :func:`pose_to_joint_positions`; feed the result to
+    ``kinematics.forward_kinematics`` with the character's skeleton to get joint positions.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape[-1] != NUM_JOINT_STATES:
+        raise ValueError(f'need (..., {NUM_JOINT_STATES}) joint values, got {v.shape}')
+    rot = np.empty(v.shape[:-1] + (NUM_JOINTS, 3, 3))
+    rot[..., 0, :, :] = euler_to_matrix(v[..., 3:6], ROOT_ORDER)
+    for j in range(1, NUM_JOINTS):
+        a = 6 + 3 * (j - 1)
+        rot[..., j, :, :] = euler_to_matrix(v[..., a:a + 3], BALL_ORDERS[JOINT_NAMES[j]])
+    return from_rep103(v[..., :3]), rotation_from_rep103(rot)
+
+
+def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
+    """Return the skeleton whose offsets a character URDF (``character_urdf``) encodes."""
+    try:
+        robot = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ValueError(f'not a URDF document: {exc}') from exc
+    origins = {}
+    for joint in robot.iter('joint'):
+        child = joint.find('child')
+        origin = joint.find('origin')
+        if child is None or origin is None:
+            continue
+        origins[child.get('link')] = [float(x) for x in origin.get('xyz', '0 0 0').split()]
+    offsets = np.zeros((NUM_JOINTS, 3))
+    for j in range(1, NUM_JOINTS):
+        first = _chain(j)[0][0]
+        link = f'{prefix}{first}_link'
+        if link not in origins:
+            raise ValueError(f'URDF has no link {link!r} (wrong prefix {prefix!r}?)')
+        offsets[j] = from_rep103(np.asarray(origins[link]))
+    return Skeleton(offsets, name=prefix.strip('/') or 'urdf')
 
 
 def _num(v: Sequence[float]) -> str:

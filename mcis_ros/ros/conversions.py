@@ -1,0 +1,199 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+numpy <-> ROS messages: the only module that knows both (see docs/ros_interfaces.md).
+
+Poses leave the core in the motion frame (Y up); ``core.motion.urdf`` converts joint values to
+REP-103 through ``core.motion.frames``, the one place of that conversion.
+"""
+
+import array
+import json
+import math
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from builtin_interfaces.msg import Duration, Time
+from mcis_ros.core.motion.kinematics import forward_kinematics
+from mcis_ros.core.motion.skeleton import Skeleton
+from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
+import numpy as np
+from rcl_interfaces.msg import Parameter, ParameterType
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+NS_PER_S = 1_000_000_000
+
+
+def time_msg(ns: int) -> Time:
+    """Return a builtin_interfaces/Time for nanoseconds."""
+    return Time(sec=int(ns // NS_PER_S), nanosec=int(ns % NS_PER_S))
+
+
+def time_ns(stamp: Time) -> int:
+    """Return nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def _doubles(row: np.ndarray) -> array.array:
+    """Return a float64 row as array('d') (the fast path of rclpy's sequence<double>)."""
+    out = array.array('d')
+    out.frombytes(np.ascontiguousarray(row, dtype=np.float64).tobytes())
+    return out
+
+
+def joint_state(names: List[str], values: np.ndarray, stamp_ns: int, frame_id: str,
+                velocities: Optional[np.ndarray] = None) -> JointState:
+    """Build a JointState from one row of joint values (rad / m)."""
+    msg = JointState()
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.name = names
+    msg.position = _doubles(values)
+    if velocities is not None:
+        msg.velocity = _doubles(velocities)
+    return msg
+
+
+def joint_trajectory(names: List[str], values: np.ndarray, start_ns: int, fps: float,
+                     frame_id: str) -> JointTrajectory:
+    """Build a JointTrajectory from (F, n) joint values, one point per frame at 1/fps."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_msg(start_ns)
+    msg.header.frame_id = frame_id
+    msg.joint_names = names
+    vel = np.gradient(values, axis=0) * fps if len(values) > 1 else np.zeros_like(values)
+    points = []
+    for i in range(values.shape[0]):
+        t_ns = int(round(i * NS_PER_S / fps))
+        points.append(JointTrajectoryPoint(
+            positions=_doubles(values[i]), velocities=_doubles(vel[i]),
+            time_from_start=Duration(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)))
+    msg.points = points
+    return msg
+
+
+def trajectory_values(msg: JointTrajectory) -> np.ndarray:
+    """Return the (F, n) joint values of a JointTrajectory."""
+    if not msg.points:
+        return np.zeros((0, len(msg.joint_names)))
+    return np.array([np.asarray(p.positions, dtype=np.float64) for p in msg.points])
+
+
+def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.ndarray:
+    """Unwrap revolute joint values over time (and from the previous clip's last row)."""
+    v = np.asarray(values, dtype=np.float64).copy()
+    rev = slice(3, None)  # the three prismatic root joints stay as they are
+    if previous is not None:
+        v = np.concatenate([previous[None], v])
+    v[:, rev] = np.unwrap(v[:, rev], axis=0)
+    return v[1:] if previous is not None else v
+
+
+def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69).
+
+    Heading is the facing of the hips, from the root rotation's lateral axis: for a skeleton
+    whose hips lie along its x axis, as every skeleton here, this equals
+    ``representation.heading_of`` of the posed joints.
+    """
+    root, rot = joint_positions_to_pose(values)
+    lateral = rot[:, 0, :, 0]  # pelvis x axis (towards the left hip) in the world
+    heading = np.arctan2(-lateral[:, 2], lateral[:, 0])
+    return root[:, [0, 2]], heading
+
+
+def joint_positions(skeleton: Skeleton, values: np.ndarray) -> np.ndarray:
+    """Return world joint positions (..., 22, 3) in the MOTION frame from joint values."""
+    root, rot = joint_positions_to_pose(values)
+    return forward_kinematics(skeleton, root, rot)
+
+
+def string(text: str) -> String:
+    """Build a std_msgs/String."""
+    return String(data=text)
+
+
+def decisions_json(clip: int, decisions: Dict[int, int], policy: str) -> str:
+    """Serialise planner decisions for clip ``clip``."""
+    return json.dumps({'clip': int(clip), 'policy': policy,
+                       'decisions': {str(k): int(v) for k, v in decisions.items()}})
+
+
+def parse_decisions(text: str) -> Tuple[int, Dict[int, int]]:
+    """Parse a decisions message; raises ValueError naming what is wrong."""
+    try:
+        d = json.loads(text)
+        clip = int(d['clip'])
+        out = {int(k): int(v) for k, v in d['decisions'].items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f'malformed decisions message: {exc}') from exc
+    bad = [v for v in out.values() if v not in (0, 1, 2)]
+    if bad:
+        raise ValueError(f'pairing indices must be 0, 1 or 2, got {bad}')
+    return clip, out
+
+
+def parameter_values(params: Sequence[Parameter]) -> Dict[str, object]:
+    """Return {name: python value} of rcl_interfaces/Parameter messages."""
+    out = {}
+    for p in params:
+        t = p.value.type
+        if t == ParameterType.PARAMETER_DOUBLE:
+            out[p.name] = float(p.value.double_value)
+        elif t == ParameterType.PARAMETER_INTEGER:
+            out[p.name] = int(p.value.integer_value)
+        elif t == ParameterType.PARAMETER_STRING:
+            out[p.name] = str(p.value.string_value)
+        elif t == ParameterType.PARAMETER_BOOL:
+            out[p.name] = bool(p.value.bool_value)
+        else:
+            out[p.name] = None
+    return out
+
+
+def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tuple]]:
+    """
+    Return (id, pose) of an add_character request; raises ValueError with the reason.
+
+    The pose is REP-103 ``x``, ``y`` (m, world) and ``yaw`` (rad), converted to the motion
+    frame's (x, z, heading) = (y, x, yaw).
+    """
+    unknown = sorted(set(values) - {'id', 'x', 'y', 'yaw'})
+    if unknown:
+        raise ValueError(f'unknown parameter(s): {", ".join(unknown)} (use id, x, y, yaw)')
+    cid = values.get('id')
+    if cid is not None and (not isinstance(cid, str) or not cid.strip() or
+                            any(ch in cid for ch in ' /\t\n') or not cid.isprintable()):
+        raise ValueError('id must be a non-empty string without spaces or slashes')
+    keys = [k for k in ('x', 'y', 'yaw') if k in values]
+    if not keys:
+        return cid, None
+    if len(keys) != 3:
+        raise ValueError('a spawn pose needs all of x, y and yaw')
+    nums = [values[k] for k in ('x', 'y', 'yaw')]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in nums):
+        raise ValueError('x, y and yaw must be numbers')
+    if not all(math.isfinite(float(v)) for v in nums):
+        raise ValueError('malformed pose: x, y and yaw must be finite')
+    x, y, yaw = (float(v) for v in nums)
+    return cid, (y, x, yaw)
+
+
+__all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',
+           'pelvis_track', 'joint_positions', 'string', 'decisions_json', 'parse_decisions',
+           'parameter_values', 'spawn_request', 'unwrap_continuous', 'time_msg', 'time_ns']
