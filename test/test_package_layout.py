@@ -128,6 +128,11 @@ def test_console_script_is_in_lib_pkg(installed):
     record = (build / 'install.log').read_text().splitlines()
     assert str(script) in record
     assert str(prefix / 'share' / PKG / 'data' / 'salsa_v1.npz') in record
+    # The node executables that `ros2 run` / `ros2 launch` look for in lib/<pkg>.
+    for node in ('synthesis', 'planner', 'clustering', 'visualizer'):
+        exe = prefix / 'lib' / PKG / node
+        assert exe.is_file() and os.access(exe, os.X_OK), node
+        assert f"'console_scripts', '{node}'" in exe.read_text()
 
 
 def test_console_script_entry_point_resolves_to_the_install(installed, tmp_path):
@@ -137,7 +142,8 @@ def test_console_script_entry_point_resolves_to_the_install(installed, tmp_path)
     env = {k: v for k, v in os.environ.items() if k != 'MCIS_ROS_SHARE'}
     env['PYTHONPATH'] = str(site)
     code = ('from importlib.metadata import distribution; d = distribution("mcis_ros"); '
-            '[ep] = [e for e in d.entry_points if e.group == "console_scripts"]; '
+            '[ep] = [e for e in d.entry_points '
+            'if e.group == "console_scripts" and e.name == "mcis"]; '
             'print(ep.name, ep.value, ep.load().__code__.co_filename)')
     proc = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=120)
