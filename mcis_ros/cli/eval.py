@@ -127,9 +127,6 @@ def _finite(x):
 def _eval_model(args) -> int:
     from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
     from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
-    from mcis_ros.core.motion.representation import feature_positions
-    from mcis_ros.core.sampler.clips import generate_pair_sequences, PairClipSampler
-
     try:
         stem = args.model if args.model is not None else paths.find(paths.DEFAULT_MODEL)
         bundle = load_bundle(stem)
@@ -137,38 +134,63 @@ def _eval_model(args) -> int:
         split_path = args.split or paths.find(paths.DEFAULT_SPLIT)
         data = load_motion_set(data_path)
         split = load_split(split_path)
+    except (CheckpointError, DatasetError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    report, _ = model_report(bundle, data, split, pairs=args.pairs, seconds=args.seconds,
+                             fd_seconds=args.fd_seconds, seed=args.seed, steps=args.steps,
+                             threads=args.threads)
+    report['meta'].update(model=str(stem), data=str(data_path), split=str(split_path))
+    if args.json:
+        print_json(report)
+    else:
+        _print_table(report)
+    return 0
+
+
+def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
+                 seconds: float = DEFAULT_SECONDS, fd_seconds: float = DEFAULT_FD_SECONDS,
+                 seed: int = 0, steps=None, threads: int = 0):
+    """
+    Return the report of ``mcis eval model`` and the generated positions (B, T, 2, 22, 3).
+
+    Raises CliError on bad input.
+    """
+    from mcis_ros.core.motion.representation import feature_positions
+    from mcis_ros.core.sampler.clips import generate_pair_sequences, PairClipSampler
+
+    try:
         test_set = data.subset(split['test'])
         train_set = data.subset(split['train'])
-    except (CheckpointError, DatasetError, FileNotFoundError) as exc:
+    except ValueError as exc:
         raise CliError(str(exc)) from exc
     clip = bundle.clip_cfg
     fps = float(clip.fps)
     if abs(fps - data.fps) > 1e-6:
         raise CliError(f'the model runs at {fps:g} fps but the data set at {data.fps:g} fps')
-    frames = int(round(args.seconds * fps))
-    fd_frames = int(round(args.fd_seconds * fps))
+    frames = int(round(seconds * fps))
+    fd_frames = int(round(fd_seconds * fps))
     if frames < JERK_STENCIL:
-        raise CliError(f'--seconds {args.seconds:g} is {frames} frames; need at least 4')
+        raise CliError(f'--seconds {seconds:g} is {frames} frames; need at least 4')
     if not 2 <= fd_frames <= frames:
-        raise CliError(f'--fd-seconds {args.fd_seconds:g} is {fd_frames} frames; need 2 to '
+        raise CliError(f'--fd-seconds {fd_seconds:g} is {fd_frames} frames; need 2 to '
                        f'{frames} (--seconds)')
     if not test_set.takes or not train_set.takes:
-        raise CliError(f'{split_path}: the split needs test and train takes')
+        raise CliError('the split needs test and train takes')
     longest = max(t.num_frames for t in test_set.takes)
     if longest < frames:
-        raise CliError(f'--seconds {args.seconds:g} ({frames} frames) is longer than every '
+        raise CliError(f'--seconds {seconds:g} ({frames} frames) is longer than every '
                        f'test take (longest {longest} frames)')
     num_clips = 1 + max(0, math.ceil((frames - clip.window) / clip.clip_frames))
     if num_clips > 1 and clip.prefix_frames < 1:
-        raise CliError(f'{stem}: a model without prefix frames cannot chain clips; '
+        raise CliError(f'a model without prefix frames cannot chain clips; '
                        f'--seconds must be at most {clip.window / fps:g}')
     boundaries = [clip.window + k * clip.clip_frames for k in range(num_clips - 1)]
 
     # Model side: chained sequences, trimmed to the requested length.
     t0 = time.monotonic()
     try:
-        sampler = PairClipSampler(bundle, steps=args.steps, threads=args.threads)
-        feats = generate_pair_sequences(sampler, args.pairs, num_clips, seed=args.seed)
+        sampler = PairClipSampler(bundle, steps=steps, threads=threads)
+        feats = generate_pair_sequences(sampler, pairs, num_clips, seed=seed)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     gen_s = time.monotonic() - t0
@@ -189,7 +211,7 @@ def _eval_model(args) -> int:
     win_test = sliding_windows(takes, fd_frames, stride)
     win_train = sliding_windows([np.swapaxes(t.positions, 0, 1) for t in train_set.takes],
                                 fd_frames, stride)
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     if win_train.shape[0] > win_model.shape[0]:
         pick = np.sort(rng.choice(win_train.shape[0], win_model.shape[0], replace=False))
         win_train = win_train[pick]
@@ -208,15 +230,12 @@ def _eval_model(args) -> int:
     report = {name: {'model': _finite(model_m[name]), 'data': _finite(data_m[name])}
               for name in model_m}
     report['meta'] = {
-        'model': str(stem),
         'model_data_version': bundle.data_version,
         'model_parameters': int(bundle.model.num_parameters()),
-        'data': str(data_path),
         'data_version': data.data_version,
-        'split': str(split_path),
         'test_takes': [t.name for t in test_set.takes],
         'fps': fps,
-        'pairs': int(args.pairs),
+        'pairs': int(pairs),
         'seconds': frames / fps,
         'frames': frames,
         'clips': num_clips,
@@ -225,7 +244,7 @@ def _eval_model(args) -> int:
         'clip_boundaries': boundaries,
         'steps': int(sampler.steps),
         'eta': float(sampler.eta),
-        'seeds': {'generation': int(args.seed), 'train_windows': int(args.seed)},
+        'seeds': {'generation': int(seed), 'train_windows': int(seed)},
         'generation_s': round(gen_s, 3),
         'data_windows': int(data_pos.shape[0]),
         'data_window_starts': starts,
@@ -235,11 +254,7 @@ def _eval_model(args) -> int:
                         standardized_by='test windows',
                         data_side='train windows (as many as the model has) vs test windows'),
     }
-    if args.json:
-        print_json(report)
-    else:
-        _print_table(report)
-    return 0
+    return report, model_pos
 
 
 def _print_table(report) -> None:
