@@ -1,0 +1,204 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``mcis bench``: measured speed of the model, the scene and the live graph (JSON)."""
+
+import json
+from pathlib import Path
+import platform
+import statistics
+import time
+from typing import Dict, List, Optional
+
+from mcis_ros.cli.common import CliError, non_negative_int, positive_int, print_json
+from mcis_ros.core import paths
+import numpy as np
+
+STEPS_TABLE = (2, 4, 6, 8, 10, 16, 25, 50)
+
+
+def register(sub) -> None:
+    """Add ``mcis bench`` and its subcommands."""
+    p = sub.add_parser('bench', help='measure speed (JSON)',
+                       description='Benchmarks. Timings are medians after warm-up; say which '
+                                   'machine they come from.')
+    bsub = p.add_subparsers(dest='bench_command', metavar='SUBCOMMAND')
+    bsub.required = True
+    m = bsub.add_parser(
+        'model', help='one pair, one clip: ms per clip and real-time factor',
+        description='Time the generation of the next clip of ONE pair (batch 1) through the '
+                    'live clip protocol (inpainted prefix, smoothness guidance), chaining '
+                    'clips; report the median over --clips clips after --warmup clips. '
+                    'realtime_factor_pair = clip seconds / compute seconds. With --table, '
+                    'repeat for several DDIM step counts and add quality metrics of '
+                    '`mcis eval model` (16 pairs x 10 s vs the test takes).')
+    m.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
+    m.add_argument('--steps', type=positive_int, default=None, help='DDIM steps')
+    m.add_argument('--clips', type=positive_int, default=20, help='timed clips (default 20)')
+    m.add_argument('--warmup', type=non_negative_int, default=3, help='untimed clips first')
+    m.add_argument('--threads', type=positive_int, default=2, help='torch threads (default 2)')
+    m.add_argument('--table', action='store_true',
+                   help=f'steps/quality table over steps {", ".join(map(str, STEPS_TABLE))}')
+    m.add_argument('--json', action='store_true', help='print JSON')
+    m.set_defaults(func=_bench_model)
+    t = bsub.add_parser(
+        'train', help='seconds per training iteration of the shipped configuration',
+        description='Run --iterations optimisation steps of the default training setup (no '
+                    'files written) and report the median seconds per iteration and the '
+                    'projected wall time of the default run.')
+    t.add_argument('--iterations', type=positive_int, default=100)
+    t.add_argument('--threads', type=positive_int, default=2)
+    t.add_argument('--json', action='store_true')
+    t.set_defaults(func=_bench_train)
+
+
+def _emit(out: Dict[str, object], pretty: bool) -> None:
+    if pretty:
+        print_json(out)
+    else:
+        print(json.dumps(out))
+
+
+def machine() -> Dict[str, object]:
+    """Return a description of this machine for benchmark reports."""
+    import os
+    import torch
+    info = {'cpus': os.cpu_count(), 'platform': platform.platform(),
+            'python': platform.python_version(), 'torch': torch.__version__,
+            'torch_threads': torch.get_num_threads()}
+    try:
+        with open('/proc/cpuinfo') as fh:
+            for line in fh:
+                if line.startswith('model name'):
+                    info['cpu'] = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        import psutil
+        info['memory_gb'] = round(psutil.virtual_memory().total / 2 ** 30, 1)
+    except ImportError:
+        pass
+    return info
+
+
+def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
+                    seed: int = 0) -> List[float]:
+    """Return the wall ms of each timed next-clip call for one pair (live protocol)."""
+    import torch
+    from mcis_ros.core.config import GuidanceConfig
+    from mcis_ros.core.interaction.guidance import InteractionGuidance
+    from mcis_ros.core.motion.representation import heading_frame
+    from mcis_ros.core.sampler.clips import PairClipSampler
+    sampler = PairClipSampler(bundle, steps=steps)
+    k = sampler.clip.prefix_frames
+    guide = InteractionGuidance(GuidanceConfig(), bundle.normalizer, k)
+
+    def guidance(x0, i, t, ctx):
+        free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
+        return guide.apply(x0, None, None, free)
+
+    gen = torch.Generator().manual_seed(seed)
+    feats = sampler.first_clip(heading_frame(np.zeros((1, 3)), np.zeros(1)), gen)
+    times = []
+    for n in range(warmup + clips):
+        hist = feats[:, -k:]
+        t0 = time.perf_counter()
+        feats = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen, guidance)
+        dt = (time.perf_counter() - t0) * 1000.0
+        if n >= warmup:
+            times.append(dt)
+    return times
+
+
+def _load(stem):
+    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    try:
+        return load_bundle(stem or paths.find(paths.DEFAULT_MODEL)), str(
+            stem or paths.find(paths.DEFAULT_MODEL))
+    except (CheckpointError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+
+
+def model_timing(bundle, steps, clips, warmup) -> Dict[str, object]:
+    """Return the ``mcis bench model`` record for one step count."""
+    times = time_pair_clips(bundle, steps, clips, warmup)
+    clip = bundle.clip_cfg
+    ms = statistics.median(times)
+    return {'clip_frames': clip.clip_frames, 'prefix_frames': clip.prefix_frames,
+            'steps': int(steps or bundle.diffusion_cfg.sample_steps),
+            'ms_per_pair_clip': round(ms, 3),
+            'ms_per_pair_clip_p90': round(float(np.percentile(times, 90)), 3),
+            'realtime_factor_pair': round((clip.clip_frames / clip.fps) / (ms / 1000.0), 2),
+            'clips_timed': len(times)}
+
+
+def _bench_model(args) -> int:
+    import torch
+    torch.set_num_threads(args.threads)
+    bundle, stem = _load(args.model)
+    if not args.table:
+        out = model_timing(bundle, args.steps, args.clips, args.warmup)
+        out.update(model=stem, machine=machine())
+        _emit(out, args.json)
+        return 0
+    from mcis_ros.cli.eval import model_report
+    from mcis_ros.core.motion.dataset import load_motion_set, load_split
+    data = load_motion_set(paths.find(paths.DEFAULT_DATA))
+    split = load_split(paths.find(paths.DEFAULT_SPLIT))
+    rows = []
+    for steps in STEPS_TABLE:
+        row = model_timing(bundle, steps, max(5, args.clips // 2), args.warmup)
+        report, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps,
+                                 threads=args.threads)
+        for key in ('frechet_distance', 'foot_skate', 'transition_smoothness',
+                    'penetration_rate', 'partner_distance_mean_m', 'bone_length_cv'):
+            row[key] = report[key]['model']
+            row[f'{key}_data'] = report[key]['data']
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    out = {'model': stem, 'machine': machine(), 'rows': rows}
+    if args.json:
+        print_json(out)
+    return 0
+
+
+def _bench_train(args) -> int:
+    import torch
+    from mcis_ros.core.config import (
+        ClipConfig, DiffusionConfig, LossConfig, ModelConfig, TrainConfig)
+    from mcis_ros.core.model.train import Trainer, TrainSetup
+    from mcis_ros.core.motion.dataset import load_motion_set, load_split
+    import tempfile
+    torch.set_num_threads(args.threads)
+    data = load_motion_set(paths.find(paths.DEFAULT_DATA))
+    split = load_split(paths.find(paths.DEFAULT_SPLIT))
+    train_cfg = TrainConfig(threads=args.threads)
+    setup = TrainSetup(ModelConfig(), DiffusionConfig(), ClipConfig(), LossConfig(), train_cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(setup, data.subset(split['train'][:2]), None, tmp)
+        for _ in range(5):
+            trainer.step()
+        times = []
+        for _ in range(args.iterations):
+            t0 = time.perf_counter()
+            trainer.step()
+            times.append(time.perf_counter() - t0)
+    s = statistics.median(times)
+    out = {'seconds_per_iteration': round(s, 4), 'iterations_timed': len(times),
+           'default_iterations': train_cfg.iterations,
+           'projected_minutes': round(s * train_cfg.iterations / 60.0, 1),
+           'batch_size': train_cfg.batch_size, 'machine': machine()}
+    _emit(out, args.json)
+    return 0
