@@ -23,7 +23,10 @@ from mcis_ros.cli.common import CliError
 
 # Subcommand modules, each with ``register(subparsers)`` adding its parsers; every parser
 # sets ``func`` to a callable taking the parsed args and returning an exit code.
-COMMANDS = ('demo', 'data', 'train', 'generate', 'render', 'export', 'model', 'eval', 'bench')
+COMMANDS = (
+    'demo', 'data', 'train', 'generate', 'render', 'export', 'model',
+    'eval', 'bench', 'docs',
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

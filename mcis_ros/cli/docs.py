@@ -1,0 +1,216 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``mcis docs``: regenerate the measured documents (every number comes from here)."""
+
+import json
+from pathlib import Path
+import shutil
+import time
+from typing import Dict, List
+
+from mcis_ros.cli.common import CliError, positive_int
+from mcis_ros.core import paths
+import numpy as np
+
+
+def register(sub) -> None:
+    """Add ``mcis docs``."""
+    p = sub.add_parser('docs', help='regenerate measured documents (docs/*.md)',
+                       description='Re-measure and rewrite the documents under docs/.')
+    dsub = p.add_subparsers(dest='docs_command', metavar='DOCUMENT')
+    dsub.required = True
+    m = dsub.add_parser('model', help='docs/model.md: architecture, training, speed, quality',
+                        description='Measure the shipped model (bench model --table, eval '
+                                    'model) and render 4 generated 10 s pairs next to 4 real '
+                                    'ones; write docs/model.md and docs/img/model_*.')
+    m.add_argument('--run', type=Path, default=Path('runs/model_v1'),
+                   help='training run folder with log.csv / loss.png (default runs/model_v1)')
+    m.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
+    m.add_argument('--out', type=Path, default=Path('docs/model.md'))
+    m.add_argument('--threads', type=positive_int, default=2)
+    m.set_defaults(func=_docs_model)
+
+
+ASSESSMENT = '## Assessment'
+
+
+def preserved_section(path: Path, heading: str) -> str:
+    """Return a hand-written section (heading to the end) of an existing document, if any."""
+    if not path.is_file():
+        return f'\n{heading}\n\n(to be written after looking at the renders)\n'
+    text = path.read_text()
+    at = text.find(heading)
+    return '\n' + text[at:] if at >= 0 else f'\n{heading}\n\n(to be written)\n'
+
+
+def side_by_side(generated: np.ndarray, real: np.ndarray, fps: float, spacing_m: float = 3.5):
+    """Return a MotionSequence: generated pairs (N, T, 2, 22, 3) in a row, real ones behind."""
+    from mcis_ros.core.motion.representation import heading_frame
+    from mcis_ros.core.motion.sequence import MotionSequence
+    rows = []
+    ids = []
+    partners = []
+    for r, (label, pairs) in enumerate((('gen', generated), ('real', real))):
+        for i, pair in enumerate(pairs):
+            # Centre each pair on its first-frame pelvis midpoint, then place it on the grid.
+            centre = pair[0, :, 0].mean(0) * np.array([1.0, 0.0, 1.0])
+            frame = heading_frame(centre, np.array(0.0))
+            for p in range(2):
+                local = frame.to_canonical(pair[:, p].reshape(-1, 3)).reshape(pair[:, p].shape)
+                local = local + np.array([i * spacing_m, 0.0, -r * spacing_m])
+                rows.append(local)
+                ids.append(f'{label}{i}_{"ab"[p]}')
+            n = len(rows)
+            partners += [n - 1, n - 2]
+    return MotionSequence(np.stack(rows), fps, ids, partners=np.array([partners]),
+                          meta={'name': 'front row: generated pairs; back row: real test pairs'})
+
+
+def _md_table(rows: List[Dict[str, object]], cols: List[str]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return f'{v:.4g}'
+        return str(v)
+    out = ['| ' + ' | '.join(cols) + ' |', '|' + '---|' * len(cols)]
+    out += ['| ' + ' | '.join(fmt(r.get(c)) for c in cols) + ' |' for r in rows]
+    return '\n'.join(out)
+
+
+def _docs_model(args) -> int:
+    import torch
+    from mcis_ros.cli.bench import machine, model_timing, STEPS_TABLE
+    from mcis_ros.cli.eval import model_report
+    from mcis_ros.core.config import to_dict
+    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    from mcis_ros.core.motion.dataset import load_motion_set, load_split
+    from mcis_ros.viz.render import render, RenderConfig
+    torch.set_num_threads(args.threads)
+    stem = args.model or paths.find(paths.DEFAULT_MODEL)
+    try:
+        bundle = load_bundle(stem)
+    except (CheckpointError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    data = load_motion_set(paths.find(paths.DEFAULT_DATA))
+    split = load_split(paths.find(paths.DEFAULT_SPLIT))
+    img = args.out.parent / 'img'
+    img.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+    default_steps = bundle.diffusion_cfg.sample_steps
+    speed = model_timing(bundle, None, 20, 3)
+    table = []
+    for steps in STEPS_TABLE:
+        row = model_timing(bundle, steps, 10, 2)
+        rep, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps)
+        for key in ('frechet_distance', 'foot_skate', 'transition_smoothness',
+                    'penetration_rate', 'partner_distance_mean_m', 'bone_length_cv'):
+            row[key] = rep[key]['model']
+        table.append(row)
+    report, model_pos = model_report(bundle, data, split, pairs=16, seconds=10.0)
+    # GIF: 4 generated 10 s pairs next to 4 real test windows.
+    test = data.subset(split['test'])
+    frames = model_pos.shape[1]
+    real = []
+    for take in test.takes:
+        for s in np.linspace(0, take.num_frames - frames, 2).astype(int):
+            real.append(np.swapaxes(take.positions[:, s:s + frames], 0, 1))
+    seq = side_by_side(model_pos[:4], np.stack(real[:4]), bundle.clip_cfg.fps)
+    cfg = RenderConfig(render_fps=10.0, colour='by_group', trail_s=0.0, width_px=800,
+                       height_px=480)
+    render(seq, img / 'model_pairs.gif', cfg)
+    curve = ''
+    train_info = bundle.train_info
+    if (args.run / 'loss.png').is_file():
+        shutil.copyfile(args.run / 'loss.png', img / 'model_loss.png')
+        curve = '![loss curves](img/model_loss.png)\n'
+    mcfg = to_dict(bundle.model_cfg)
+    size_mb = Path(str(stem) + '.safetensors').stat().st_size / 1e6
+    quality_rows = [{'metric': k, 'model': v['model'], 'data': v['data']}
+                    for k, v in report.items() if k != 'meta']
+    md = f"""# The two-person diffusion model
+
+Measured by `mcis docs model` (this file is written by it) on {machine().get('cpu', '?')},
+{machine()['cpus']} cores, torch {machine()['torch']}, {time.strftime('%Y-%m-%d')};
+model `{stem}` ({bundle.model.num_parameters():,} parameters, {size_mb:.1f} MB safetensors),
+data `{bundle.data_version}`. Timings on a shared 2-core machine are noisy: read ratios.
+
+## Architecture (InterGen's design, small)
+
+Per-person input and output projections of the 262-d features, shared by both persons (swap
+symmetry); {mcfg['num_layers']} blocks of self-attention, attention to the partner and a
+feed-forward layer, every sub-layer on an adaptive LayerNorm driven by the diffusion-timestep
+embedding; both persons are updated from the previous layer's features; the network predicts
+x0. Width {mcfg['latent_dim']}, {mcfg['num_heads']} heads, feed-forward {mcfg['ff_dim']},
+dropout {mcfg['dropout']} (attention {mcfg['attn_dropout']}), `add_zero_attn` as InterGen.
+Addition: a learned embedding marks observed (inpainted prefix) frames, which enter clean.
+Cosine schedule, {bundle.diffusion_cfg.train_steps} steps, DDIM with trailing spacing,
+{default_steps} steps by default.
+
+Clip protocol: each clip generates w = {bundle.clip_cfg.clip_frames} new frames (1 s) after an
+inpainted prefix of k = {bundle.clip_cfg.prefix_frames} frames of each person's own motion;
+the model window is k + w = {bundle.clip_cfg.window} frames. k = 10 covers the seed's
+ten-frame smoothness term (velocity and acceleration across the boundary are observed); w = 30
+is short enough for a re-grouping decision every second and long enough that the model's
+cost (one window per pair per clip) stays far below real time.
+
+## Training
+
+{train_info.get('iterations')} iterations of batch {train_info.get('train_config', {}).get(
+        'batch_size')} on random windows of the training takes (mirroring and person-order
+swap), AdamW, EMA of the weights (shipped), seed {train_info.get('seed')}:
+{train_info.get('train_seconds', 0) / 60:.0f} min of training wall time on this machine
+(while other jobs shared its two cores; `mcis bench train` gives the undisturbed time per
+iteration). Command: `mcis train model --out runs/model_v1 --ship`.
+
+{curve}
+Losses as InterGen (weights: {json.dumps(train_info.get('loss_config', {}))}); changes: frames
+of the observed prefix are excluded from the simple loss and the geometric terms use the
+composite clip (observed frames from data), so the velocity term also sees the boundary.
+
+## Speed: one pair, one clip (`mcis bench model --json`)
+
+```json
+{json.dumps(speed, indent=1)}
+```
+
+## Steps / quality trade-off (`mcis bench model --table`)
+
+Quality columns: `mcis eval model` with 16 pairs x 10 s at that step count (data side in the
+next table).
+
+{_md_table(table, ['steps', 'ms_per_pair_clip', 'realtime_factor_pair', 'frechet_distance',
+                   'foot_skate', 'transition_smoothness', 'penetration_rate',
+                   'partner_distance_mean_m', 'bone_length_cv'])}
+
+## Model vs. held-out data (`mcis eval model --json`, {default_steps} steps)
+
+{_md_table(quality_rows, ['metric', 'model', 'data'])}
+
+Test takes: {', '.join(report['meta']['test_takes'])}; {report['meta']['pairs']} generated
+pairs of {report['meta']['seconds']:g} s; Fréchet distance on {len(
+        report['meta']['frechet']['features'])} kinematic features of 2 s windows (data side:
+train windows vs test windows).
+
+## Generated pairs next to real ones
+
+![4 generated 10 s pairs (front) and 4 real test windows (back)](img/model_pairs.gif)
+
+Front row: 4 generated 10-second pairs (chained clips, seed 0); back row: 4 windows of the
+held-out test takes. Partners share a colour.
+
+(Measured in {time.time() - t_start:.0f} s.)
+"""
+    args.out.write_text(md + preserved_section(args.out, ASSESSMENT))
+    print(f'wrote {args.out}, {img}/model_pairs.gif')
+    return 0
