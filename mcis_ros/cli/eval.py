@@ -89,6 +89,75 @@ def register(sub) -> None:
     m.add_argument('--json', action='store_true', help='print one JSON document')
     m.set_defaults(func=_eval_model)
 
+    sc = esub.add_parser('scene', help='TS, HD, penetration and foot skating of a scene',
+                         description=SCENE_DESCRIPTION,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    sc.add_argument('sequence', type=Path, help='sequence file written by mcis generate')
+    sc.add_argument('--json', action='store_true', help='print one JSON document')
+    sc.set_defaults(func=_eval_scene)
+
+
+SCENE_DESCRIPTION = """\
+Metrics of a multi-character sequence (real characters only; virtual ones are never
+reported):
+  ts            the seed's transition smoothness: per clip boundary, the peak over a window
+                of +-5 frames of the per-frame jerk (FlowMDM: third difference, m/frame^3,
+                L1 over xyz, max over joints) averaged over the characters present on both
+                sides; mean over boundaries
+  ts_regroup    the same, counting only characters whose partner changed at that boundary
+  hd            the seed's hip distance HD = 2/(N(N-1)F) sum_f sum_i<j |h_i - h_j|^2 (m^2)
+  penetration_rate  fraction of (frame, pair in different groups) with pelvises < 0.3 m
+  foot_skate    mean horizontal foot speed in contact (m/s)
+  transitions   number of clip boundaries; regroupings: boundaries with a partner change
+"""
+
+
+def scene_metrics(seq) -> Dict[str, object]:
+    """Return the ``mcis eval scene`` metrics of a MotionSequence (real characters only)."""
+    real = ~np.asarray(seq.virtual, dtype=bool)
+    pos = seq.positions[real]
+    active_clip = seq.active[:, real]
+    partners = seq.partners[:, real]
+    frames = seq.num_frames
+    active = metrics.per_frame(active_clip.astype(np.int64), seq.clip_starts,
+                               frames).astype(bool)  # (C, T)
+    bounds = [int(b) for b in seq.clip_starts[1:]]
+    both = active_clip[1:] & active_clip[:-1]  # present on both sides of each boundary
+    changed = metrics.changed_partners(seq.partners, seq.active)[:, real] & both
+    ts = metrics.transition_smoothness(pos, bounds, characters=both) if bounds else None
+    ts_r = (metrics.transition_smoothness(pos, bounds, characters=changed)
+            if bounds and changed.any() else None)
+    groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
+                               frames)[real]
+    return {
+        'ts': _finite(ts.mean) if ts else None,
+        'ts_regroup': _finite(ts_r.mean) if ts_r else None,
+        'hd': _finite(metrics.hip_distance(pos, active)),
+        'penetration_rate': _finite(metrics.penetration_rate(pos, groups, active=active)),
+        'foot_skate': _finite(metrics.foot_skate(pos, seq.fps)),
+        'transitions': len(bounds),
+        'regroupings': int(changed.any(axis=1).sum()) if bounds else 0,
+        'characters': int(real.sum()),
+        'frames': frames,
+    }
+
+
+def _eval_scene(args) -> int:
+    from mcis_ros.core.motion.sequence import MotionSequence, SequenceError
+    try:
+        seq = MotionSequence.load(args.sequence)
+    except SequenceError as exc:
+        raise CliError(str(exc)) from exc
+    out = scene_metrics(seq)
+    out['meta'] = seq.meta
+    if args.json:
+        print_json(out)
+    else:
+        for k, v in out.items():
+            if k != 'meta':
+                print(f'{k:18s} {v}')
+    return 0
+
 
 def spread_starts(length: int, frames: int) -> List[int]:
     """Return ceil(length / frames) window starts evenly spread over [0, length - frames]."""
