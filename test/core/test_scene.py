@@ -1,0 +1,197 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""The interaction space with the shipped model: continuity, guidance, join/leave, errors."""
+
+import dataclasses
+
+from mcis_ros.cli.eval import scene_metrics
+from mcis_ros.core import paths
+from mcis_ros.core.config import GuidanceConfig, SceneConfig
+from mcis_ros.core.interaction.balance import plan_rebalance
+from mcis_ros.core.interaction.scene import (
+    InteractionScene, plan_keep, plan_random, SceneError)
+from mcis_ros.core.model.checkpoint import load_bundle
+from mcis_ros.core.motion.representation import feature_positions
+from mcis_ros.core.sampler.clips import PairClipSampler
+import numpy as np
+import pytest
+import torch
+
+STEPS = 4  # cheap sampler settings for tests; the same code path as the default
+
+# A generated frame may move a joint at most this far from the character's own last frame
+# (the prefix is inpainted, so the model continues it). Data: the 99.9th percentile of the
+# per-frame joint displacement of the salsa set is 0.12 m (fast hand motion).
+MAX_BOUNDARY_JUMP_M = 0.25
+
+
+@pytest.fixture(scope='module')
+def sampler():
+    try:
+        bundle = load_bundle(paths.find(paths.DEFAULT_MODEL))
+    except FileNotFoundError:
+        pytest.skip('no shipped model (mcis_ros/assets/weights/model.*)')
+    torch.set_num_threads(1)
+    return PairClipSampler(bundle, steps=STEPS)
+
+
+def _scene(sampler, seed=0, **cfg):
+    return InteractionScene(sampler, dataclasses.replace(SceneConfig(), **cfg), seed=seed)
+
+
+def _check_invariants(scene):
+    ids = list(scene.characters)
+    assert len(ids) == len(set(ids))
+    grouped = [c for g in scene.groups for c in g]
+    assert sorted(grouped) == sorted(ids), 'every character in exactly one group'
+    clustered = [c for m in scene.clusters.values() for c in m]
+    assert sorted(clustered) == sorted(ids), 'every character in exactly one cluster'
+    assert all(len(m) == 4 for m in scene.clusters.values())
+    for k in scene.clusters:
+        assert scene.current_pairing(k) in (0, 1, 2)
+
+
+def test_each_character_continues_its_own_prefix(sampler):
+    scene = _scene(sampler, seed=1)
+    scene.reset(8)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        last = {c: feature_positions(ch.history[-1]) for c, ch in scene.characters.items()}
+        result = scene.step(plan_random(scene, rng))
+        jumps = [np.linalg.norm(result.positions[c][0] - last[c], axis=-1).max()
+                 for c in last if c in result.positions]
+        assert max(jumps) < MAX_BOUNDARY_JUMP_M, max(jumps)
+        assert all(np.isfinite(p).all() for p in result.positions.values())
+        _check_invariants(scene)
+
+
+def test_regrouping_keeps_each_character_continuous(sampler):
+    scene = _scene(sampler, seed=2)
+    scene.reset(4)
+    k = next(iter(scene.clusters))
+    other = (scene.current_pairing(k) + 1) % 3
+    last = {c: feature_positions(ch.history[-1]) for c, ch in scene.characters.items()}
+    result = scene.step({k: other})
+    assert sorted(result.regrouped) == sorted(scene.characters)  # all four changed partner
+    for c, p in result.positions.items():
+        assert np.linalg.norm(p[0] - last[c], axis=-1).max() < MAX_BOUNDARY_JUMP_M
+
+
+def test_guidance_lowers_penetration(sampler):
+    """Tight layout, 8 characters, seeds 0-2: guidance must cut penetration by a third."""
+    rates = {}
+    for guided in (True, False):
+        values = []
+        for seed in range(3):
+            scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
+                           guidance=GuidanceConfig(enabled=guided))
+            scene.reset(8)
+            for _ in range(4):
+                scene.step(plan_keep(scene))
+            values.append(scene_metrics(scene.to_sequence())['penetration_rate'])
+        rates[guided] = float(np.mean(values))
+    assert rates[True] < 0.67 * rates[False], rates
+
+
+def test_join_and_leave_keep_ids_consistent(sampler):
+    scene = _scene(sampler, seed=3)
+    scene.reset(4)
+    added = [scene.add_character() for _ in range(3)]
+    assert len(set(added)) == 3 and len(scene.real_ids) == 7
+    assert len(scene.virtual_ids) == 1
+    _check_invariants(scene)
+    scene.step()
+    scene.remove_character(added[0])
+    scene.remove_character('c1')
+    assert len(scene.real_ids) == 5 and added[0] not in scene.characters
+    _check_invariants(scene)
+    scene.step()
+    new = scene.add_character('guest', pose=(3.0, -2.0, 1.0))
+    assert new == 'guest' and len(scene.real_ids) == 6
+    _check_invariants(scene)
+    result = scene.step()
+    assert set(scene.real_ids) <= set(result.positions)
+    seq = scene.to_sequence()
+    assert 'guest' in seq.character_ids and np.isfinite(seq.positions).all()
+
+
+def test_bad_requests_raise_and_change_nothing(sampler):
+    scene = _scene(sampler, seed=4, max_characters=5)
+    scene.reset(4)
+
+    def state():
+        return (sorted(scene.characters), list(scene.groups), dict(scene.clusters))
+
+    before = state()
+    with pytest.raises(SceneError, match='unknown id'):
+        scene.remove_character('nobody')
+    with pytest.raises(SceneError, match='duplicate'):
+        scene.add_character('c0')
+    with pytest.raises(SceneError, match='finite'):
+        scene.add_character(pose=(float('nan'), 0.0, 0.0))
+    with pytest.raises(SceneError, match='three'):
+        scene.add_character(pose=(1.0, 2.0))
+    assert state() == before
+    scene.add_character()  # 5 real characters, 3 virtual ones fill the second cluster
+    assert len(scene.real_ids) == 5 and len(scene.virtual_ids) == 3
+    before = state()
+    with pytest.raises(SceneError, match='virtual'):
+        scene.remove_character(scene.virtual_ids[0])
+    with pytest.raises(SceneError, match='full'):
+        scene.add_character()
+    with pytest.raises(SceneError, match='pairing'):
+        scene.step({next(iter(scene.clusters)): 7})
+    assert state() == before
+
+
+def test_stale_or_inconsistent_plans_are_refused(sampler):
+    scene = _scene(sampler, seed=5)
+    scene.reset(6)
+    plan = plan_rebalance(scene.snapshot(), scene.cfg)
+    state = (dict(scene.clusters), list(scene.groups))
+    stale = dataclasses.replace(plan, clip=plan.clip + 1)
+    with pytest.raises(SceneError, match='clip'):
+        scene.apply_rebalance(stale)
+    broken = dataclasses.replace(plan, groups=plan.groups[1:])
+    with pytest.raises(SceneError, match='exactly once'):
+        scene.apply_rebalance(broken)
+    assert (dict(scene.clusters), list(scene.groups)) == state
+    scene.apply_rebalance(plan)
+    _check_invariants(scene)
+
+
+def test_sequential_and_batched_generation_agree_in_shape(sampler):
+    for generation in ('sequential', 'batched'):
+        scene = _scene(sampler, seed=6, generation=generation)
+        scene.reset(6)
+        result = scene.step(plan_keep(scene))
+        assert len(result.positions) == 8
+        assert all(p.shape == (scene.w, 22, 3) for p in result.positions.values())
+
+
+def test_intergen_layout_overlaps_and_space_does_not(sampler):
+    out = {}
+    for layout, guided in (('origin', False), ('grid', True)):
+        scene = InteractionScene(
+            sampler, dataclasses.replace(SceneConfig(),
+                                         guidance=GuidanceConfig(enabled=guided)),
+            seed=7, layout=layout)
+        scene.reset(8)
+        for _ in range(2):
+            scene.step(plan_keep(scene))
+        out[layout] = scene_metrics(scene.to_sequence())
+    assert out['origin']['hd'] < 0.5 * out['grid']['hd']
+    assert out['origin']['penetration_rate'] > out['grid']['penetration_rate']
