@@ -41,6 +41,16 @@ def register(sub) -> None:
     m.add_argument('--out', type=Path, default=Path('docs/model.md'))
     m.add_argument('--threads', type=positive_int, default=2)
     m.set_defaults(func=_docs_model)
+    i = dsub.add_parser('interaction', help='docs/interaction.md: space vs. baselines',
+                        description='Generate scenes of 8 and 32 characters over --seeds seeds '
+                                    'in three modes (intergen; space + random re-grouping; '
+                                    'space + keep), batched vs. sequential generation, and an '
+                                    '8-character GIF; write docs/interaction.md.')
+    i.add_argument('--seeds', type=positive_int, default=5)
+    i.add_argument('--clips', type=positive_int, default=10)
+    i.add_argument('--out', type=Path, default=Path('docs/interaction.md'))
+    i.add_argument('--threads', type=positive_int, default=2)
+    i.set_defaults(func=_docs_interaction)
 
 
 ASSESSMENT = '## Assessment'
@@ -213,4 +223,131 @@ held-out test takes. Partners share a colour.
 """
     args.out.write_text(md + preserved_section(args.out, ASSESSMENT))
     print(f'wrote {args.out}, {img}/model_pairs.gif')
+    return 0
+
+
+def _mean_std(values) -> str:
+    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
+    if not v.size:
+        return 'n/a'
+    return f'{v.mean():.4g} ± {v.std():.2g}'
+
+
+def run_modes(modes, sizes, seeds, clips, threads=2):
+    """Return {(mode, n): [metrics per seed]} for named scene modes (see _docs_interaction)."""
+    from mcis_ros.cli.eval import scene_metrics
+    from mcis_ros.cli.generate import build_scene, make_policy, run_scene
+    out = {}
+    for name, (mode, policy, generation) in modes.items():
+        for n in sizes:
+            rows = []
+            for seed in range(seeds):
+                scene = build_scene(generation=generation, mode=mode, seed=seed,
+                                    threads=threads)
+                wall = run_scene(scene, n, clips, make_policy(policy, seed))
+                m = scene_metrics(scene.to_sequence())
+                m['seconds_per_clip'] = wall / (clips + 1)
+                rows.append(m)
+            out[(name, n)] = rows
+            print(name, n, _mean_std([r['ts'] for r in rows]),
+                  _mean_std([r['hd'] for r in rows]), flush=True)
+    return out
+
+
+def _docs_interaction(args) -> int:
+    import torch
+    from mcis_ros.cli.bench import machine
+    from mcis_ros.cli.generate import build_scene, make_policy, run_scene
+    from mcis_ros.core.config import GuidanceConfig, SceneConfig, to_dict
+    from mcis_ros.viz.render import render, RenderConfig
+    torch.set_num_threads(args.threads)
+    t_start = time.time()
+    modes = {'intergen (no space, no re-grouping)': ('intergen', 'keep', None),
+             'space + random re-grouping (InterGen-dagger)': ('space', 'random', None),
+             'space + keep groups': ('space', 'keep', None)}
+    res = run_modes(modes, (8, 32), args.seeds, args.clips, args.threads)
+    gen_modes = {'batched': ('space', 'random', 'batched'),
+                 'sequential (Algorithm 1 order)': ('space', 'random', 'sequential')}
+    gen = run_modes(gen_modes, (8, 32), args.seeds, args.clips, args.threads)
+
+    def table(results, names):
+        rows = ['| mode | N | TS (m/frame^3) | TS at re-groupings | HD (m^2) | penetration '
+                '| foot skate (m/s) | s per clip |', '|---|---|---|---|---|---|---|---|']
+        for name in names:
+            for n in (8, 32):
+                r = results[(name, n)]
+                rows.append(f'| {name} | {n} | ' + ' | '.join(_mean_std([x[k] for x in r])
+                            for k in ('ts', 'ts_regroup', 'hd', 'penetration_rate',
+                                      'foot_skate', 'seconds_per_clip')) + ' |')
+        return '\n'.join(rows)
+
+    img = args.out.parent / 'img'
+    img.mkdir(parents=True, exist_ok=True)
+    scene = build_scene(seed=0, threads=args.threads)
+    run_scene(scene, 8, 14, make_policy('random', 0))
+    seq = scene.to_sequence({'name': '8 characters, random re-grouping, seed 0'})
+    render(seq, img / 'interaction_8.gif',
+           RenderConfig(render_fps=10.0, colour='by_group', partner_lines=True, trail_s=1.0,
+                        virtual='hide'))
+    g = to_dict(GuidanceConfig())
+    sc = to_dict(SceneConfig())
+    m = machine()
+    md = f"""# The coordinatable interaction space
+
+Written by `mcis docs interaction --seeds {args.seeds} --clips {args.clips}` on {m.get('cpu')},
+{m['cpus']} cores, {time.strftime('%Y-%m-%d')} (shipped model, default sampler steps). Each run:
+`mcis generate --characters N --clips {args.clips} --policy P --mode M --seed S`, then
+`mcis eval scene` (definitions: `mcis eval scene --help`); mean ± std over seeds
+0..{args.seeds - 1}.
+
+## Baselines (the seed's Table 1 rows, at 8 and 32 characters)
+
+{table(res, list(modes))}
+
+- *intergen*: every pair in its own canonical frame (all at the origin), no guidance, no
+  re-grouping (the seed's "InterGen" row).
+- *space + random*: the interaction space with uniformly random pairings per cluster and clip
+  (the seed's "InterGen-dagger" row).
+- *space + keep*: the interaction space, partners never change.
+
+## Batched vs. sequential generation
+
+{table(gen, list(gen_modes))}
+
+*sequential* is Algorithm 1 literally: groups one after another, each guided by the groups
+already generated in this clip (the first group of a clip has no social term). *batched*
+generates all groups in one batch; each group is guided by the other groups' x0 estimates of
+the previous denoising step (before the first step: their prefix, held). The default is
+`{sc['generation']}`.
+
+## Guidance
+
+Analytic gradients (no autograd): social term `min(|h - q|^2 - tau, 0)` on horizontal hip
+distances to the other characters within 2 sqrt(tau), tau = {g['tau_m2']} m^2, applied as a
+whole-body translation per frame, step {g['social_scale']}, capped at {g['max_step_m']} m per
+denoising step; acceleration term over {g['smooth_window']} frames around the boundary, step
+{g['smooth_scale']} (explicit steps on the 4th-difference operator are stable below 1/16).
+See `mcis_ros/core/interaction/guidance.py`.
+
+## Clustering and virtual characters
+
+Greedy rule (`mcis_ros/core/interaction/clustering.py`): units are the current groups at the
+mean pelvis of their two members; repeatedly the two closest unclustered groups form a
+cluster; the previous clusters are kept unless the greedy candidate saves more than
+{sc['cluster_hysteresis_m']} m of summed within-cluster distance per changed cluster; ids follow
+the largest member overlap. Virtual characters (`balance.py`): real characters with virtual
+partners are paired with each other within {sc['max_pair_distance_m']} m; surplus all-virtual
+groups are dropped, a missing one is generated {sc['spawn_distance_m']} m beyond the loneliest
+group. A leaving character continues as a virtual one (its partner's motion stays
+continuous); a joining character without a pose takes over a virtual character.
+
+## Eight characters with partner changes
+
+![8 characters, random re-grouping](img/interaction_8.gif)
+
+Partners share a colour; the thin line joins partners. (Measured in
+{time.time() - t_start:.0f} s.)
+"""
+    args.out.write_text(md + preserved_section(args.out, ASSESSMENT))
+    print(f'wrote {args.out}, {img}/interaction_8.gif')
     return 0

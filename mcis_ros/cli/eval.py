@@ -21,6 +21,7 @@ processed data set; see ``MODEL_DESCRIPTION`` for exactly which windows each sid
 """
 
 import argparse
+import json
 import math
 from pathlib import Path
 import time
@@ -96,6 +97,23 @@ def register(sub) -> None:
     sc.add_argument('--json', action='store_true', help='print one JSON document')
     sc.set_defaults(func=_eval_scene)
 
+    pp = esub.add_parser(
+        'paper', help="reproduce the seed's Tables 1-2 and HD density; write docs/results.md",
+        description='Table 1 (4 characters): intergen, intergen_dagger (space + random), ours '
+                    '(space + learned planner): TS, HD, penetration, mean +- std over --seeds '
+                    'seeds of --clips clips. Table 2: adding characters (4 -> 12, one per '
+                    'clip), a large scene (--large characters, planner per cluster), transfer '
+                    'to another motion type. HD density figure and renders of a 4- and a '
+                    '16-character scene. Writes docs/results.md and docs/img/results_*.')
+    pp.add_argument('--seeds', type=positive_int, default=5)
+    pp.add_argument('--clips', type=positive_int, default=20)
+    pp.add_argument('--large', type=positive_int, default=32)
+    pp.add_argument('--planner', type=Path, default=None, help='planner stem (default shipped)')
+    pp.add_argument('--out', type=Path, default=Path('docs/results.md'))
+    pp.add_argument('--threads', type=positive_int, default=2)
+    pp.add_argument('--json', action='store_true', help='print one JSON object per row')
+    pp.set_defaults(func=_eval_paper)
+
 
 SCENE_DESCRIPTION = """\
 Metrics of a multi-character sequence (real characters only; virtual ones are never
@@ -117,7 +135,6 @@ def scene_metrics(seq) -> Dict[str, object]:
     real = ~np.asarray(seq.virtual, dtype=bool)
     pos = seq.positions[real]
     active_clip = seq.active[:, real]
-    partners = seq.partners[:, real]
     frames = seq.num_frames
     active = metrics.per_frame(active_clip.astype(np.int64), seq.clip_starts,
                                frames).astype(bool)  # (C, T)
@@ -338,3 +355,166 @@ def _print_table(report) -> None:
         cells = ''.join(f'{"-" if v is None else format(v, ".4g"):>12}'
                         for v in (vals['model'], vals['data']))
         print(f'{name:<26}{cells}')
+
+
+def _paper_row(name: str, runs: List[Dict[str, object]], seeds: List[int],
+               note: str = '') -> Dict[str, object]:
+    def ms(key):
+        v = np.array([r[key] for r in runs if r.get(key) is not None], dtype=np.float64)
+        return (float(v.mean()), float(v.std())) if v.size else (None, None)
+    row = {'row': name, 'seeds': seeds, 'note': note}
+    for key, out in (('ts', 'ts'), ('hd', 'hd'), ('penetration_rate', 'penetration_rate'),
+                     ('ts_regroup', 'ts_regroup'), ('foot_skate', 'foot_skate')):
+        mean, std = ms(key)
+        row[out] = mean
+        row[f'{out}_std'] = std
+    row['regroupings_per_run'] = float(np.mean([r['regroupings'] for r in runs]))
+    return row
+
+
+def _eval_paper(args) -> int:
+    import torch
+    from mcis_ros.cli.bench import machine
+    from mcis_ros.cli.generate import build_scene, make_policy, run_scene
+    from mcis_ros.core.metrics import pairwise_hip_distances
+    from mcis_ros.core.interaction.scene import SceneError
+    from mcis_ros.viz.render import render, RenderConfig
+    torch.set_num_threads(args.threads)
+    t_start = time.time()
+    seeds = list(range(args.seeds))
+    methods = {'intergen': ('intergen', 'keep'), 'intergen_dagger': ('space', 'random'),
+               'ours': ('space', 'learned')}
+    rows, densities = [], {}
+    for name, (mode, policy) in methods.items():
+        runs, hd_vals = [], []
+        for seed in seeds:
+            scene = build_scene(mode=mode, seed=seed, threads=args.threads)
+            run_scene(scene, 4, args.clips, make_policy(policy, seed, args.planner))
+            seq = scene.to_sequence()
+            runs.append(scene_metrics(seq))
+            real = ~seq.virtual
+            d2, _ = pairwise_hip_distances(seq.positions[real])
+            hd_vals.append(np.asarray(d2).ravel())
+        densities[name] = np.concatenate(hd_vals)
+        rows.append(_paper_row(name, runs, seeds, f'4 characters, {args.clips} clips'))
+        print(json.dumps(rows[-1]), flush=True)
+
+    # Table 2: adding characters while running (4 -> 12, one per clip, learned planner).
+    runs = []
+    for seed in seeds:
+        scene = build_scene(seed=seed, threads=args.threads)
+        plan = make_policy('learned', seed, args.planner)
+        try:
+            scene.reset(4)
+            for clip in range(args.clips):
+                if len(scene.real_ids) < 12:
+                    scene.add_character()
+                scene.step(plan(scene))
+        except SceneError as exc:
+            raise CliError(str(exc)) from exc
+        runs.append(scene_metrics(scene.to_sequence()))
+    rows.append(_paper_row('adding_characters', runs, seeds,
+                           f'start with 4, one more per clip up to 12, {args.clips} clips'))
+    print(json.dumps(rows[-1]), flush=True)
+    runs = []
+    for seed in seeds:
+        scene = build_scene(seed=seed, threads=args.threads)
+        run_scene(scene, args.large, args.clips, make_policy('learned', seed, args.planner))
+        runs.append(scene_metrics(scene.to_sequence()))
+    rows.append(_paper_row('large_scene', runs, seeds,
+                           f'{args.large} characters at once, planner per cluster'))
+    print(json.dumps(rows[-1]), flush=True)
+    rows.append({'row': 'other_motion_type', 'seeds': [], 'ts': None, 'hd': None,
+                 'penetration_rate': None,
+                 'note': 'not run: no open two-person data of another motion type is available '
+                         'here (CMU pairs 18-23 are not in ../shared; InterHuman is CC BY-NC-SA '
+                         'and not shipped). `mcis data import-interhuman --captions` + '
+                         '`mcis train model` would give such a model.'})
+
+    img = args.out.parent / 'img'
+    img.mkdir(parents=True, exist_ok=True)
+    _plot_density(densities, img / 'results_hd_density.png')
+    for n, clips in ((4, 16), (16, 16)):
+        scene = build_scene(seed=0, threads=args.threads)
+        run_scene(scene, n, clips, make_policy('learned', 0, args.planner))
+        render(scene.to_sequence({'name': f'{n} characters, learned planner, seed 0'}),
+               img / f'results_{n}.gif',
+               RenderConfig(render_fps=10.0, colour='by_group', partner_lines=True,
+                            trail_s=1.0, virtual='hide'))
+    _write_results(args, rows, machine(), time.time() - t_start)
+    if args.json:
+        for row in rows:
+            print(json.dumps(row))
+    return 0
+
+
+def _plot_density(densities: Dict[str, np.ndarray], out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    hi = max(float(np.percentile(v, 99)) for v in densities.values())
+    bins = np.linspace(0.0, hi, 80)
+    for name, values in densities.items():
+        hist, edges = np.histogram(values, bins=bins, density=True)
+        centres = (edges[1:] + edges[:-1]) / 2
+        kernel = np.exp(-0.5 * np.linspace(-2, 2, 9) ** 2)
+        ax.plot(centres, np.convolve(hist, kernel / kernel.sum(), mode='same'), label=name)
+    ax.set_xlabel('squared hip distance between two characters (m^2)')
+    ax.set_ylabel('density')
+    ax.set_title('HD density, 4 characters (all pairs, all frames, all seeds)')
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def _fmt(row, key):
+    v, s = row.get(key), row.get(f'{key}_std')
+    if v is None:
+        return 'n/a'
+    return f'{v:.4g} ± {s:.2g}' if s is not None else f'{v:.4g}'
+
+
+def _write_results(args, rows, m, seconds) -> None:
+    from mcis_ros.cli.docs import preserved_section
+    t1 = ['| method | TS (m/frame^3) ↓ | HD (m^2) | penetration rate | TS at re-groupings |',
+          '|---|---|---|---|---|']
+    for r in rows[:3]:
+        t1.append(f"| {r['row']} | {_fmt(r, 'ts')} | {_fmt(r, 'hd')} | "
+                  f"{_fmt(r, 'penetration_rate')} | {_fmt(r, 'ts_regroup')} |")
+    t2 = ['| application | TS (m/frame^3) | HD (m^2) | penetration rate | setting |',
+          '|---|---|---|---|---|']
+    for r in rows[3:]:
+        t2.append(f"| {r['row']} | {_fmt(r, 'ts')} | {_fmt(r, 'hd')} | "
+                  f"{_fmt(r, 'penetration_rate')} | {r['note']} |")
+    t1_s, t2_s = '\n'.join(t1), '\n'.join(t2)
+    md = f"""# The seed's evaluation, reproduced on our model
+
+Written by `mcis eval paper --seeds {args.seeds} --clips {args.clips} --large {args.large}`
+on {m.get('cpu')}, {m['cpus']} cores, {time.strftime('%Y-%m-%d')}, in {seconds / 60:.0f} min;
+shipped diffusion model and planner, seeds {', '.join(map(str, range(args.seeds)))}. Each run
+is `mcis generate` + `mcis eval scene` (definitions: `mcis eval scene --help`): TS is the
+peak jerk around each clip boundary (per-frame units), HD the seed's squared hip distance,
+penetration the fraction of (frame, pair in different groups) with pelvises < 0.3 m.
+
+## Table 1 (4 characters, {args.clips} clips, mean ± std over seeds)
+
+{t1_s}
+
+## Table 2: extended applications
+
+{t2_s}
+
+## HD density
+
+![HD density](img/results_hd_density.png)
+
+## Renders
+
+![4 characters](img/results_4.gif) ![16 characters](img/results_16.gif)
+
+Partners share a colour and are joined by a thin line; colours change when the planner
+re-groups a cluster.
+"""
+    args.out.write_text(md + preserved_section(args.out, '## Discussion'))
