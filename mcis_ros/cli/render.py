@@ -16,9 +16,10 @@
 ``mcis render``: draw a motion sequence or a shipped data take as GIF, MP4 or PNG.
 
 The input is dispatched on its suffix (``INPUT_READERS``): ``.npz`` is a ``MotionSequence``;
-``.mcap`` (recorded MarkerArrays) is reserved. ``--take NAME`` renders a take of the
-processed data set instead (first ``TAKE_DEFAULT_DURATION_S`` seconds unless
-``--duration-s``). The output suffix picks the format (see ``mcis_ros.viz.render``).
+``.mcap`` is a recording of the visualizer's ``/mcis/markers`` (``viz.mcap_reader``).
+``--take NAME`` renders a take of the processed data set instead (first
+``TAKE_DEFAULT_DURATION_S`` seconds unless ``--duration-s``). The output suffix picks the
+format (see ``mcis_ros.viz.render``).
 """
 
 import argparse
@@ -38,7 +39,7 @@ def register(sub) -> None:
                     'processed data set to an animated GIF, an MP4 or a PNG contact sheet. '
                     'The output suffix picks the format.')
     p.add_argument('input', nargs='?', type=Path, default=None, metavar='SEQ',
-                   help='sequence file (.npz); .mcap is reserved for recorded MarkerArrays')
+                   help='sequence file (.npz) or a recording of /mcis/markers (.mcap)')
     p.add_argument('--take', default=None, metavar='NAME',
                    help='render a take of the processed data set instead, e.g. 60_01+61_01 '
                         f'(default length {TAKE_DEFAULT_DURATION_S:g} s)')
@@ -92,8 +93,12 @@ def _read_sequence(path: Path):
 
 
 def _read_mcap(path: Path):
-    raise CliError(f'{path}: MCAP rendering (recorded MarkerArrays) is not available yet; '
-                   'render the .npz sequence instead')
+    from mcis_ros.viz.mcap_reader import McapReadError, read_marker_mcap
+    try:
+        seq = read_marker_mcap(path)
+    except McapReadError as exc:
+        raise CliError(str(exc)) from exc
+    return seq, path.stem
 
 
 # Input suffix -> reader(path) returning (MotionSequence, title).

@@ -187,5 +187,5 @@ def test_cli_errors_exit_2(tmp_path, capsys):
         assert main(['render'] + argv) == 2, argv
         errors.append(capsys.readouterr().err.strip())
         assert errors[-1].startswith('mcis render: error:') and '\n' not in errors[-1]
-    assert 'not available yet' in errors[4]
+    assert 'not a readable MCAP' in errors[4]
     assert not (tmp_path / 'x.gif').exists()

@@ -1,0 +1,310 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The visualizer node: every character as RViz markers on ``markers``, at ``rate_hz``.
+
+Inputs (docs/ros_interfaces.md): the latched tracked list of real characters, the latched
+``clusters`` plan (groups, hence partners and colours; clusters; and, as the members that are
+not tracked, the virtual characters), and per character its latched ``robot_description``
+(the skeleton, via ``urdf.skeleton_from_urdf``) and its motion: ``joint_states`` for a real
+character, ``trajectory`` played by its stamps for a virtual one. Per-character subscriptions
+are created and destroyed as characters come and go (set difference). The markers follow
+``mcis_ros.viz.marker_layout``; anything that left gets a DELETE. Malformed messages are
+counted on ``/diagnostics`` and ignored.
+"""
+
+from collections import deque
+from functools import partial
+import signal
+import threading
+import time
+from typing import Deque, Dict, List, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcis_ros.core.config import VisualizerConfig
+from mcis_ros.core.interaction.balance import RebalancePlan
+from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
+from mcis_ros.ros import markers, qos, topics
+from mcis_ros.ros.params import ConfigParameters
+import numpy as np
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+# Markers outlive a few missed ticks, never a stopped node (RViz drops them by themselves).
+LIFETIME_TICKS = 5
+MIN_LIFETIME_S = 1.0
+
+
+class _Character:
+    """The subscriptions and the latest state of one character, real or virtual."""
+
+    def __init__(self, node: 'VisualizerNode', cid: str, virtual: bool):
+        self.node = node
+        self.cid = cid
+        self.virtual = virtual
+        self.names = joint_state_names(f'{cid}/')
+        self.offsets: Optional[np.ndarray] = None          # (22, 3) from the URDF
+        self.values: Optional[np.ndarray] = None           # (69,) latest joint values
+        self.tracks: Deque[markers.Track] = deque(maxlen=3)
+        self.subs = []
+        specs = [(String, 'robot_description', node._on_description, qos.latched())]
+        if virtual:
+            specs.append((JointTrajectory, 'trajectory', node._on_trajectory, qos.events(2)))
+        else:
+            specs.append((JointState, 'joint_states', node._on_joint_state, qos.stream()))
+        try:
+            for msg_type, leaf, callback, profile in specs:
+                self.subs.append(node.create_subscription(
+                    msg_type, topics.character(cid, leaf, virtual),
+                    partial(callback, self), profile, callback_group=node.inputs))
+        except Exception:  # noqa: B902 - leave nothing behind, then report
+            self.destroy()
+            raise
+
+    def pose(self, now_ns: int) -> Optional[np.ndarray]:
+        """Return the joint values to draw now, or None (nothing yet, or not started)."""
+        if not self.virtual:
+            return self.values
+        started = [t for t in self.tracks if t.start_ns <= now_ns]
+        return started[-1].sample(now_ns) if started else None
+
+    def destroy(self) -> None:
+        for sub in self.subs:
+            self.node.destroy_subscription(sub)
+        self.subs = []
+
+
+class VisualizerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__('visualizer', **kwargs)
+        self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config)
+        self.lock = threading.RLock()
+        self.inputs = MutuallyExclusiveCallbackGroup()
+        self.draw_group = MutuallyExclusiveCallbackGroup()
+        self.chars: Dict[str, _Character] = {}
+        self.slots: Dict[str, int] = {}
+        self.tracked: List[str] = []
+        self.plan: Optional[RebalancePlan] = None
+        self.stats = {'bad_messages': 0, 'published': 0}
+        self.build_ms: Deque[float] = deque(maxlen=200)
+        self.drawn = 0
+        cfg = self.params.config
+        self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
+        self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(String, topics.TRACKED, self._on_tracked, qos.latched(),
+                                 callback_group=self.inputs)
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched(),
+                                 callback_group=self.inputs)
+        self.timer = self.create_timer(1.0 / cfg.rate_hz, self._publish,
+                                       callback_group=self.draw_group)
+        self.create_timer(1.0, self._diagnostics, callback_group=self.draw_group)
+
+    @staticmethod
+    def _lifetime(cfg: VisualizerConfig) -> float:
+        return max(MIN_LIFETIME_S, LIFETIME_TICKS / cfg.rate_hz)
+
+    def _on_config(self, cfg: VisualizerConfig) -> None:
+        with self.lock:
+            self.builder.lifetime_s = self._lifetime(cfg)
+            self.timer.timer_period_ns = int(round(1e9 / cfg.rate_hz))
+            self._sync()
+
+    def _bad(self, what: str, exc: Exception) -> None:
+        self.stats['bad_messages'] += 1
+        self.get_logger().warn(f'ignoring {what}: {exc}', throttle_duration_sec=5.0)
+
+    # ------------------------------------------------------------------ membership
+    def _on_tracked(self, msg: String) -> None:
+        with self.lock:
+            self.tracked = sorted(set(msg.data.split()))
+            self._sync()
+
+    def _on_clusters(self, msg: String) -> None:
+        try:
+            plan = RebalancePlan.from_json(msg.data)
+        except ValueError as exc:
+            self._bad('clusters message', exc)
+            return
+        with self.lock:
+            self.plan = plan
+            self._sync()
+
+    def _wanted(self) -> Dict[str, bool]:
+        """Return {id: virtual} of the characters to subscribe to."""
+        wanted = dict.fromkeys(self.tracked, False)
+        if self.plan is not None and self.params.config.virtual != 'hide':
+            for group in self.plan.groups:
+                for c in group:
+                    wanted.setdefault(c, True)
+        return wanted
+
+    def _sync(self) -> None:
+        """Create and destroy per-character subscriptions by set difference (under the lock)."""
+        wanted = self._wanted()
+        current = set(self.chars)
+        changed = {c for c in current & set(wanted) if self.chars[c].virtual != wanted[c]}
+        for cid in sorted((current - set(wanted)) | changed):
+            self.chars.pop(cid).destroy()
+            self.slots.pop(cid, None)
+        for cid in sorted(set(wanted) - set(self.chars)):
+            try:
+                self.chars[cid] = _Character(self, cid, wanted[cid])
+            except Exception as exc:  # noqa: B902 - an id that makes no topic name
+                self._bad(f'character id {cid!r}', exc)
+                continue
+            used = set(self.slots.values())
+            self.slots[cid] = next(i for i in range(len(used) + 1) if i not in used)
+
+    # ------------------------------------------------------------------ per character
+    def _on_description(self, ch: _Character, msg: String) -> None:
+        try:
+            offsets = skeleton_from_urdf(msg.data, prefix=f'{ch.cid}/').offsets_m
+        except ValueError as exc:
+            self._bad(f'robot_description of {ch.cid}', exc)
+            return
+        with self.lock:
+            ch.offsets = offsets
+
+    def _on_joint_state(self, ch: _Character, msg: JointState) -> None:
+        try:
+            values = markers.joint_state_values(msg, ch.names)
+        except ValueError as exc:
+            self._bad(f'joint_states of {ch.cid}', exc)
+            return
+        with self.lock:
+            ch.values = values
+
+    def _on_trajectory(self, ch: _Character, msg: JointTrajectory) -> None:
+        try:
+            track = markers.trajectory_track(msg, ch.names)
+        except ValueError as exc:
+            self._bad(f'trajectory of {ch.cid}', exc)
+            return
+        with self.lock:
+            ch.tracks.append(track)
+
+    # ------------------------------------------------------------------ output
+    def _snapshot(self, now_ns: int) -> Tuple:
+        """Return what can be drawn now (under the lock; the arrays are never mutated)."""
+        ids, offsets, values, virtual = [], [], [], []
+        for cid in sorted(self.chars, key=self.slots.get):
+            ch = self.chars[cid]
+            pose = ch.pose(now_ns)
+            if ch.offsets is None or pose is None:
+                continue
+            ids.append(cid)
+            offsets.append(ch.offsets)
+            values.append(pose)
+            virtual.append(ch.virtual)
+        partners, clusters = {}, {}
+        if self.plan is not None:
+            for a, b in self.plan.groups:
+                partners[a], partners[b] = b, a
+            clusters = dict(self.plan.clusters)
+        return (ids, offsets, values, virtual, dict(self.slots), partners, clusters)
+
+    def _publish(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        t0 = time.perf_counter()
+        with self.lock:
+            ids, offsets, values, virtual, slots, partners, clusters = self._snapshot(now_ns)
+        if ids:
+            joints = markers.joint_positions_batch(np.stack(offsets), np.stack(values))
+            good = np.all(np.isfinite(joints), axis=(1, 2))
+        else:
+            joints, good = np.zeros((0, 22, 3)), np.zeros(0, bool)
+        keep = np.flatnonzero(good).tolist()
+        view = markers.SceneView([ids[i] for i in keep], joints[keep],
+                                 [virtual[i] for i in keep], slots, partners, clusters)
+        msg = self.builder.build(view, self.params.config, now_ns)
+        self.build_ms.append((time.perf_counter() - t0) * 1000.0)
+        self.drawn = len(keep)
+        self.marker_pub.publish(msg)
+        self.stats['published'] += 1
+
+    def _diagnostics(self) -> None:
+        ms = np.array(self.build_ms) if self.build_ms else np.zeros(1)
+        with self.lock:
+            real = sum(not c.virtual for c in self.chars.values())
+            virtual = len(self.chars) - real
+            waiting = sum(c.offsets is None for c in self.chars.values())
+            subs = sum(len(c.subs) for c in self.chars.values())
+        values = dict(self.stats, characters=real, virtual=virtual, drawn=self.drawn,
+                      waiting_for_description=waiting, subscriptions=subs,
+                      build_ms_p50=round(float(np.percentile(ms, 50)), 2),
+                      build_ms_p99=round(float(np.percentile(ms, 99)), 2))
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK, name='mcis: visualizer', hardware_id='mcis_ros',
+            message=f'{self.drawn} characters drawn, {self.stats["bad_messages"]} bad messages',
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def destroy_node(self):
+        """Delete every marker and release the per-character subscriptions."""
+        try:
+            self.marker_pub.publish(self.builder.clear(self.get_clock().now().nanoseconds))
+        except Exception:  # noqa: B902 - best effort while shutting down
+            pass
+        with self.lock:
+            for ch in self.chars.values():
+                ch.destroy()
+            self.chars.clear()
+        return super().destroy_node()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """
+    Run the visualizer node until SIGINT or SIGTERM.
+
+    The node handles both signals itself (as KeyboardInterrupt) so that the context is still
+    valid when it leaves: its last message deletes every marker it drew.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = executor = None
+    try:
+        node = VisualizerNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'visualizer: error: {exc}')
+        return 2
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
