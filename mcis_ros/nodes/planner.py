@@ -1,0 +1,341 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The planner node: decides a pairing for every 4-character cluster, once per clip.
+
+Step 4 of the per-clip loop in docs/ros_interfaces.md. For each plan on the latched
+``clusters`` topic (``clip`` = n) the node holds the last clip of every cluster member, from
+``characters/<id>/trajectory`` (real) or ``virtual/<id>/trajectory`` (virtual) — subscriptions
+are created and destroyed by set difference as cluster membership changes. Which members are
+virtual comes from ``scene_state`` and the plan's spawned groups (an unknown id counts as
+real). A cluster is decided once all four members hold a trajectory of the same, newest clip
+(same ``header.stamp``) that is newer than the clip used for the previous plan:
+
+- ``learned``: ``LearnedPlanner.decide`` on the members' pelvis tracks (the shipped planner
+  unless ``planner`` names one; the node does not start without a planner file);
+- ``random``: uniform over the three pairings (seeded);
+- ``keep``: the pairing the plan's groups already form.
+
+``decisions`` is published once per plan, as soon as every cluster is decided or after
+``DECISION_WAIT_S`` with the decided ones (the synthesis node keeps the groups of the others).
+Apart from the learned planner's diversity memory the node holds no state across clips.
+``/diagnostics`` reports decisions per clip, the act time per cluster (the learned policy's
+pelvis tracks are taken as each trajectory arrives, off the plan -> decision path), members
+missing at the timeout and bad messages.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import functools
+import time
+from typing import Deque, Dict, FrozenSet, List, Optional, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcis_ros.core import paths
+from mcis_ros.core.config import PlannerNodeConfig
+from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.clustering import pairing_index
+from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
+from mcis_ros.ros import conversions as conv
+from mcis_ros.ros import qos, topics
+from mcis_ros.ros.params import ConfigParameters
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+# Wait this long after a plan for the members' clips before publishing the decided clusters;
+# below the synthesis node's decision_timeout_s (0.3 s) so that partial decisions still count.
+DECISION_WAIT_S = 0.2
+
+
+@dataclass
+class _Track:
+    """The last clip of one character."""
+
+    stamp_ns: int
+    frames: int
+    fps: float
+    pelvis_xz: Optional[np.ndarray] = None   # (F, 2) motion frame, m (learned policy only)
+    heading: Optional[np.ndarray] = None     # (F,) rad
+
+
+def load_learned(stem: str) -> LearnedPlanner:
+    """Load the planner at ``stem`` (empty: the shipped one); ValueError saying what to do."""
+    if not stem:
+        try:
+            stem = str(paths.find(paths.DEFAULT_PLANNER))
+        except FileNotFoundError as exc:
+            raise ValueError(
+                f"policy 'learned' needs planner weights, but {exc}. Train them with "
+                "'mcis train planner', pass -p planner:=<stem>, or use -p policy:=random "
+                'or -p policy:=keep') from exc
+    return load_planner(stem)  # PlannerLoadError is a ValueError naming the file
+
+
+def check_plan(plan: RebalancePlan) -> None:
+    """Raise ValueError unless every cluster is four distinct ids forming two plan groups."""
+    for k, members in plan.clusters.items():
+        if len(set(members)) != 4 or pairing_index(members, plan.groups) < 0:
+            raise ValueError(f'cluster {k} {list(members)} is not two groups of the plan')
+
+
+def track_of(msg: JointTrajectory, pelvis: bool = False) -> _Track:
+    """Return a trajectory's clip (with its pelvis track if asked); ValueError if malformed."""
+    if len(msg.joint_names) != conv.NUM_JOINT_STATES or len(msg.points) < 2:
+        raise ValueError(f'need {conv.NUM_JOINT_STATES} joints and >= 2 points, got '
+                         f'{len(msg.joint_names)} joints, {len(msg.points)} points')
+    values = conv.trajectory_values(msg)  # ValueError if the points are ragged
+    if values.shape[1] != conv.NUM_JOINT_STATES or not np.isfinite(values).all():
+        raise ValueError('trajectory points need 69 finite positions each')
+    dt_ns = conv.time_ns(msg.points[1].time_from_start) - \
+        conv.time_ns(msg.points[0].time_from_start)
+    if dt_ns <= 0:
+        raise ValueError('trajectory points must be increasing in time_from_start')
+    track = _Track(conv.time_ns(msg.header.stamp), len(values), conv.NS_PER_S / dt_ns)
+    if pelvis:
+        track.pelvis_xz, track.heading = conv.pelvis_track(values)
+    return track
+
+
+class PlannerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__('planner', **kwargs)
+        self.params = ConfigParameters(self, PlannerNodeConfig(),
+                                       read_only=('policy', 'planner', 'seed'))
+        cfg = self.params.config
+        self.policy = cfg.policy
+        self.learned = load_learned(cfg.planner) if cfg.policy == 'learned' else None
+        self.rng = np.random.default_rng(cfg.seed)
+        self.virtual: Dict[str, bool] = {}
+        self.subs: Dict[str, object] = {}       # topic -> subscription
+        self.member_topic: Dict[str, str] = {}  # member -> its trajectory topic
+        self.tracks: Dict[str, _Track] = {}     # topic -> last clip received
+        self.newest_ns = -1                     # newest clip stamp received
+        self.floor_ns = -1                      # clip stamp used for the previous plan
+        self.used_ns = -1                       # clip stamp used for the current plan
+        self.plan: Optional[RebalancePlan] = None
+        self.plan_text = ''
+        self.pending: Dict[int, Sequence[str]] = {}
+        self.decided: Dict[int, int] = {}
+        self.stats = {'plans': 0, 'published': 0, 'decisions': 0, 'timeouts': 0,
+                      'missing_members': 0, 'bad_messages': 0, 'stale_plans': 0}
+        self.last = {'clip': -1, 'clusters': 0, 'decisions': 0, 'missing': 0}
+        self.act_ms: Deque[float] = deque(maxlen=500)
+        self.track_ms: Deque[float] = deque(maxlen=500)
+        self.decision_pub = self.create_publisher(String, topics.DECISIONS, qos.events())
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(String, topics.SCENE_STATE, self._on_scene_state, qos.events())
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
+        self.wait_timer = self.create_timer(DECISION_WAIT_S, self._on_wait_over)
+        self.wait_timer.cancel()
+        self.create_timer(1.0, self._diagnostics)
+
+    # ------------------------------------------------------------------ inputs
+    def _bad(self, what: str, exc: Exception) -> None:
+        self.stats['bad_messages'] += 1
+        self.get_logger().warn(f'ignoring {what} message: {exc}', throttle_duration_sec=5.0)
+
+    def _on_scene_state(self, msg: String) -> None:
+        """Learn which characters are virtual (the plan does not say)."""
+        try:
+            snap = SceneSnapshot.from_json(msg.data)
+        except ValueError as exc:
+            self._bad('scene_state', exc)
+            return
+        self.virtual = {c: s.virtual for c, s in snap.characters.items()}
+        if self.plan is not None:
+            self._mark_spawned(self.plan)
+            self._sync_subscriptions()
+
+    def _on_clusters(self, msg: String) -> None:
+        try:
+            plan = RebalancePlan.from_json(msg.data)
+            check_plan(plan)
+        except ValueError as exc:
+            self._bad('clusters', exc)
+            return
+        if self.plan is not None:
+            if plan.clip < self.plan.clip:
+                self.stats['stale_plans'] += 1
+                return
+            if msg.data == self.plan_text:
+                return  # the same plan again (e.g. latched from a second publisher)
+            if plan.clip > self.plan.clip:
+                self.floor_ns = max(self.floor_ns, self.used_ns)
+        self.stats['plans'] += 1
+        self.plan, self.plan_text = plan, msg.data
+        self.pending = dict(plan.clusters)
+        self.decided = {}
+        self.used_ns = -1
+        self._mark_spawned(plan)
+        self._sync_subscriptions()
+        if self.learned is not None:
+            live = {frozenset(m) for m in plan.clusters.values()}
+            for key in [k for k in self.learned.memory if k not in live]:
+                del self.learned.memory[key]
+        self.wait_timer.reset()
+        self._try_decide()
+
+    def _on_trajectory(self, topic: str, msg: JointTrajectory) -> None:
+        if topic not in self.subs:
+            return  # destroyed in the meantime
+        t0 = time.perf_counter()
+        try:
+            # The learned policy's features are taken here, off the plan -> decision path.
+            track = track_of(msg, pelvis=self.learned is not None)
+        except ValueError as exc:
+            self._bad(topic, exc)
+            return
+        self.track_ms.append((time.perf_counter() - t0) * 1000.0)
+        self.tracks[topic] = track
+        self.newest_ns = max(self.newest_ns, track.stamp_ns)
+        if self.pending:
+            self._try_decide()
+
+    # ------------------------------------------------------------------ subscriptions
+    def _mark_spawned(self, plan: RebalancePlan) -> None:
+        for group, _ in plan.spawn:
+            for c in group:
+                self.virtual[c] = True
+
+    def _sync_subscriptions(self) -> None:
+        """Subscribe to the trajectories of the plan's cluster members, and only those."""
+        members = {c for m in self.plan.clusters.values() for c in m}
+        self.member_topic = {c: topics.character(c, 'trajectory', self.virtual.get(c, False))
+                             for c in members}
+        wanted = set(self.member_topic.values())
+        for topic in sorted(set(self.subs) - wanted):
+            self.destroy_subscription(self.subs.pop(topic))
+            self.tracks.pop(topic, None)
+        for topic in sorted(wanted - set(self.subs)):
+            self.subs[topic] = self.create_subscription(
+                JointTrajectory, topic, functools.partial(self._on_trajectory, topic),
+                qos.events(2))
+
+    # ------------------------------------------------------------------ decisions
+    def _clip_of(self, members: Sequence[str]) -> Optional[List[_Track]]:
+        """Return the members' tracks if all four hold the same, newest, fresh clip."""
+        tracks = [self.tracks.get(self.member_topic.get(c, '')) for c in members]
+        if any(t is None for t in tracks):
+            return None
+        stamp = tracks[0].stamp_ns
+        if stamp != self.newest_ns or stamp <= self.floor_ns or \
+                any(t.stamp_ns != stamp or t.frames != tracks[0].frames for t in tracks):
+            return None
+        return tracks
+
+    def _fresh(self, member: str) -> bool:
+        track = self.tracks.get(self.member_topic.get(member, ''))
+        return track is not None and track.stamp_ns == self.newest_ns > self.floor_ns
+
+    def _try_decide(self) -> None:
+        for k, members in list(self.pending.items()):
+            tracks = self._clip_of(members)
+            if tracks is None:
+                continue
+            t0 = time.perf_counter()
+            self.decided[k] = self._decide(members, tracks)
+            self.act_ms.append((time.perf_counter() - t0) * 1000.0)
+            self.used_ns = max(self.used_ns, tracks[0].stamp_ns)
+            del self.pending[k]
+        if not self.pending:
+            self._publish()
+
+    def _decide(self, members: Sequence[str], tracks: List[_Track]) -> int:
+        current = pairing_index(members, self.plan.groups)
+        if self.policy == 'keep':
+            return current
+        if self.policy == 'random':
+            return int(self.rng.integers(3))
+        xz = np.stack([t.pelvis_xz for t in tracks])   # (4, F, 2)
+        hd = np.stack([t.heading for t in tracks])     # (4, F)
+        key: FrozenSet[str] = frozenset(members)
+        return self.learned.decide(key, xz, hd, tracks[0].fps, current)
+
+    def _on_wait_over(self) -> None:
+        self.wait_timer.cancel()
+        if self.plan is None or not self.pending:
+            return
+        self.stats['timeouts'] += 1
+        missing = {c for m in self.pending.values() for c in m if not self._fresh(c)}
+        self.stats['missing_members'] += len(missing)
+        self.get_logger().warn(
+            f'clip {self.plan.clip}: {len(self.pending)} cluster(s) undecided, no fresh clip '
+            f'of {sorted(missing)}', throttle_duration_sec=5.0)
+        self.pending = {}
+        self._publish(missing=len(missing))
+
+    def _publish(self, missing: int = 0) -> None:
+        self.wait_timer.cancel()
+        plan = self.plan
+        self.decision_pub.publish(conv.string(
+            conv.decisions_json(plan.clip, self.decided, self.policy)))
+        self.last.update(clip=plan.clip, clusters=len(plan.clusters),
+                         decisions=len(self.decided), missing=missing)
+        self.stats['published'] += 1
+        self.stats['decisions'] += len(self.decided)
+
+    # ------------------------------------------------------------------ diagnostics
+    def _diagnostics(self) -> None:
+        ms = np.array(self.act_ms) if self.act_ms else np.zeros(1)
+        track_ms = np.array(self.track_ms) if self.track_ms else np.zeros(1)
+        values = dict(self.stats, policy=self.policy, clip=self.last['clip'],
+                      clusters=self.last['clusters'], decisions_last=self.last['decisions'],
+                      missing_last=self.last['missing'], subscriptions=len(self.subs),
+                      act_ms_p50=round(float(np.percentile(ms, 50)), 3),
+                      act_ms_p99=round(float(np.percentile(ms, 99)), 3),
+                      act_ms_max=round(float(ms.max()), 3),
+                      trajectory_ms_p50=round(float(np.percentile(track_ms, 50)), 3))
+        undecided = self.last['clusters'] - self.last['decisions']
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if not undecided else DiagnosticStatus.WARN,
+            name='mcis: planner', hardware_id='mcis_ros',
+            message=f'clip {self.last["clip"]}: {self.last["decisions"]}/'
+                    f'{self.last["clusters"]} clusters decided ({self.policy})',
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the planner node until shut down."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'planner: error: {exc}')
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
