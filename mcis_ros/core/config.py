@@ -336,8 +336,10 @@ class PlannerNodeConfig:
     policy: str = doc('learned', "re-grouping policy: 'learned', 'random' or 'keep'")
     planner: str = doc('', 'planner weights stem (empty: the shipped planner)')
     seed: int = doc(0, 'seed of the random policy')
+    decision_wait_s: float = doc(0.2, 'publish the decided clusters after this wait (s)')
 
     def __post_init__(self):
+        _check(self.decision_wait_s > 0, 'decision_wait_s', 'must be > 0')
         _check(self.policy in ('learned', 'random', 'keep'), 'policy',
                "must be 'learned', 'random' or 'keep'")
         _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')

@@ -29,7 +29,7 @@ real). A cluster is decided once all four members hold a trajectory of the same,
 - ``keep``: the pairing the plan's groups already form.
 
 ``decisions`` is published once per plan, as soon as every cluster is decided or after
-``DECISION_WAIT_S`` with the decided ones (the synthesis node keeps the groups of the others).
+``decision_wait_s`` with the decided ones (the synthesis node keeps the groups of the others).
 Apart from the learned planner's diversity memory the node holds no state across clips.
 ``/diagnostics`` reports decisions per clip, the act time per cluster (the learned policy's
 pelvis tracks are taken as each trajectory arrives, off the plan -> decision path), members
@@ -60,7 +60,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 # Wait this long after a plan for the members' clips before publishing the decided clusters;
 # below the synthesis node's decision_timeout_s (0.3 s) so that partial decisions still count.
-DECISION_WAIT_S = 0.2
 
 
 @dataclass
@@ -143,7 +142,7 @@ class PlannerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(String, topics.SCENE_STATE, self._on_scene_state, qos.events())
         self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
-        self.wait_timer = self.create_timer(DECISION_WAIT_S, self._on_wait_over)
+        self.wait_timer = self.create_timer(cfg.decision_wait_s, self._on_wait_over)
         self.wait_timer.cancel()
         self.create_timer(1.0, self._diagnostics)
 

@@ -17,8 +17,9 @@ The synthesis node: owns the interaction scene and the model, streams every char
 
 A worker thread generates clip n+1 while clip n plays (``lookahead_clips`` ahead), running the
 per-clip protocol of docs/ros_interfaces.md (scene state -> clusters -> decisions). A
-wall-clock timer streams each real character's frame as ``sensor_msgs/JointState``; a frame
-that is due but not generated is an underrun (counted, the schedule waits). Joins and leaves
+streaming thread sleeps until each frame is due on the wall clock and publishes every real
+character's frame as ``sensor_msgs/JointState``; a frame that is due but not generated is an
+underrun (counted, the schedule waits). Joins and leaves
 arrive as services and take effect from the next generated clip.
 """
 
@@ -44,7 +45,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -109,6 +110,7 @@ class SynthesisNode(Node):
         self.stats = {'underruns': 0, 'clips': 0, 'undecided': 0, 'ignored': 0,
                       'cluster_fallbacks': 0, 'bad_messages': 0, 'late_frames': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
+        self.publish_delay_ms: Deque[float] = deque(maxlen=3000)
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
         self.plan_event = threading.Event()
@@ -117,7 +119,6 @@ class SynthesisNode(Node):
         self.t0_ns: Optional[int] = None
         self.next_frame = 0
 
-        stream_group = MutuallyExclusiveCallbackGroup()
         io_group = ReentrantCallbackGroup()
         self.tracked_pub = self.create_publisher(String, topics.TRACKED, qos.latched())
         self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
@@ -131,17 +132,22 @@ class SynthesisNode(Node):
                             callback_group=io_group)
         self.create_service(SetParameters, topics.REMOVE_CHARACTER, self._on_remove,
                             callback_group=io_group)
-        self.stream_timer = self.create_timer(1.0 / live.fps, self._stream,
-                                              callback_group=stream_group)
         self.create_timer(1.0, self._diagnostics, callback_group=io_group)
         self.worker = threading.Thread(target=self._work, name='mcis-synthesis', daemon=True)
+        self.streamer = threading.Thread(target=self._stream_loop, name='mcis-stream',
+                                         daemon=True)
         self.worker.start()
+        self.streamer.start()
 
     # ------------------------------------------------------------------ generation
     def _work(self) -> None:
         try:
             with self.lock:
                 result = self.scene.reset(self.params.config.characters)
+            # Give a clustering node a moment to discover us (bounded; it is optional).
+            deadline = time.monotonic() + 2.0
+            while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
             self._buffer_clip(result)
             while self.running and rclpy.ok():
                 self._planning_round()
@@ -159,6 +165,8 @@ class SynthesisNode(Node):
                 self.stats['ignored'] += result.ignored_decisions
                 self._buffer_clip(result)
         except Exception as exc:  # noqa: B902 - report and stop the worker, not the process
+            if not (self.running and rclpy.ok()):
+                return  # shutting down: the context went away under a publish
             self.get_logger().fatal(f'generation worker stopped: {exc!r}')
             self.running = False
             raise
@@ -256,6 +264,23 @@ class SynthesisNode(Node):
                 self.pubs.pop(cid).destroy()
 
     # ------------------------------------------------------------------ streaming
+    def _stream_loop(self) -> None:
+        """Sleep until each frame is due, then publish it (a thread: no timer phase lag)."""
+        while self.running and rclpy.ok():
+            if self.t0_ns is None:
+                time.sleep(0.01)
+                continue
+            wait_ns = self._frame_time_ns(self.next_frame) - self.get_clock().now().nanoseconds
+            if wait_ns > 0:
+                time.sleep(min(wait_ns / 1e9, 0.05))
+                continue
+            try:
+                self._stream()
+            except Exception as exc:  # noqa: B902 - a failed publish must not stop the stream
+                if not (self.running and rclpy.ok()):
+                    return
+                self.get_logger().error(f'stream: {exc!r}', throttle_duration_sec=5.0)
+
     def _stream(self) -> None:
         """Publish the frame that is due (wall clock); count underruns."""
         if self.t0_ns is None:
@@ -273,6 +298,7 @@ class SynthesisNode(Node):
             self.stats['underruns'] += 1
             self.t0_ns += int(round(1e9 / self.params.config.fps))  # the stream waits
             return
+        self.publish_delay_ms.append((now - due) / 1e6)
         if now - due > 0.5e9 / self.params.config.fps:
             self.stats['late_frames'] += 1
         i = f - clip.start
@@ -356,6 +382,9 @@ class SynthesisNode(Node):
         values = dict(self.stats, characters=real, virtual=virtual,
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
+                      publish_delay_ms_p99=round(float(np.percentile(
+                          np.array(self.publish_delay_ms) if self.publish_delay_ms
+                          else np.zeros(1), 99)), 3),
                       next_frame=self.next_frame, worker_alive=self.worker.is_alive())
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if self.worker.is_alive() and not self.stats['underruns']
@@ -372,8 +401,9 @@ class SynthesisNode(Node):
         self.running = False
         self.plan_event.set()
         self.decision_event.set()
-        if self.worker.is_alive() and threading.current_thread() is not self.worker:
-            self.worker.join(timeout=5.0)
+        for thread in (self.worker, self.streamer):
+            if thread.is_alive() and threading.current_thread() is not thread:
+                thread.join(timeout=5.0)
         with self.pubs_lock:
             for pubs in self.pubs.values():
                 pubs.destroy()

@@ -26,9 +26,11 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
+from mcis_ros.core.motion.frames import from_rep103, rotation_from_rep103
 from mcis_ros.core.motion.kinematics import forward_kinematics
+from mcis_ros.core.motion.rotations import euler_to_matrix
 from mcis_ros.core.motion.skeleton import Skeleton
-from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
+from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES, ROOT_ORDER
 import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType
 from sensor_msgs.msg import JointState
@@ -111,10 +113,11 @@ def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     whose hips lie along its x axis, as every skeleton here, this equals
     ``representation.heading_of`` of the posed joints.
     """
-    root, rot = joint_positions_to_pose(values)
-    lateral = rot[:, 0, :, 0]  # pelvis x axis (towards the left hip) in the world
+    v = np.asarray(values, dtype=np.float64)
+    rot = rotation_from_rep103(euler_to_matrix(v[:, 3:6], ROOT_ORDER))  # only the root
+    lateral = rot[:, :, 0]  # pelvis x axis (towards the left hip) in the world
     heading = np.arctan2(-lateral[:, 2], lateral[:, 0])
-    return root[:, [0, 2]], heading
+    return from_rep103(v[:, :3])[:, [0, 2]], heading
 
 
 def joint_positions(skeleton: Skeleton, values: np.ndarray) -> np.ndarray:
