@@ -25,7 +25,7 @@ from mcis_ros.cli.common import CliError
 # sets ``func`` to a callable taking the parsed args and returning an exit code.
 COMMANDS = (
     'demo', 'data', 'train', 'generate', 'render', 'export', 'model',
-    'eval', 'bench', 'docs',
+    'eval', 'bench', 'docs', 'scene',
 )
 
 

@@ -1,0 +1,107 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+#
+# Parameters of the mcis_ros scene nodes (ROS 2 parameter file; any namespace matches).
+# Generated from the defaults in mcis_ros/core/config.py: `mcis scene --print-params`.
+# test/core/test_scene_yaml.py fails when this file and the configs disagree.
+# Use it with `ros2 launch mcis_ros scene.launch.py params_file:=<copy>` or
+# `mcis scene --params <copy>`; each comment is the parameter's description.
+
+# every node: the scene, shared by synthesis and clustering (both must plan alike)
+/**:
+  ros__parameters:
+    scene:
+      # most real characters the scene accepts
+      max_characters: 256
+      # group generation: 'batched' or 'sequential' (Algorithm 1)
+      generation: 'batched'
+      # a re-clustering must save this much per cluster (m)
+      cluster_hysteresis_m: 0.75
+      # real characters with virtual partners farther apart are not paired (m)
+      max_pair_distance_m: 4.0
+      # initial layout: distance between cluster centres (m)
+      cluster_spacing_m: 4.0
+      # initial layout: group offset from its cluster centre (m)
+      group_offset_m: 1.1
+      # automatic placement distance beyond the scene (m)
+      spawn_distance_m: 2.0
+      # frames kept per character (0: everything)
+      history_frames: 0
+      guidance:
+        # apply classifier guidance while denoising
+        enabled: true
+        # social threshold tau on the SQUARED hip distance (m^2)
+        tau_m2: 1.0
+        # step on the social-distance term per denoising step
+        social_scale: 0.15
+        # step on the acceleration term per denoising step (< 1/16)
+        smooth_scale: 0.05
+        # frames around the clip boundary of the acceleration term
+        smooth_window: 10
+        # cap of one social push per frame and denoising step (m)
+        max_step_m: 0.25
+
+# the synthesis node
+/**/synthesis:
+  ros__parameters:
+    # real characters at start
+    characters: 8
+    # random seed of the scene (noise, layout)
+    seed: 0
+    # joint-state stream rate (Hz); must equal the model frame rate
+    fps: 30.0
+    # model checkpoint stem (empty: the shipped model)
+    model: ''
+    # DDIM steps per clip
+    sample_steps: 8
+    # clips generated ahead of playback
+    lookahead_clips: 1
+    # wait this long for the clustering node (s)
+    cluster_timeout_s: 0.15
+    # wait this long for planner decisions (s)
+    decision_timeout_s: 0.3
+    # fixed frame of all published poses
+    frame_id: 'world'
+    # torch threads of the generation worker
+    threads: 2
+    # publish the clips of virtual characters (for the planner)
+    publish_virtual: true
+
+# the planner node
+/**/planner:
+  ros__parameters:
+    # re-grouping policy: 'learned', 'random' or 'keep'
+    policy: 'learned'
+    # planner weights stem (empty: the shipped planner)
+    planner: ''
+    # seed of the random policy
+    seed: 0
+    # publish the decided clusters after this wait (s)
+    decision_wait_s: 0.2
+
+# the visualizer node
+/**/visualizer:
+  ros__parameters:
+    # marker publishing rate (Hz)
+    rate_hz: 15.0
+    # frame of the markers
+    frame_id: 'world'
+    # virtual characters: 'ghost', 'hide' or 'show'
+    virtual: 'ghost'
+    # draw name labels
+    labels: true
+    # draw a line between partners
+    partner_lines: true
+    # draw an outline around each 4-cluster
+    cluster_outlines: true

@@ -1,0 +1,131 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Launch the live scene: synthesis, clustering, planner and visualizer (and RViz).
+
+Parameters come from one file (``params_file``, default ``share/mcis_ros/config/scene.yaml``);
+the arguments ``characters``, ``seed``, ``fps``, ``model`` and ``use_learned_planner``
+override it only when given (left empty, the file decides: defaults live in one place). Every
+topic the nodes exchange can be remapped with ``<topic>_topic:=<name>`` (applied to all four
+nodes, so the graph stays connected). Example::
+
+    ros2 launch mcis_ros scene.launch.py characters:=6 rviz:=false
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+PACKAGE = 'mcis_ros'
+NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
+# Topics shared by the nodes (relative to the namespace) -> launch argument remapping each.
+REMAPPABLE = {
+    'scene_state': 'scene_state_topic',
+    'clusters': 'clusters_topic',
+    'decisions': 'decisions_topic',
+    'markers': 'markers_topic',
+    'characters/tracked': 'tracked_topic',
+    '/diagnostics': 'diagnostics_topic',
+}
+# Optional overrides: launch argument -> (node, parameter, type); empty means "from the file".
+OVERRIDES = {
+    'characters': (('synthesis', 'characters', int),),
+    'seed': (('synthesis', 'seed', int), ('planner', 'seed', int)),
+    'fps': (('synthesis', 'fps', float),),
+    'model': (('synthesis', 'model', str),),
+}
+BOOLEANS = {'true': True, 'false': False}
+
+
+def _text(context, name):
+    return LaunchConfiguration(name).perform(context).strip()
+
+
+def _overrides(context):
+    """Return ``{node: {parameter: value}}`` of the launch arguments that were given."""
+    out = {node: {} for node in NODES}
+    for arg, targets in OVERRIDES.items():
+        text = _text(context, arg)
+        if not text:
+            continue
+        for node, param, kind in targets:
+            try:
+                out[node][param] = kind(text)
+            except ValueError:
+                raise RuntimeError(f'launch argument {arg}:={text!r} is not a valid '
+                                   f'{kind.__name__}') from None
+    learned = _text(context, 'use_learned_planner').lower()
+    if learned:
+        if learned not in BOOLEANS:
+            raise RuntimeError(f'use_learned_planner:={learned!r}: use true or false')
+        out['planner']['policy'] = 'learned' if BOOLEANS[learned] else 'random'
+    return out
+
+
+def _nodes(context):
+    """Build the four nodes (parameters: the file, then the given overrides)."""
+    namespace = _text(context, 'namespace').strip('/')
+    params_file = _text(context, 'params_file')
+    remappings = [(topic, LaunchConfiguration(arg)) for topic, arg in REMAPPABLE.items()]
+    overrides = _overrides(context)
+    nodes = []
+    for name in NODES:
+        parameters = [params_file]
+        if overrides[name]:
+            parameters.append(overrides[name])
+        nodes.append(Node(
+            package=PACKAGE, executable=name, name=name, namespace=namespace,
+            parameters=parameters, remappings=remappings, output='screen',
+            emulate_tty=True))
+    return nodes
+
+
+def generate_launch_description():
+    """Declare the arguments; start the scene nodes and, with ``rviz:=true``, RViz."""
+    share = FindPackageShare(PACKAGE)
+    args = [
+        DeclareLaunchArgument(
+            'params_file', default_value=PathJoinSubstitution([share, 'config', 'scene.yaml']),
+            description='ROS parameter file of all four nodes'),
+        DeclareLaunchArgument('namespace', default_value='mcis',
+                              description='namespace of the scene topics and services'),
+        DeclareLaunchArgument('characters', default_value='',
+                              description='real characters at start (empty: params_file)'),
+        DeclareLaunchArgument('seed', default_value='',
+                              description='seed of the scene and the random policy '
+                                          '(empty: params_file)'),
+        DeclareLaunchArgument('fps', default_value='',
+                              description='joint-state rate, Hz; must equal the model frame '
+                                          'rate (empty: params_file)'),
+        DeclareLaunchArgument('model', default_value='',
+                              description='model checkpoint stem (empty: params_file, whose '
+                                          'default is the shipped model)'),
+        DeclareLaunchArgument('use_learned_planner', default_value='',
+                              description='true: learned re-grouping policy, false: random '
+                                          '(empty: params_file)'),
+        DeclareLaunchArgument('rviz', default_value='true', choices=['true', 'false'],
+                              description='start RViz with share/mcis_ros/rviz/scene.rviz'),
+    ]
+    args += [DeclareLaunchArgument(arg, default_value=topic,
+                                   description=f'remap the {topic} topic of every node')
+             for topic, arg in REMAPPABLE.items()]
+    rviz = Node(
+        package='rviz2', executable='rviz2', name='rviz2', output='screen',
+        arguments=['-d', PathJoinSubstitution([share, 'rviz', 'scene.rviz'])],
+        condition=IfCondition(LaunchConfiguration('rviz')))
+    return LaunchDescription(args + [OpaqueFunction(function=_nodes), rviz])

@@ -1,0 +1,710 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``mcis scene``: run the live scene without ``ros2 launch`` (the pip path), record, render.
+
+The four nodes (synthesis, clustering, planner, visualizer) run as child processes of this
+Python, each with ``--ros-args --params-file <scene.yaml> --params-file <overrides> -r
+__ns:=/<namespace>``. The parameter file is the one ``ros2 launch`` uses (defaults live once);
+command-line options become a second file keyed by each node's full name, which rcl applies
+after the first (a plain ``-p name:=value`` would lose against the file's ``/**/<node>``
+section). The runner:
+
+- checks the parameter file first (a key that no node declares, or a value its config
+  rejects, is an error here; ROS would ignore or crash on it);
+- supervises the children: one that dies is restarted after a back-off (0.5 s doubling to
+  8 s; counted; joins and leaves are replayed into a restarted synthesis node); exit code 2
+  (bad parameters) or more than ``--max-restarts`` restarts of one node stops the scene;
+- counts time from the first joint state (``--duration``, ``--join-at``, ``--leave-at``);
+  joins and leaves go through the ``add_character`` / ``remove_character`` services;
+- records every topic of the namespace and ``/diagnostics`` to MCAP (``--record``);
+- stops every child with SIGINT on SIGINT/SIGTERM or at the end (SIGTERM, then SIGKILL,
+  if one hangs) and prints a summary (synthesis counters from ``/diagnostics``, restarts,
+  joins and leaves, rates, files); exit code 0 after a clean stop, 1 if the scene failed;
+- ``--render x.gif`` runs ``mcis render`` on the recording (the visualizer's markers, as
+  RViz shows them); if that fails (no marker reader, no markers) it writes the recorded joint
+  states as a ``MotionSequence`` next to it (``x.npz``: forward kinematics on each
+  character's recorded URDF skeleton) and renders that. ``--sequence`` writes the sequence
+  anyway. Without ``--record`` the recording goes to a temporary file.
+"""
+
+import argparse
+import importlib
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Any, Dict, List, Optional, Tuple
+
+from mcis_ros.cli.common import (
+    CliError, existing_file, non_negative_int, positive_float, positive_int)
+
+NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
+CONFIG_ERROR_EXIT = 2                       # a node's exit code for bad parameters
+CLEAN_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
+BACKOFF_S = (0.5, 8.0)                      # first and longest wait before a restart
+STABLE_S = 20.0                             # a child up this long resets its back-off
+SERVICE_TIMEOUT_S = 15.0
+STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
+SYNTHESIS_STATUS = 'mcis: synthesis'
+COUNTERS = ('underruns', 'late_frames', 'clips', 'cluster_fallbacks', 'undecided', 'ignored',
+            'bad_messages')
+PARENT_ENV = 'MCIS_SCENE_PARENT'
+
+
+def register(sub) -> None:
+    """Add ``mcis scene``."""
+    p = sub.add_parser(
+        'scene', help='run the live scene (four nodes), record it, render it',
+        description='Start the synthesis, clustering, planner and visualizer nodes as '
+                    'supervised child processes (the pip path of `ros2 launch mcis_ros '
+                    'scene.launch.py`), with the parameters of config/scene.yaml and the '
+                    'overrides below; join and leave characters at given times, record '
+                    'every topic to MCAP, print a summary, optionally render a GIF. Times '
+                    'count from the first joint state.')
+    p.add_argument('--characters', type=positive_int, default=None,
+                   help='real characters at start (default: the parameter file)')
+    p.add_argument('--duration', type=positive_float, default=None, metavar='S',
+                   help='seconds to stream, then stop (default: until Ctrl-C)')
+    p.add_argument('--params', type=existing_file, default=None, metavar='YAML',
+                   help='ROS parameter file of the nodes (default: the shipped '
+                        'config/scene.yaml)')
+    p.add_argument('--namespace', default='mcis', help='namespace of the scene (default mcis)')
+    p.add_argument('--record', type=Path, default=None, metavar='OUT.mcap',
+                   help='record every topic of the namespace and /diagnostics to MCAP')
+    p.add_argument('--render', type=Path, default=None, metavar='OUT.gif',
+                   help='render the streamed characters (.gif, .mp4 or .png) via '
+                        '`mcis render` on the sequence OUT.npz written next to it')
+    p.add_argument('--sequence', type=Path, default=None, metavar='OUT.npz',
+                   help='write the streamed characters as a motion sequence')
+    p.add_argument('--join-at', type=_join_spec, action='append', default=[],
+                   metavar='S[:ID]', help='add a character S seconds in (repeatable)')
+    p.add_argument('--leave-at', type=_leave_spec, action='append', default=[],
+                   metavar='S:ID', help='remove character ID S seconds in (repeatable)')
+    p.add_argument('--seed', type=non_negative_int, default=None,
+                   help='seed of the scene and of the random policy')
+    p.add_argument('--fps', type=positive_float, default=None,
+                   help='joint-state rate (Hz); must equal the model frame rate')
+    p.add_argument('--model', default=None, metavar='STEM',
+                   help='model checkpoint stem (default: the parameter file; empty there: '
+                        'the shipped model)')
+    planner = p.add_mutually_exclusive_group()
+    planner.add_argument('--policy', choices=('learned', 'random', 'keep'), default=None,
+                         help='re-grouping policy of the planner node')
+    planner.add_argument('--no-planner', action='store_true',
+                         help='do not start the planner (clusters keep their groups)')
+    p.add_argument('--param', '-p', type=_param_spec, action='append', default=[],
+                   metavar='[NODE:]NAME=VALUE',
+                   help='set a parameter (YAML value) on NODE, or on every node declaring '
+                        'it, e.g. synthesis:threads=1 or scene.guidance.tau_m2=1.5')
+    p.add_argument('--startup-timeout', type=positive_float, default=180.0, metavar='S',
+                   help='give up if no joint state arrives within S seconds (default 180)')
+    p.add_argument('--max-restarts', type=non_negative_int, default=5,
+                   help='restarts of one node before the scene stops (default 5)')
+    p.add_argument('--summary-json', type=Path, default=None, metavar='OUT.json',
+                   help='also write the summary as JSON')
+    p.add_argument('--print-params', action='store_true',
+                   help='print the default parameter file (config/scene.yaml) and exit')
+    p.set_defaults(func=_scene)
+
+
+# ---------------------------------------------------------------------- argument types
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a time in seconds: {text!r}') from None
+    if not 0 <= v < float('inf'):
+        raise argparse.ArgumentTypeError(f'time must be a finite number >= 0, got {text}')
+    return v
+
+
+def _join_spec(text: str) -> Tuple[float, Optional[str]]:
+    """Argparse type: ``S`` or ``S:ID``."""
+    at, _, cid = text.partition(':')
+    return _seconds(at), (cid or None)
+
+
+def _leave_spec(text: str) -> Tuple[float, str]:
+    """Argparse type: ``S:ID``."""
+    at, _, cid = text.partition(':')
+    if not cid:
+        raise argparse.ArgumentTypeError(f'expected S:ID, got {text!r}')
+    return _seconds(at), cid
+
+
+def _param_spec(text: str) -> Tuple[Optional[str], str, Any]:
+    """Argparse type: ``[NODE:]NAME=VALUE`` with a YAML value (as ``-p`` takes it)."""
+    import yaml
+    name, sep, value = text.partition('=')
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f'expected [NODE:]NAME=VALUE, got {text!r}')
+    node, _, param = name.rpartition(':')
+    if node and node not in NODES:
+        raise argparse.ArgumentTypeError(f'unknown node {node!r} (use {", ".join(NODES)})')
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else ''
+    except yaml.YAMLError:
+        parsed = value
+    return (node or None), param, parsed
+
+
+# ---------------------------------------------------------------------- configuration
+def _exists_stem(stem: str) -> bool:
+    p = Path(stem)
+    return any(c.is_file() for c in (p, p.with_suffix('.json'), Path(f'{stem}.json')))
+
+
+def _configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[str, Any]]]:
+    """Return (params file, per-node overrides, per-node resolved parameters)."""
+    from mcis_ros.core import paths
+    from mcis_ros.core.config import ConfigError
+    from mcis_ros.core.node_params import node_defaults, read_params_file, resolve
+    if args.params is not None:
+        params_file = args.params.resolve()
+    else:
+        try:
+            params_file = paths.find(paths.DEFAULT_SCENE_CONFIG).resolve()
+        except FileNotFoundError as exc:
+            raise CliError(str(exc)) from exc
+    overrides: Dict[str, Dict[str, Any]] = {n: {} for n in NODES}
+    if args.characters is not None:
+        overrides['synthesis']['characters'] = args.characters
+    if args.seed is not None:
+        overrides['synthesis']['seed'] = args.seed
+        overrides['planner']['seed'] = args.seed
+    if args.fps is not None:
+        overrides['synthesis']['fps'] = args.fps
+    if args.model is not None:
+        overrides['synthesis']['model'] = str(Path(args.model).expanduser().resolve()) \
+            if args.model else ''
+    if args.policy is not None:
+        overrides['planner']['policy'] = args.policy
+    for node, name, value in args.param:
+        targets = [node] if node else [n for n in NODES if name in node_defaults(n)]
+        if not targets or name not in node_defaults(targets[0]):
+            raise CliError(f'--param {name}: no such parameter'
+                           + (f' on {node}' if node else ' on any node'))
+        for n in targets:
+            overrides[n][name] = value
+    try:
+        resolved = resolve(read_params_file(params_file.read_text()), args.namespace,
+                           overrides)
+    except ConfigError as exc:
+        raise CliError(f'{params_file}: {exc}') from exc
+    model = resolved['synthesis']['model']
+    if model and not _exists_stem(model):
+        raise CliError(f'model {model}: no such checkpoint (<stem>.json + .safetensors)')
+    if not model:
+        try:
+            paths.find(paths.DEFAULT_MODEL)
+        except FileNotFoundError:
+            raise CliError('no model: the shipped model (weights/model.json) is not there; '
+                           'pass --model STEM') from None
+    planner = resolved['planner']
+    if not args.no_planner and planner['policy'] == 'learned':
+        if planner['planner'] and not _exists_stem(planner['planner']):
+            raise CliError(f'planner {planner["planner"]}: no such planner file')
+        if not planner['planner']:
+            try:
+                paths.find(paths.DEFAULT_PLANNER)
+            except FileNotFoundError:
+                raise CliError("policy 'learned' needs the shipped planner "
+                               '(weights/planner.json), which is not there; use --policy '
+                               'random or pass --param planner:planner=STEM') from None
+    return params_file, overrides, resolved
+
+
+def _write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str, folder: Path
+                     ) -> Path:
+    """Write the per-node overrides as a parameter file keyed by full node names."""
+    from mcis_ros.core.node_params import nest, PARAMS_KEY
+    import yaml
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    doc = {f'{ns}/{node}': {PARAMS_KEY: nest(values)} for node, values in overrides.items()
+           if values}
+    path = folder / 'overrides.yaml'
+    path.write_text(yaml.safe_dump(doc, sort_keys=False) if doc else '{}\n')
+    return path
+
+
+# ---------------------------------------------------------------------- children
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when the runner dies (rclpy stops cleanly on it)."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    parent = os.environ.get(PARENT_ENV)
+    if parent and os.getppid() != int(parent):
+        sys.exit(0)  # the runner is already gone
+
+
+def child_main(argv: List[str]) -> int:
+    """Run one node (``argv[0]``) with the ROS arguments that follow; used by the runner."""
+    if not argv or argv[0] not in NODES:
+        print(f'usage: python -m mcis_ros.cli.scene {{{",".join(NODES)}}} --ros-args ...',
+              file=sys.stderr)
+        return 2
+    _die_with_parent()
+    module = importlib.import_module(f'mcis_ros.nodes.{argv[0]}')
+    sys.argv = [argv[0]] + argv[1:]
+    return int(module.main() or 0)
+
+
+class _Child:
+    """One supervised node process."""
+
+    def __init__(self, name: str, argv: List[str], env: Dict[str, str]):
+        self.name = name
+        self.argv = argv
+        self.env = env
+        self.proc: Optional[subprocess.Popen] = None
+        self.started = 0.0
+        self.restarts = 0
+        self.failures = 0       # consecutive short-lived runs (back-off exponent)
+        self.exits: List[int] = []
+        self.restart_at: Optional[float] = None
+
+    def start(self) -> None:
+        # Own session: a terminal's Ctrl-C reaches the runner only, which stops the children.
+        self.proc = subprocess.Popen(self.argv, env=self.env, start_new_session=True)
+        self.started = time.monotonic()
+        self.restart_at = None
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.running:
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+
+# ---------------------------------------------------------------------- the runner
+class SceneRunner:
+    """Start, supervise, record and stop the scene nodes (see the module docstring)."""
+
+    def __init__(self, params_file: Path, overrides_file: Path, namespace: str,
+                 nodes: Tuple[str, ...], duration_s: Optional[float],
+                 events: List[Tuple[float, str, Optional[str]]], record: Optional[Path],
+                 startup_timeout_s: float, max_restarts: int, fps: float):
+        self.namespace = namespace.strip('/')
+        self.duration_s = duration_s
+        self.events = sorted(events, key=lambda e: e[0])
+        self.record = record
+        self.startup_timeout_s = startup_timeout_s
+        self.max_restarts = max_restarts
+        self.fps = fps
+        env = dict(os.environ, PYTHONUNBUFFERED='1')
+        env[PARENT_ENV] = str(os.getpid())
+        ros_args = ['--ros-args', '--params-file', str(params_file), '--params-file',
+                    str(overrides_file), '-r', f'__ns:=/{self.namespace}']
+        self.children = {n: _Child(n, [sys.executable, '-m', 'mcis_ros.cli.scene', n]
+                                   + ros_args, env) for n in nodes}
+        self.stop_event = threading.Event()
+        self.stop_reason = ''
+        self.fatal: Optional[str] = None
+        self.lock = threading.Lock()
+        self.t_start = time.monotonic()
+        self.t0: Optional[float] = None          # monotonic time of the first joint state
+        self.joint_states: Dict[str, List[float]] = {}   # id -> [count, first t, last t]
+        self.tracked: List[Tuple[float, List[str]]] = []
+        self.statuses: Dict[str, Dict[str, str]] = {}
+        self.synthesis_base = dict.fromkeys(COUNTERS, 0)
+        self.synthesis_fresh = threading.Event()
+        self.results: List[Dict[str, Any]] = []
+        self.accepted: List[Tuple[str, str]] = []    # ('join'|'leave', id) in order
+        self.replay_after: Optional[float] = None    # synthesis restarted at (monotonic)
+        self.last_joint_state = 0.0
+
+    # ------------------------------------------------------------ messages (executor thread)
+    def _elapsed(self) -> float:
+        return 0.0 if self.t0 is None else time.monotonic() - self.t0
+
+    def _on_message(self, topic: str, type_name: str, data: bytes, t_ns: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import String
+        prefix = f'/{self.namespace}/characters/'
+        now = time.monotonic()
+        if topic.startswith(prefix) and topic.endswith('/joint_states'):
+            self.last_joint_state = now
+            if self.t0 is None:
+                self.t0 = now
+                print(f'mcis scene: streaming ({now - self.t_start:.1f} s after start)',
+                      flush=True)
+            if self.duration_s is None or now - self.t0 <= self.duration_s:
+                cid = topic[len(prefix):-len('/joint_states')]
+                entry = self.joint_states.setdefault(cid, [0, now, now])
+                entry[0] += 1
+                entry[2] = now
+        elif topic == f'{prefix}tracked':
+            ids = deserialize_message(data, String).data.split()
+            with self.lock:
+                self.tracked.append((round(self._elapsed(), 3), ids))
+        elif topic == '/diagnostics':
+            for status in deserialize_message(data, DiagnosticArray).status:
+                values = {kv.key: kv.value for kv in status.values}
+                with self.lock:
+                    self.statuses[status.name] = values
+                if status.name == SYNTHESIS_STATUS:
+                    self.synthesis_fresh.set()
+
+    def _synthesis_counters(self) -> Dict[str, int]:
+        last = self.statuses.get(SYNTHESIS_STATUS, {})
+        out = {}
+        for k in COUNTERS:
+            try:
+                out[k] = self.synthesis_base[k] + int(last.get(k, 0))
+            except ValueError:
+                out[k] = self.synthesis_base[k]
+        return out
+
+    def _fold_synthesis(self) -> None:
+        """Keep a dead synthesis node's counters (a restarted one counts from zero)."""
+        with self.lock:
+            self.synthesis_base = self._synthesis_counters()
+            self.statuses.pop(SYNTHESIS_STATUS, None)
+
+    # ------------------------------------------------------------ joins and leaves
+    def _call(self, client, params) -> Tuple[bool, str]:
+        from rcl_interfaces.srv import SetParameters
+        if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
+            return False, f'service {client.srv_name} not available'
+        future = client.call_async(SetParameters.Request(parameters=params))
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(SERVICE_TIMEOUT_S):
+            client.remove_pending_request(future)
+            return False, f'no answer from {client.srv_name} within {SERVICE_TIMEOUT_S:g} s'
+        results = future.result().results
+        if not results:
+            return False, 'empty answer'
+        return bool(results[0].successful), str(results[0].reason)
+
+    @staticmethod
+    def _id_param(cid: str):
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        return Parameter(name='id', value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=cid))
+
+    def _do(self, kind: str, cid: Optional[str]) -> Tuple[bool, str]:
+        params = [self._id_param(cid)] if cid else []
+        client = self.add_client if kind == 'join' else self.remove_client
+        return self._call(client, params)
+
+    def _events(self) -> None:
+        """Run the joins and leaves at their times; replay them into a restarted synthesis."""
+        pending = list(self.events)
+        while not self.stop_event.is_set():
+            # A restarted synthesis node starts from the initial characters: once it streams
+            # again, repeat the joins and leaves it had accepted (with the ids they got).
+            restarted = self.replay_after
+            if restarted is not None and self.last_joint_state > restarted:
+                self.replay_after = None
+                for kind, cid in list(self.accepted):
+                    ok, reason = self._do(kind, cid)
+                    print(f'mcis scene: replayed {kind} {cid} into the restarted synthesis: '
+                          f'{"ok" if ok else reason}', flush=True)
+            if self.t0 is None or not pending or self._elapsed() < pending[0][0]:
+                self.stop_event.wait(0.05)
+                continue
+            at, kind, cid = pending.pop(0)
+            t = self._elapsed()
+            ok, reason = self._do(kind, cid)
+            new_id = reason[3:] if ok and reason.startswith('id=') else cid
+            if ok:
+                self.accepted.append((kind, new_id))
+            self.results.append({'at_s': at, 'called_s': round(t, 3), 'kind': kind,
+                                 'id': new_id, 'accepted': ok, 'reason': reason})
+            print(f'mcis scene: {t:6.2f} s {kind} {cid or "(new)"}: '
+                  f'{"accepted, " + reason if ok else "REJECTED: " + reason}', flush=True)
+
+    # ------------------------------------------------------------ supervision (main thread)
+    def _supervise(self, child: _Child, now: float) -> None:
+        if child.running or self.stop_event.is_set():
+            return
+        if child.restart_at is None:  # it has just exited
+            code = child.proc.returncode
+            child.exits.append(code)
+            up = now - child.started
+            child.failures = 0 if up >= STABLE_S else child.failures + 1
+            if child.name == 'synthesis':
+                self._fold_synthesis()
+            if code == CONFIG_ERROR_EXIT:
+                self._fail(f'{child.name} exited with code {code} (bad parameters?)')
+                return
+            if child.restarts >= self.max_restarts:
+                self._fail(f'{child.name} exited with code {code}; restarted '
+                           f'{child.restarts} times already (--max-restarts)')
+                return
+            wait = min(BACKOFF_S[1], BACKOFF_S[0] * 2 ** max(0, child.failures - 1))
+            child.restart_at = now + wait
+            print(f'mcis scene: {child.name} exited with code {code} after {up:.1f} s; '
+                  f'restarting in {wait:.1f} s', flush=True)
+        elif now >= child.restart_at:
+            child.restarts += 1
+            child.start()
+            if child.name == 'synthesis' and self.accepted:
+                self.replay_after = time.monotonic()
+
+    def _fail(self, reason: str) -> None:
+        if self.fatal is None:
+            self.fatal = reason
+            print(f'mcis scene: error: {reason}', file=sys.stderr, flush=True)
+        self.stop('failed')
+
+    def stop(self, reason: str) -> None:
+        """Ask the run to end (any thread, signal handlers included)."""
+        if not self.stop_reason:
+            self.stop_reason = reason
+        self.stop_event.set()
+
+    def _stop_children(self) -> None:
+        running = [c for c in self.children.values() if c.running]
+        for sig, wait in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 5.0),
+                          (signal.SIGKILL, 5.0)):
+            for c in running:
+                c.signal(sig)
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(c.running for c in running):
+                time.sleep(0.05)
+            running = [c for c in running if c.running]
+            if not running:
+                break
+            print(f'mcis scene: {", ".join(c.name for c in running)} did not stop on '
+                  f'{signal.Signals(sig).name}', file=sys.stderr, flush=True)
+        for c in self.children.values():
+            if c.proc is not None and c.proc.poll() is not None and c.restart_at is None:
+                c.exits.append(c.proc.returncode)
+
+    # ------------------------------------------------------------ run
+    def run(self) -> Dict[str, Any]:
+        """Run the scene until the duration, a signal or a failure; return the summary."""
+        import rclpy
+        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        from rcl_interfaces.srv import SetParameters
+        from mcis_ros.ros.recorder import GraphRecorder, McapRecorder
+
+        handlers = {s: signal.signal(s, lambda *_: self.stop('signal'))
+                    for s in (signal.SIGINT, signal.SIGTERM)}
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('mcis_scene_runner', namespace=f'/{self.namespace}',
+                                 context=context)
+        recorder = McapRecorder(self.record) if self.record else None
+        graph = GraphRecorder(node, self.namespace, recorder, on_message=self._on_message)
+        self.add_client = node.create_client(SetParameters, 'add_character')
+        self.remove_client = node.create_client(SetParameters, 'remove_character')
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin():
+            try:
+                executor.spin()
+            except ExternalShutdownException:
+                pass
+
+        spinner = threading.Thread(target=spin, name='mcis-scene-ros', daemon=True)
+        spinner.start()
+        events = threading.Thread(target=self._events, name='mcis-scene-events', daemon=True)
+        events.start()
+        try:
+            for child in self.children.values():
+                child.start()
+            while not self.stop_event.is_set():
+                now = time.monotonic()
+                for child in self.children.values():
+                    self._supervise(child, now)
+                if self.t0 is None and now - self.t_start > self.startup_timeout_s:
+                    self._fail(f'no joint states within {self.startup_timeout_s:g} s')
+                elif self.t0 is not None and self.duration_s is not None and \
+                        now - self.t0 >= self.duration_s:
+                    self.stop('duration')
+                self.stop_event.wait(0.1)
+            streamed = self._elapsed()
+            graph.active = False  # the recording ends with the run
+            if self.t0 is not None and self.fatal is None and \
+                    self.children.get('synthesis') and self.children['synthesis'].running:
+                self.synthesis_fresh.clear()  # the counters of the very end
+                self.synthesis_fresh.wait(1.5)
+        finally:
+            self.stop_event.set()
+            self._stop_children()
+            events.join(timeout=SERVICE_TIMEOUT_S + 1.0)
+            executor.shutdown(timeout_sec=2.0)
+            node.destroy_node()
+            context.try_shutdown()
+            spinner.join(timeout=5.0)
+            if recorder is not None:
+                recorder.close()
+            for s, h in handlers.items():
+                signal.signal(s, h)
+        return self._summary(streamed, recorder)
+
+    def _summary(self, streamed: float, recorder) -> Dict[str, Any]:
+        nodes = {}
+        clean = True
+        for name, c in self.children.items():
+            final = c.exits[-1] if c.exits else None
+            clean &= final in CLEAN_EXITS
+            nodes[name] = {'restarts': c.restarts, 'exit_codes': c.exits,
+                           'clean_stop': final in CLEAN_EXITS}
+        rates = {}
+        for cid, (count, first, last) in sorted(self.joint_states.items()):
+            rates[cid] = {'messages': int(count),
+                          'rate_hz': round((count - 1) / (last - first), 2)
+                          if last > first else 0.0}
+        files = {}
+        if recorder is not None:
+            files['mcap'] = {'path': str(recorder.path), 'bytes': recorder.path.stat().st_size,
+                             'messages': sum(recorder.counts.values()),
+                             'topics': len(recorder.counts)}
+        ok = self.fatal is None and clean
+        return {
+            'ok': ok, 'stop_reason': self.stop_reason, 'error': self.fatal,
+            'namespace': f'/{self.namespace}', 'streamed_s': round(streamed, 2),
+            'startup_s': None if self.t0 is None else round(self.t0 - self.t_start, 2),
+            'synthesis': self._synthesis_counters(), 'nodes': nodes, 'events': self.results,
+            'tracked': self.tracked, 'joint_states': rates, 'diagnostics': self.statuses,
+            'files': files,
+        }
+
+
+# ---------------------------------------------------------------------- summary text
+def _print_summary(s: Dict[str, Any]) -> None:
+    syn = s['synthesis']
+    print(f'mcis scene: {"done" if s["ok"] else "FAILED"} ({s["stop_reason"]}): '
+          f'{s["streamed_s"]:.1f} s streamed, {syn["underruns"]} underruns')
+    print('  synthesis: ' + ', '.join(f'{k} {v}' for k, v in syn.items()))
+    print('  nodes: ' + ', '.join(
+        f'{n} {v["restarts"]} restart(s){"" if v["clean_stop"] else " NOT STOPPED CLEANLY"}'
+        f' (exit {v["exit_codes"][-1] if v["exit_codes"] else "-"})'
+        for n, v in s['nodes'].items()))
+    for e in s['events']:
+        print(f'  {e["kind"]} at {e["at_s"]:g} s ({e["id"] or "new"}): '
+              + ('accepted' if e['accepted'] else f'rejected: {e["reason"]}'))
+    if s['tracked']:
+        print(f'  tracked at the end: {" ".join(s["tracked"][-1][1])}')
+    if s['joint_states']:
+        rates = [v['rate_hz'] for v in s['joint_states'].values()]
+        print(f'  joint states: {len(rates)} characters, {min(rates):.1f}-{max(rates):.1f} Hz')
+    for kind, f in s['files'].items():
+        if isinstance(f, dict):
+            print(f'  {kind}: {f["path"]} ({f["bytes"] / 1e6:.2f} MB, {f["messages"]} '
+                  f'messages on {f["topics"]} topics)')
+        else:
+            print(f'  {kind}: {f}')
+
+
+# ---------------------------------------------------------------------- command
+def _scene(args) -> int:
+    if args.print_params:
+        from mcis_ros.core.node_params import scene_yaml
+        sys.stdout.write(scene_yaml())
+        return 0
+    duration = args.duration
+    events = [(at, 'join', cid) for at, cid in args.join_at] + \
+        [(at, 'leave', cid) for at, cid in args.leave_at]
+    late = [at for at, _, _ in events if duration is not None and at >= duration]
+    if late:
+        raise CliError(f'--join-at/--leave-at {late[0]:g} s is not before --duration '
+                       f'{duration:g} s')
+    for path, suffixes in ((args.record, ('.mcap',)), (args.sequence, ('.npz',)),
+                           (args.render, ('.gif', '.mp4', '.png'))):
+        if path is not None and path.suffix.lower() not in suffixes:
+            raise CliError(f'{path}: expected a {" or ".join(suffixes)} file')
+    params_file, overrides, resolved = _configure(args)
+    nodes = tuple(n for n in NODES if not (args.no_planner and n == 'planner'))
+    with tempfile.TemporaryDirectory(prefix='mcis_scene_') as tmp:
+        record = args.record or (Path(tmp) / 'scene.mcap'
+                                 if args.sequence or args.render else None)
+        overrides_file = _write_overrides(overrides, args.namespace, Path(tmp))
+        print(f'mcis scene: {", ".join(nodes)} in /{args.namespace.strip("/")} with '
+              f'{params_file}' + (f' and {overrides_file.name} '
+                                  f'{json.dumps({k: v for k, v in overrides.items() if v})}'
+                                  if any(overrides.values()) else ''), flush=True)
+        runner = SceneRunner(params_file, overrides_file, args.namespace, nodes, duration,
+                             events, record, args.startup_timeout, args.max_restarts,
+                             float(resolved['synthesis']['fps']))
+        summary = runner.run()
+        if not args.record:
+            summary['files'].pop('mcap', None)
+        rc = 0 if summary['ok'] else 1
+        if runner.t0 is not None:
+            if args.sequence is not None:
+                rc = max(rc, _write_sequence(record, args.sequence, args.namespace,
+                                             runner.fps, summary))
+            if args.render is not None:
+                rc = max(rc, _render(record, args, runner.fps, summary))
+    _print_summary(summary)
+    if args.summary_json is not None:
+        args.summary_json.parent.mkdir(parents=True, exist_ok=True)
+        args.summary_json.write_text(json.dumps(summary, indent=2) + '\n')
+    return rc
+
+
+def _render(record: Path, args, fps: float, summary: Dict[str, Any]) -> int:
+    """
+    Render the recording: its markers (``mcis render x.mcap``), else its joint states.
+
+    The markers show what RViz shows (virtual characters ghosted, groups); without a marker
+    reader or markers, the joint states are written as a sequence next to the output
+    (``x.npz``) and rendered from there.
+    """
+    from mcis_ros.cli.main import main
+    title = ['--title', args.render.stem]
+    rc = main(['render', str(record), '--out', str(args.render)] + title)
+    if rc != 0:
+        sequence = args.sequence or args.render.with_suffix('.npz')
+        print(f'mcis scene: no render from the recorded markers; rendering the streamed '
+              f'joint states ({sequence}) instead', flush=True)
+        if 'sequence' not in summary['files']:
+            rc = _write_sequence(record, sequence, args.namespace, fps, summary)
+            if rc != 0:
+                return rc
+        rc = main(['render', str(sequence), '--out', str(args.render)] + title)
+    if rc == 0:
+        summary['files']['render'] = str(args.render)
+    return rc
+
+
+def _write_sequence(record: Path, out: Path, namespace: str, fps: float,
+                    summary: Dict[str, Any]) -> int:
+    from mcis_ros.ros.recorder import sequence_from_mcap
+    try:
+        seq = sequence_from_mcap(record, namespace, fps)
+    except ValueError as exc:
+        print(f'mcis scene: no sequence written: {exc}', file=sys.stderr)
+        return 1
+    out.parent.mkdir(parents=True, exist_ok=True)
+    seq.save(out)
+    summary['files']['sequence'] = str(out)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(child_main(sys.argv[1:]))
