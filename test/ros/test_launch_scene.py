@@ -23,6 +23,7 @@ configuration (3 characters, 2 DDIM steps, one torch thread, random policy) and 
 tests are skipped.
 """
 
+import atexit
 from contextlib import contextmanager
 import os
 from pathlib import Path
@@ -85,6 +86,7 @@ def _short_params_file() -> str:
     fd, path = tempfile.mkstemp(prefix='mcis_launch_test_', suffix='.yaml')
     with os.fdopen(fd, 'w') as f:
         yaml.safe_dump(doc, f)
+    atexit.register(os.unlink, path)
     return path
 
 
