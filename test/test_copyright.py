@@ -16,8 +16,6 @@ from pathlib import Path
 
 import pytest
 
-ament_copyright = pytest.importorskip(
-    'ament_copyright.main', reason='ament_copyright is not installed (ROS machines only)')
 
 ROOT = Path(__file__).resolve().parents[1]
 LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
@@ -27,5 +25,9 @@ LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
 @pytest.mark.copyright
 @pytest.mark.linter
 def test_copyright():
+    # Skip inside the test: a module-level skip makes the launch_testing pytest plugin
+    # skip the whole folder.
+    ament_copyright = pytest.importorskip(
+        'ament_copyright.main', reason='ament_copyright is not installed (ROS machines only)')
     rc = ament_copyright.main(argv=LINTED)
     assert rc == 0, 'Found errors'

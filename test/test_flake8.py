@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 
-ament_flake8 = pytest.importorskip('ament_flake8.main', reason='ament_flake8 is not installed')
 
 ROOT = Path(__file__).resolve().parents[1]
 LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
@@ -26,6 +25,9 @@ LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
+    # Skip inside the test: a module-level skip makes the launch_testing pytest plugin
+    # skip the whole folder.
+    ament_flake8 = pytest.importorskip('ament_flake8.main', reason='ament_flake8 is not installed')
     rc, errors = ament_flake8.main_with_errors(argv=LINTED)
     assert rc == 0, \
         'Found %d code style errors / warnings:\n' % len(errors) + \

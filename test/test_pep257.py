@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 
-ament_pep257 = pytest.importorskip('ament_pep257.main', reason='ament_pep257 is not installed')
 
 ROOT = Path(__file__).resolve().parents[1]
 LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
@@ -26,5 +25,8 @@ LINTED = [str(ROOT / p) for p in ('mcis_ros', 'test', 'launch', 'setup.py')
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
+    # Skip inside the test: a module-level skip makes the launch_testing pytest plugin
+    # skip the whole folder.
+    ament_pep257 = pytest.importorskip('ament_pep257.main', reason='ament_pep257 is not installed')
     rc = ament_pep257.main(argv=LINTED)
     assert rc == 0, 'Found code style errors / warnings'

@@ -35,8 +35,6 @@ from mcis_ros.viz.render import character_colour, GHOST_COLOUR
 import numpy as np
 import pytest
 
-writer_mod = pytest.importorskip('mcap_ros2.writer')
-
 FPS = 10.0
 PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
               'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
