@@ -61,6 +61,25 @@ def register(sub) -> None:
     t.add_argument('--threads', type=positive_int, default=2)
     t.add_argument('--json', action='store_true')
     t.set_defaults(func=_bench_train)
+    lv = bsub.add_parser(
+        'live', help='the real graph: real-time factor, underruns, latency, CPU, memory',
+        description='Run the real node graph (synthesis, clustering, planner, visualizer over '
+                    'real DDS, as `mcis scene`) with N characters for --duration seconds of '
+                    'streaming and measure, after --warmup seconds: realtime_factor (seconds '
+                    'of motion streamed per wall second), underruns (frames due but not '
+                    'generated), clip compute time p50/p99, joint-state latency p99 (receive '
+                    'time minus the due time of the frame in header.stamp, all characters), '
+                    'CPU percent and resident memory summed over the four node processes.')
+    lv.add_argument('--characters', type=positive_int, required=True)
+    lv.add_argument('--duration', type=positive_int, default=60, help='seconds streamed')
+    lv.add_argument('--warmup', type=non_negative_int, default=10, help='seconds not measured')
+    lv.add_argument('--policy', choices=('learned', 'random', 'keep'), default=None,
+                    help='planner policy (default: as in the YAML, learned)')
+    lv.add_argument('--model', default=None, help='model stem (default: shipped)')
+    lv.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
+                    help='parameter override, as mcis scene --param')
+    lv.add_argument('--json', action='store_true')
+    lv.set_defaults(func=_bench_live)
 
 
 def _emit(out: Dict[str, object], pretty: bool) -> None:
@@ -200,5 +219,127 @@ def _bench_train(args) -> int:
            'default_iterations': train_cfg.iterations,
            'projected_minutes': round(s * train_cfg.iterations / 60.0, 1),
            'batch_size': train_cfg.batch_size, 'machine': machine()}
+    _emit(out, args.json)
+    return 0
+
+
+def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, model=None,
+               params: Optional[List[str]] = None) -> Dict[str, object]:
+    """Run the graph via the scene runner and return the ``mcis bench live`` record."""
+    import struct
+    import tempfile
+    import threading
+
+    import psutil
+    from mcis_ros.cli import scene as scene_cli
+    from mcis_ros.cli.main import build_parser
+
+    argv = ['scene', '--characters', str(characters), '--duration', str(duration_s)]
+    if policy:
+        argv += ['--policy', policy]
+    if model:
+        argv += ['--model', str(model)]
+    for p in params or []:
+        argv += ['--param', p]
+    ns = build_parser().parse_args(argv)
+    params_file, overrides, resolved = scene_cli.configure(ns)
+    fps = float(resolved['synthesis']['fps'])
+    window = (float(warmup_s), float(duration_s))
+
+    class Runner(scene_cli.SceneRunner):
+        """The scene runner, also timing every joint state and sampling the processes."""
+
+        latencies: List[float] = []
+        samples: List[Dict[str, float]] = []
+        marks: Dict[str, Dict[str, str]] = {}
+
+        def _on_message(self, topic, type_name, data, t_ns):
+            super()._on_message(topic, type_name, data, t_ns)
+            if topic.endswith('/joint_states') and self.t0 is not None:
+                el = time.monotonic() - self.t0
+                if window[0] <= el <= window[1] and len(data) >= 12:
+                    fmt = '<iI' if data[1] == 1 else '>iI'
+                    sec, nsec = struct.unpack_from(fmt, data, 4)
+                    self.latencies.append((time.time_ns() - (sec * 10 ** 9 + nsec)) / 1e6)
+            if topic == '/diagnostics' and self.t0 is not None:
+                el = time.monotonic() - self.t0
+                status = self.statuses.get(scene_cli.SYNTHESIS_STATUS)
+                if status:
+                    key = 'start' if el < window[0] else 'end'
+                    if key == 'start' or el <= window[1] + 1.5:
+                        self.marks[key] = dict(status, t=str(el))
+
+    def sample(runner, stop):
+        procs = {}
+        while not stop.wait(1.0):
+            if runner.t0 is None:
+                continue
+            el = time.monotonic() - runner.t0
+            cpu = rss = 0.0
+            for name, child in runner.children.items():
+                if not child.running:
+                    continue
+                pid = child.proc.pid
+                if pid not in procs:
+                    procs[pid] = psutil.Process(pid)
+                    procs[pid].cpu_percent(None)
+                    continue
+                try:
+                    cpu += procs[pid].cpu_percent(None)
+                    rss += procs[pid].memory_info().rss / 2 ** 20
+                except psutil.Error:
+                    pass
+            runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss})
+
+    with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
+        overrides_file = scene_cli.write_overrides(overrides, ns.namespace, Path(tmp))
+        runner = Runner(params_file, overrides_file, ns.namespace, scene_cli.NODES,
+                        float(duration_s), [], None, 300.0, 0, fps)
+        stop = threading.Event()
+        sampler = threading.Thread(target=sample, args=(runner, stop), daemon=True)
+        sampler.start()
+        summary = runner.run()
+        stop.set()
+        sampler.join(timeout=3.0)
+    if not summary['ok'] and summary.get('error'):
+        raise CliError(f'live run failed: {summary["error"]}')
+    start, end = runner.marks.get('start', {}), runner.marks.get('end', {})
+
+    def delta(key):
+        try:
+            return int(end.get(key, 0)) - int(start.get(key, 0))
+        except ValueError:
+            return None
+
+    t_start, t_end = float(start.get('t', window[0])), float(end.get('t', window[1]))
+    frames = delta('next_frame')
+    rtf = (frames / fps) / (t_end - t_start) if frames is not None and t_end > t_start else None
+    inside = [x for x in runner.samples if window[0] <= x['t'] <= window[1]]
+    lat = np.array(runner.latencies) if runner.latencies else np.zeros(1)
+    rss = [x['rss_mb'] for x in inside] or [0.0]
+    return {
+        'characters': characters, 'duration_s': duration_s, 'warmup_s': warmup_s,
+        'measured_s': round(t_end - t_start, 1),
+        'realtime_factor': None if rtf is None else round(rtf, 3),
+        'underruns': delta('underruns'),
+        'clip_compute_ms_p50': float(end.get('clip_compute_ms_p50', 'nan')),
+        'clip_compute_ms_p99': float(end.get('clip_compute_ms_p99', 'nan')),
+        'joint_state_latency_ms_p50': round(float(np.percentile(lat, 50)), 3),
+        'joint_state_latency_ms_p99': round(float(np.percentile(lat, 99)), 3),
+        'joint_states_timed': int(len(runner.latencies)),
+        'cpu_percent': round(float(np.median([x['cpu'] for x in inside] or [0.0])), 1),
+        'rss_mb': round(float(np.median(rss)), 1),
+        'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
+        'cluster_fallbacks': delta('cluster_fallbacks'), 'undecided': delta('undecided'),
+        'restarts': sum(n['restarts'] for n in summary['nodes'].values()),
+        'policy': resolved['planner']['policy'],
+        'sample_steps': resolved['synthesis']['sample_steps'],
+    }
+
+
+def _bench_live(args) -> int:
+    out = live_bench(args.characters, args.duration, args.warmup, args.policy, args.model,
+                     args.param)
+    out['machine'] = machine()
     _emit(out, args.json)
     return 0

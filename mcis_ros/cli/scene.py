@@ -172,7 +172,7 @@ def _exists_stem(stem: str) -> bool:
     return any(c.is_file() for c in (p, p.with_suffix('.json'), Path(f'{stem}.json')))
 
 
-def _configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[str, Any]]]:
+def configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[str, Any]]]:
     """Return (params file, per-node overrides, per-node resolved parameters)."""
     from mcis_ros.core import paths
     from mcis_ros.core.config import ConfigError
@@ -232,8 +232,8 @@ def _configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[st
     return params_file, overrides, resolved
 
 
-def _write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str, folder: Path
-                     ) -> Path:
+def write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str,
+                    folder: Path) -> Path:
     """Write the per-node overrides as a parameter file keyed by full node names."""
     from mcis_ros.core.node_params import nest, PARAMS_KEY
     import yaml
@@ -637,12 +637,12 @@ def _scene(args) -> int:
                            (args.render, ('.gif', '.mp4', '.png'))):
         if path is not None and path.suffix.lower() not in suffixes:
             raise CliError(f'{path}: expected a {" or ".join(suffixes)} file')
-    params_file, overrides, resolved = _configure(args)
+    params_file, overrides, resolved = configure(args)
     nodes = tuple(n for n in NODES if not (args.no_planner and n == 'planner'))
     with tempfile.TemporaryDirectory(prefix='mcis_scene_') as tmp:
         record = args.record or (Path(tmp) / 'scene.mcap'
                                  if args.sequence or args.render else None)
-        overrides_file = _write_overrides(overrides, args.namespace, Path(tmp))
+        overrides_file = write_overrides(overrides, args.namespace, Path(tmp))
         print(f'mcis scene: {", ".join(nodes)} in /{args.namespace.strip("/")} with '
               f'{params_file}' + (f' and {overrides_file.name} '
                                   f'{json.dumps({k: v for k, v in overrides.items() if v})}'
