@@ -36,8 +36,8 @@
       group_offset_m: 1.1
       # automatic placement distance beyond the scene (m)
       spawn_distance_m: 2.0
-      # frames kept per character (0: everything)
-      history_frames: 0
+      # frames of motion history kept per character (0: all)
+      history_frames: 120
       guidance:
         # apply classifier guidance while denoising
         enabled: true

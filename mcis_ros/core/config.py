@@ -244,7 +244,7 @@ class SceneConfig:
     cluster_spacing_m: float = doc(4.0, 'initial layout: distance between cluster centres (m)')
     group_offset_m: float = doc(1.1, 'initial layout: group offset from its cluster centre (m)')
     spawn_distance_m: float = doc(2.0, 'automatic placement distance beyond the scene (m)')
-    history_frames: int = doc(0, 'frames kept per character (0: everything)')
+    history_frames: int = doc(120, 'frames of motion history kept per character (0: all)')
     guidance: GuidanceConfig = GuidanceConfig()
 
     def __post_init__(self):
