@@ -35,8 +35,9 @@ from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.scene import InteractionScene, SceneError
 from mcis_ros.core.model.checkpoint import load_bundle
+from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
 from mcis_ros.core.motion.urdf import character_urdf, joint_state_names, \
-    positions_to_joint_positions
+    pose_to_joint_positions
 from mcis_ros.core.sampler.clips import PairClipSampler
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
@@ -217,12 +218,13 @@ class SynthesisNode(Node):
         values: Dict[str, np.ndarray] = {}
         with self.lock:
             chars = {c: self.scene.characters.get(c) for c in result.positions}
-        for cid, pos in result.positions.items():
-            ch = chars[cid]
-            if ch is None:
-                continue
-            v = positions_to_joint_positions(ch.skeleton, pos)
-            values[cid] = conv.unwrap_continuous(v, self.last_values.get(cid))
+        ids = [c for c in result.positions if chars[c] is not None]
+        # One batched IK for every character (each with its own skeleton).
+        root, rot = inverse_kinematics_batch([chars[c].skeleton for c in ids],
+                                             np.stack([result.positions[c] for c in ids]))
+        joint_values = pose_to_joint_positions(chars[ids[0]].skeleton, root, rot)
+        for n, cid in enumerate(ids):
+            values[cid] = conv.unwrap_continuous(joint_values[n], self.last_values.get(cid))
             self.last_values[cid] = values[cid][-1]
         self.last_values = {c: v for c, v in self.last_values.items() if c in values}
         clip = _Clip(result.clip_index, result.start_frame, len(next(iter(values.values()))),

@@ -20,7 +20,7 @@ joint j's parent, and joint 0's local rotation is its global orientation. Rotati
 pose vectors (skeleton offsets) to the posed frame: p_c = p_j + G_j @ offset_c.
 """
 
-from typing import Tuple
+from typing import Sequence, Tuple
 
 from mcis_ros.core.motion.rotations import kabsch, normalize, rotation_between
 from mcis_ros.core.motion.skeleton import (
@@ -62,10 +62,15 @@ def forward_kinematics(skeleton: Skeleton, root_pos: np.ndarray,
     return pos
 
 
-def _fit_multi_child(skeleton: Skeleton, pos: np.ndarray, j: int) -> np.ndarray:
+def _mv(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """Return mat @ vec for stacks of matrices (..., 3, 3) and vectors (..., 3)."""
+    return np.einsum('...ij,...j->...i', mat, vec)
+
+
+def _fit_multi_child(off: np.ndarray, pos: np.ndarray, j: int) -> np.ndarray:
     """Global rotation of a branching joint: Kabsch of its child offsets onto the data."""
     kids = list(CHILDREN[j])
-    src = np.broadcast_to(skeleton.offsets_m[kids], pos.shape[:-2] + (len(kids), 3))
+    src = np.broadcast_to(off[..., kids, :], pos.shape[:-2] + (len(kids), 3))
     dst = pos[..., kids, :] - pos[..., j:j + 1, :]
     # Children at similar distances; add the cross product of the first two as a third,
     # well-conditioned direction so that planar child sets still fix the rotation.
@@ -87,7 +92,7 @@ def _hinge_secondary(pos: np.ndarray, swing_rot: np.ndarray, j: int, c: int,
         np.linalg.norm(upper, axis=-1) * np.linalg.norm(lower, axis=-1), 1e-9)
     # Blend to the swing-only solution when the limb is nearly straight (bend < ~15 deg).
     w = np.clip(sin_bend / 0.26, 0.0, 1.0)[..., None]
-    swing_axis = swing_rot @ rest_axis
+    swing_axis = _mv(swing_rot, rest_axis)
     return _orthogonal_unit(w * normalize(axis_now) + (1.0 - w) * swing_axis, bone_dir,
                             swing_axis)
 
@@ -104,8 +109,10 @@ def _triad(rest_bone: np.ndarray, rest_second: np.ndarray, bone_dir: np.ndarray,
            second: np.ndarray) -> np.ndarray:
     """Rotation taking the rest bone exactly onto ``bone_dir`` and rest_second towards second."""
     rest_bone = normalize(rest_bone)
-    rest_second = normalize(rest_second - np.dot(rest_second, rest_bone) * rest_bone)
-    src = np.stack([rest_bone, rest_second, np.cross(rest_bone, rest_second)])
+    rest_second = normalize(rest_second - np.sum(rest_second * rest_bone, -1, keepdims=True)
+                            * rest_bone)
+    third = np.cross(rest_bone, rest_second)
+    src = np.stack(np.broadcast_arrays(rest_bone, rest_second, third), -2)
     dst = np.stack([bone_dir, second, np.cross(bone_dir, second)], -2)
     return dst.swapaxes(-1, -2) @ src
 
@@ -122,13 +129,37 @@ def inverse_kinematics(skeleton: Skeleton,
     parent (minimal swing). Leaves (feet, head, wrists) keep their parent's orientation.
     FK(IK(p)) == p up to float error when p has this skeleton's bone lengths.
     """
+    return _ik(skeleton.offsets_m, skeleton.hinge_axes, positions)
+
+
+def inverse_kinematics_batch(skeletons: Sequence[Skeleton],
+                             positions: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Run :func:`inverse_kinematics` for C characters at once, each with its own skeleton.
+
+    ``positions`` (C, ..., 22, 3); returns root positions (C, ..., 3) and local rotations
+    (C, ..., 22, 3, 3), equal to calling the single version per character.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape[0] != len(skeletons):
+        raise ValueError(f'{len(skeletons)} skeletons for {pos.shape[0]} characters')
+    extra = (1,) * (pos.ndim - 3)
+    off = np.stack([s.offsets_m for s in skeletons]).reshape((len(skeletons),) + extra
+                                                             + (NUM_JOINTS, 3))
+    hinge = np.stack([s.hinge_axes for s in skeletons]).reshape(
+        (len(skeletons),) + extra + (len(HINGE_JOINTS), 3))
+    return _ik(off, hinge, pos)
+
+
+def _ik(off: np.ndarray, hinge: np.ndarray,
+        positions: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """IK with offsets (..., 22, 3) and hinge axes (..., 4, 3) broadcastable to positions."""
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape[-2:] != (NUM_JOINTS, 3):
         raise ValueError(f'positions must be (..., {NUM_JOINTS}, 3), got {pos.shape}')
     batch = pos.shape[:-2]
     glob = np.empty(batch + (NUM_JOINTS, 3, 3))
-    off = skeleton.offsets_m
-    branching = {j: _fit_multi_child(skeleton, pos, j)
+    branching = {j: _fit_multi_child(off, pos, j)
                  for j in range(NUM_JOINTS) if len(CHILDREN[j]) > 1}
     lateral = np.array([1.0, 0.0, 0.0])
     for j in range(NUM_JOINTS):
@@ -144,17 +175,18 @@ def inverse_kinematics(skeleton: Skeleton,
         c = kids[0]
         want = pos[..., c, :] - pos[..., j, :]
         bone_dir = normalize(want)
+        rest = off[..., c, :]
         # Minimal swing from the parent's frame (the rest offset as the parent carries it).
-        swing = rotation_between(parent_rot @ off[c], want) @ parent_rot
+        swing = rotation_between(_mv(parent_rot, rest), want) @ parent_rot
         if c in HINGE_JOINTS:
-            rest_axis = skeleton.hinge_axis(c)
+            rest_axis = hinge[..., HINGE_JOINTS.index(c), :]
             second = _hinge_secondary(pos, swing, j, c, rest_axis, bone_dir)
-            glob[..., j, :, :] = _triad(off[c], rest_axis, bone_dir, second)
+            glob[..., j, :, :] = _triad(rest, rest_axis, bone_dir, second)
         elif j in SPINE_TWIST:
             lo, hi, frac = SPINE_TWIST[j]
             side = (1.0 - frac) * (branching[lo] @ lateral) + frac * (branching[hi] @ lateral)
             second = _orthogonal_unit(side, bone_dir, swing @ lateral)
-            glob[..., j, :, :] = _triad(off[c], lateral, bone_dir, second)
+            glob[..., j, :, :] = _triad(rest, lateral, bone_dir, second)
         else:
             glob[..., j, :, :] = swing
     return pos[..., 0, :].copy(), local_from_global(glob)
