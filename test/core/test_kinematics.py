@@ -194,3 +194,21 @@ def test_children_table_matches_parents():
         assert all(PARENTS[c] == j for c in kids)
     assert CHILDREN[0] == (1, 2, 3) and CHILDREN[9] == (12, 13, 14)
     assert [j for j in range(NUM_JOINTS) if not CHILDREN[j]] == [10, 11, 15, 20, 21]
+
+
+def test_batched_ik_equals_the_per_character_ik():
+    """inverse_kinematics_batch with one skeleton per character == the single version."""
+    from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
+    data = load_motion_set(paths.find(paths.DEFAULT_DATA))
+    skeletons, pos = [], []
+    for take in data.takes[:3]:
+        for p in range(2):
+            skeletons.append(take.skeletons[p])
+            pos.append(take.positions[p, :20])
+    root, rot = inverse_kinematics_batch(skeletons, np.stack(pos))
+    for n, (sk, p) in enumerate(zip(skeletons, pos)):
+        r1, l1 = inverse_kinematics(sk, p)
+        np.testing.assert_allclose(root[n], r1, atol=1e-12)
+        np.testing.assert_allclose(rot[n], l1, atol=1e-12)
+    with pytest.raises(ValueError):
+        inverse_kinematics_batch(skeletons[:2], np.stack(pos))
