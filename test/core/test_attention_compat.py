@@ -103,7 +103,7 @@ def test_adaln_matches_intergen_definition():
     h = 3.0 + 2.0 * torch.randn(2, 9, d, generator=gen, dtype=torch.float64)
     emb = torch.randn(2, d, generator=gen, dtype=torch.float64)
     with torch.no_grad():
-        got, want = ours(h, emb), ref(h, emb)
+        got, want = ours(h, ours.modulation(emb)), ref(h, emb)
         # By hand: biased variance, eps 1e-6 inside the root, scale first, then shift.
         lin = ref.emb_layers[1]
         e = nn.functional.linear(emb * torch.sigmoid(emb), lin.weight, lin.bias)
@@ -116,7 +116,7 @@ def test_adaln_matches_intergen_definition():
     torch.testing.assert_close(got, manual, rtol=1e-10, atol=1e-10)
     assert not torch.allclose(got, swapped, atol=1e-3)
     fresh = AdaLN(d, d).double()  # zero-initialised modulation = plain normalisation
-    torch.testing.assert_close(fresh(h, emb), (h - mu) / torch.sqrt(var + 1e-6))
+    torch.testing.assert_close(fresh(h, fresh.modulation(emb)), (h - mu) / torch.sqrt(var + 1e-6))
 
 
 # A reference InterGen denoiser (spec 4.3) with InterGen's module names and layout:

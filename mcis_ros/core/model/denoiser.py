@@ -28,7 +28,7 @@ InterGen checkpoint maps onto this module key for key (see ``intergen_import.py`
 """
 
 import math
-from typing import Optional
+from typing import Dict, Optional, Tuple
 
 from mcis_ros.core.config import ModelConfig
 import torch
@@ -83,9 +83,13 @@ class AdaLN(nn.Module):
         nn.init.zeros_(self.emb_layers[1].weight)
         nn.init.zeros_(self.emb_layers[1].bias)
 
-    def forward(self, h: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
-        """Normalise (N, T, D) features with (N, D) conditioning."""
-        scale, shift = self.emb_layers(emb)[:, None].chunk(2, dim=-1)
+    def modulation(self, emb: torch.Tensor) -> torch.Tensor:
+        """Return the (N, 2D) scale-and-shift of (N, D) conditioning."""
+        return self.emb_layers(emb)
+
+    def forward(self, h: torch.Tensor, mod: torch.Tensor) -> torch.Tensor:
+        """Normalise (N, T, D) features with a (N, 2D) modulation (scale first, then shift)."""
+        scale, shift = mod[:, None].chunk(2, dim=-1)
         return self.norm(h) * (1.0 + scale) + shift
 
 
@@ -111,13 +115,12 @@ class Attention(nn.Module):
     def forward(self, q_in: torch.Tensor, kv_in: torch.Tensor) -> torch.Tensor:
         """Attend from (N, Tq, D) queries to (N, Tk, D) keys/values."""
         n, tq, d = q_in.shape
-        w_q, w_k, w_v = self.in_proj_weight.chunk(3)
-        b_q, b_k, b_v = self.in_proj_bias.chunk(3)
         if q_in is kv_in:
             q, k, v = F.linear(q_in, self.in_proj_weight, self.in_proj_bias).chunk(3, dim=-1)
         else:
-            q = F.linear(q_in, w_q, b_q)
-            k, v = F.linear(kv_in, torch.cat([w_k, w_v]), torch.cat([b_k, b_v])).chunk(2, -1)
+            # Row slices of the packed projection are views: q rows [0, d), k and v [d, 3d).
+            q = F.linear(q_in, self.in_proj_weight[:d], self.in_proj_bias[:d])
+            k, v = F.linear(kv_in, self.in_proj_weight[d:], self.in_proj_bias[d:]).chunk(2, -1)
         if self.add_zero_attn:
             zero = k.new_zeros(n, 1, d)
             k = torch.cat([k, zero], dim=1)
@@ -140,9 +143,9 @@ class SelfAttentionBlock(nn.Module):
         self.attention = Attention(cfg.latent_dim, cfg.num_heads, cfg.attn_dropout,
                                    cfg.add_zero_attn)
 
-    def forward(self, x: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mod: torch.Tensor) -> torch.Tensor:
         """Return x + SelfAttn(AdaLN(x))."""
-        h = self.norm(x, emb)
+        h = self.norm(x, mod)
         return x + self.attention(h, h)
 
 
@@ -156,9 +159,10 @@ class CrossAttentionBlock(nn.Module):
         self.attention = Attention(cfg.latent_dim, cfg.num_heads, cfg.attn_dropout,
                                    cfg.add_zero_attn)
 
-    def forward(self, x: torch.Tensor, y: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, y: torch.Tensor, mod_x: torch.Tensor,
+                mod_y: torch.Tensor) -> torch.Tensor:
         """Return x + Attn(AdaLN(x), AdaLN'(y))."""
-        return x + self.attention(self.norm(x, emb), self.xf_norm(y, emb))
+        return x + self.attention(self.norm(x, mod_x), self.xf_norm(y, mod_y))
 
 
 class FeedForward(nn.Module):
@@ -173,9 +177,9 @@ class FeedForward(nn.Module):
         nn.init.zeros_(self.linear2.weight)
         nn.init.zeros_(self.linear2.bias)
 
-    def forward(self, x: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mod: torch.Tensor) -> torch.Tensor:
         """Return x + FFN(AdaLN(x))."""
-        return x + self.linear2(self.dropout(F.gelu(self.linear1(self.norm(x, emb)))))
+        return x + self.linear2(self.dropout(F.gelu(self.linear1(self.norm(x, mod)))))
 
 
 class TransformerBlock(nn.Module):
@@ -187,11 +191,15 @@ class TransformerBlock(nn.Module):
         self.ca_block = CrossAttentionBlock(cfg)
         self.ffn = FeedForward(cfg)
 
-    def forward(self, x: torch.Tensor, y: torch.Tensor, emb: torch.Tensor) -> torch.Tensor:
-        """Update x given the partner's previous-layer features y."""
-        x = self.sa_block(x, emb)
-        x = self.ca_block(x, y, emb)
-        return self.ffn(x, emb)
+    def norms(self) -> Tuple[AdaLN, AdaLN, AdaLN, AdaLN]:
+        """Return the block's four adaptive norms in modulation order."""
+        return (self.sa_block.norm, self.ca_block.norm, self.ca_block.xf_norm, self.ffn.norm)
+
+    def forward(self, x: torch.Tensor, y: torch.Tensor, mods: torch.Tensor) -> torch.Tensor:
+        """Update x given the partner's previous-layer features y; mods (N, 4, 2D)."""
+        x = self.sa_block(x, mods[:, 0])
+        x = self.ca_block(x, y, mods[:, 1], mods[:, 2])
+        return self.ffn(x, mods[:, 3])
 
 
 class FinalLayer(nn.Module):
@@ -227,6 +235,51 @@ class InterDenoiser(nn.Module):
         self.obs_embed = nn.Parameter(torch.zeros(d)) if cfg.obs_embedding else None
         self.blocks = nn.ModuleList(TransformerBlock(cfg) for _ in range(cfg.num_layers))
         self.out = FinalLayer(d, cfg.feature_dim)
+        self._mod_cache: Dict[int, torch.Tensor] = {}
+        self._mod_cache_key: Optional[Tuple[int, ...]] = None
+        self._fused: Optional[Tuple[torch.Tensor, torch.Tensor]] = None
+
+    def _weights_version(self) -> Tuple[int, ...]:
+        """Return the in-place version counters of every tensor the modulations depend on."""
+        params = list(self.embed_timestep.parameters())
+        for block in self.blocks:
+            for norm in block.norms():
+                params += list(norm.emb_layers.parameters())
+        return tuple(p._version for p in params) + (id(self.blocks),)
+
+    def modulations(self, emb: torch.Tensor) -> torch.Tensor:
+        """
+        Return every AdaLN's scale-and-shift, (N, layers, 4, 2D), from (N, D) conditioning.
+
+        At inference one fused matmul replaces the 4 x layers small ones (the weights are
+        concatenated once and rebuilt whenever they change).
+        """
+        norms = [n for block in self.blocks for n in block.norms()]
+        if self.training or torch.is_grad_enabled():
+            mods = torch.stack([n.modulation(emb) for n in norms], dim=1)
+        else:
+            key = self._weights_version()
+            if self._fused is None or self._mod_cache_key != key:
+                self._fused = (torch.cat([n.emb_layers[1].weight for n in norms]),
+                               torch.cat([n.emb_layers[1].bias for n in norms]))
+                self._mod_cache = {}
+                self._mod_cache_key = key
+            mods = F.linear(F.silu(emb), *self._fused)
+        return mods.view(emb.shape[0], len(self.blocks), 4, -1)
+
+    def _cached_modulations(self, t: torch.Tensor) -> Optional[torch.Tensor]:
+        """Return (1, layers, 4, 2D) modulations for a batch sharing one timestep, cached."""
+        if self.training or torch.is_grad_enabled() or self.text_embed is not None:
+            return None
+        t0 = int(t[0])
+        if not bool((t == t0).all()):
+            return None
+        mods = self._mod_cache.get(t0) if self._mod_cache_key == self._weights_version() \
+            else None
+        if mods is None:
+            mods = self.modulations(self.embed_timestep(t[:1]))
+            self._mod_cache[t0] = mods
+        return mods
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, cond: Optional[torch.Tensor] = None,
                 mask: Optional[torch.Tensor] = None) -> torch.Tensor:
@@ -245,13 +298,17 @@ class InterDenoiser(nn.Module):
             raise ValueError(f'{tf} frames exceed max_frames={self.cfg.max_frames}')
         if int(t.max()) >= self.sequence_pos_encoder.pe.shape[0] or int(t.min()) < 0:
             raise ValueError(f'timesteps must be in [0, {self.sequence_pos_encoder.pe.shape[0]})')
-        emb = self.embed_timestep(t)  # (B, D)
-        if self.text_embed is not None:
-            if cond is None:
-                cond = x_t.new_zeros(b, self.cfg.cond_dim)
-            emb = emb + self.text_embed(cond)
-        elif cond is not None:
-            raise ValueError('this model has no condition input (cond_dim = 0)')
+        mods = None if cond is not None else self._cached_modulations(t)
+        if mods is None:
+            emb = self.embed_timestep(t)  # (B, D)
+            if self.text_embed is not None:
+                if cond is None:
+                    cond = x_t.new_zeros(b, self.cfg.cond_dim)
+                emb = emb + self.text_embed(cond)
+            elif cond is not None:
+                raise ValueError('this model has no condition input (cond_dim = 0)')
+            mods = self.modulations(emb)  # (B, L, 4, 2D)
+        mods = mods.expand(b, -1, -1, -1).repeat(2, 1, 1, 1)  # both persons: (2B, L, 4, 2D)
         # Persons stacked on the batch axis: rows [0, B) are A, [B, 2B) are B.
         h = self.motion_embed(x_t.permute(2, 0, 1, 3).reshape(2 * b, tf, f))  # (2B, T, D)
         if self.obs_embed is not None and mask is not None:
@@ -260,10 +317,9 @@ class InterDenoiser(nn.Module):
             m = m.repeat(2, 1) if m.dim() == 2 else m.permute(2, 0, 1).reshape(2 * b, tf)
             h = h + m[..., None] * self.obs_embed
         h = self.sequence_pos_encoder(h)
-        emb2 = emb.repeat(2, 1)
-        for block in self.blocks:
+        for i, block in enumerate(self.blocks):
             partner = torch.cat([h[b:], h[:b]], dim=0)
-            h = block(h, partner, emb2)
+            h = block(h, partner, mods[:, i])
         out = self.out(h)  # (2B, T, F)
         return out.view(2, b, tf, f).permute(1, 2, 0, 3)
 
