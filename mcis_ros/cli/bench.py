@@ -80,6 +80,32 @@ def register(sub) -> None:
                     help='parameter override, as mcis scene --param')
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
+    sc = bsub.add_parser(
+        'scene', help='offline scene steps: ms per clip, batched vs. sequential',
+        description='Time InteractionScene.step (the work of the live synthesis worker: '
+                    'batched IK that turns a clip into joint values) for N characters, batched '
+                    'and sequential generation, median of --repeats runs of --clips clips.')
+    sc.add_argument('--characters', type=positive_int, action='append', default=None,
+                    help='N (repeatable; default 4 8 16 32 64 128 256)')
+    sc.add_argument('--clips', type=positive_int, default=3)
+    sc.add_argument('--repeats', type=positive_int, default=3)
+    sc.add_argument('--sequential-max', type=positive_int, default=64,
+                    help='largest N also timed sequentially (default 64)')
+    sc.add_argument('--json', action='store_true')
+    sc.set_defaults(func=_bench_scene)
+    al = bsub.add_parser(
+        'all', help='model, scene and live benchmarks -> docs/performance.md (make bench)',
+        description='Run the model, scene and live benchmarks for N in 4..256, a 600 s live run '
+                    'at 64 characters, the quality check at 64 characters against the '
+                    'sequential full-step reference, and a profile; write docs/performance.md '
+                    'with a table and a plot of per-character cost against N.')
+    al.add_argument('--out', type=Path, default=Path('docs/performance.md'))
+    al.add_argument('--live-seconds', type=positive_int, default=30,
+                    help='streamed seconds per live run (default 30)')
+    al.add_argument('--long-seconds', type=positive_int, default=600,
+                    help='length of the 64-character run (default 600; 0 skips it)')
+    al.add_argument('--repeats', type=positive_int, default=3)
+    al.set_defaults(func=_bench_all)
 
 
 def _emit(out: Dict[str, object], pretty: bool) -> None:
@@ -343,3 +369,235 @@ def _bench_live(args) -> int:
     out['machine'] = machine()
     _emit(out, args.json)
     return 0
+
+
+SIZES = (4, 8, 16, 32, 64, 128, 256)
+
+
+def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
+                 guidance: bool = True) -> Dict[str, object]:
+    """Return the median ms per clip (and per character) of scene steps + batched IK."""
+    from mcis_ros.cli.generate import build_scene
+    from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
+    from mcis_ros.core.motion.urdf import pose_to_joint_positions
+    per_clip = []
+    for r in range(repeats):
+        scene = build_scene(steps=steps, generation=generation, guidance=guidance, seed=r)
+        scene.reset(n)
+        scene.step()
+        for _ in range(clips):
+            t0 = time.perf_counter()
+            result = scene.step()
+            ids = list(result.positions)
+            root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
+                                                 np.stack([result.positions[c] for c in ids]))
+            pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
+            per_clip.append((time.perf_counter() - t0) * 1000.0)
+    ms = statistics.median(per_clip)
+    clip_s = scene.sampler.clip.clip_frames / scene.sampler.clip.fps
+    return {'characters': n, 'generation': generation, 'steps': scene.sampler.steps,
+            'ms_per_clip': round(ms, 1), 'ms_per_character_clip': round(ms / n, 3),
+            'capacity_realtime_factor': round(clip_s / (ms / 1000.0), 2),
+            'groups': len(scene.groups), 'repeats': repeats, 'clips': clips}
+
+
+def _bench_scene(args) -> int:
+    import torch
+    torch.set_num_threads(2)
+    rows = []
+    for n in args.characters or SIZES:
+        for generation in ('batched', 'sequential'):
+            if generation == 'sequential' and n > args.sequential_max:
+                continue
+            rows.append(scene_timing(n, generation, args.clips, args.repeats))
+            print(json.dumps(rows[-1]), flush=True)
+    if args.json:
+        print_json({'rows': rows, 'machine': machine()})
+    return 0
+
+
+def profile_step(n: int = 64, clips: int = 2) -> str:
+    """Return a cProfile summary (top functions by cumulative time) of scene steps."""
+    import cProfile
+    import io
+    import pstats
+    from mcis_ros.cli.generate import build_scene
+    scene = build_scene(seed=0)
+    scene.reset(n)
+    scene.step()
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(clips):
+        scene.step()
+    prof.disable()
+    out = io.StringIO()
+    pstats.Stats(prof, stream=out).sort_stats('cumulative').print_stats(18)
+    lines = [ln for ln in out.getvalue().splitlines() if ln.strip()]
+    start = next(i for i, ln in enumerate(lines) if ln.strip().startswith('ncalls'))
+    keep = []
+    for ln in lines[start:start + 19]:
+        keep.append(ln.replace(str(Path.cwd()) + '/', '').rstrip())
+    return '\n'.join(keep)
+
+
+def quality_at(n: int, clips: int, seeds: int, generation: str, steps) -> Dict[str, float]:
+    """Return mean TS, HD and penetration over seeds of an n-character scene."""
+    from mcis_ros.cli.eval import scene_metrics
+    from mcis_ros.cli.generate import build_scene, make_policy, run_scene
+    vals = {'ts': [], 'hd': [], 'penetration_rate': []}
+    for seed in range(seeds):
+        scene = build_scene(steps=steps, generation=generation, seed=seed)
+        run_scene(scene, n, clips, make_policy('random', seed))
+        m = scene_metrics(scene.to_sequence())
+        for k in vals:
+            vals[k].append(m[k])
+    return {k: float(np.mean(v)) for k, v in vals.items()}
+
+
+def _plot_costs(scene_rows, live_rows, out: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for gen, style in (('batched', 'o-'), ('sequential', 's--')):
+        pts = [(r['characters'], r['ms_per_character_clip']) for r in scene_rows
+               if r['generation'] == gen]
+        if pts:
+            ax.plot(*zip(*pts), style, label=f'scene step + IK, {gen}')
+    pts = [(r['characters'], r['clip_compute_ms_p50'] / r['characters']) for r in live_rows
+           if r.get('clip_compute_ms_p50') == r.get('clip_compute_ms_p50')]
+    if pts:
+        ax.plot(*zip(*pts), '^-', label='live graph: clip compute p50')
+    ax.set_xscale('log', base=2)
+    ax.set_yscale('log')
+    ax.set_xlabel('characters N')
+    ax.set_ylabel('ms per character per 1 s clip')
+    ax.legend()
+    ax.set_title('per-character cost vs. N')
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def _bench_all(args) -> int:
+    import torch
+    torch.set_num_threads(2)
+    t_start = time.time()
+    bundle, stem = _load(None)
+    model_row = model_timing(bundle, None, 20, 3)
+    print(json.dumps(model_row), flush=True)
+    scene_rows = []
+    for n in SIZES:
+        for generation in ('batched', 'sequential'):
+            if generation == 'sequential' and n > 64:
+                continue
+            scene_rows.append(scene_timing(n, generation, 2, args.repeats))
+            print(json.dumps(scene_rows[-1]), flush=True)
+    live_rows = []
+    for n in SIZES:
+        live_rows.append(live_bench(n, args.live_seconds, min(10, args.live_seconds // 3)))
+        print(json.dumps(live_rows[-1]), flush=True)
+    long_row = None
+    if args.long_seconds:
+        long_row = live_bench(64, args.long_seconds, 10)
+        print(json.dumps(long_row), flush=True)
+    live_cfg_steps = live_rows[0]['sample_steps']
+    q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps)
+    q_ref = quality_at(64, 6, 3, 'sequential', 50)
+    profile = profile_step(64)
+    img = args.out.parent / 'img'
+    img.mkdir(parents=True, exist_ok=True)
+    _plot_costs(scene_rows, live_rows, img / 'performance_cost.png')
+    _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
+                       profile, time.time() - t_start, stem, live_cfg_steps)
+    print(f'wrote {args.out}')
+    return 0
+
+
+def _table(rows, cols) -> str:
+    def fmt(v):
+        return f'{v:.4g}' if isinstance(v, float) else str(v)
+    out = ['| ' + ' | '.join(cols) + ' |', '|' + '---|' * len(cols)]
+    out += ['| ' + ' | '.join(fmt(r.get(c)) for c in cols) + ' |' for r in rows]
+    return '\n'.join(out)
+
+
+def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
+                       profile, seconds, stem, steps) -> None:
+    m = machine()
+    ratio = []
+    for n in SIZES:
+        b = [r for r in scene_rows if r['characters'] == n and r['generation'] == 'batched']
+        q = [r for r in scene_rows if r['characters'] == n and r['generation'] == 'sequential']
+        if b and q:
+            ratio.append({'characters': n, 'sequential_over_batched':
+                          round(q[0]['ms_per_clip'] / b[0]['ms_per_clip'], 2)})
+
+    def rel(a, b):
+        return f'{(a - b) / b * 100:+.1f} %' if b else 'n/a'
+
+    quality = [{'metric': k, 'live (batched, %d steps)' % steps: q_live[k],
+                'reference (sequential, 50 steps)': q_ref[k],
+                'difference': rel(q_live[k], q_ref[k])} for k in q_live]
+    long_txt = '(skipped)' if long_row is None else _table(
+        [long_row], ['characters', 'duration_s', 'realtime_factor', 'underruns',
+                     'joint_state_latency_ms_p99', 'clip_compute_ms_p99', 'cpu_percent',
+                     'rss_mb_first', 'rss_mb_last'])
+    md = f"""# Performance
+
+Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
+{m.get('memory_gb')} GB, torch {m['torch']} (CPU), {time.strftime('%Y-%m-%d')}, in
+{seconds / 60:.0f} min. Model `{stem}`. Timings are medians (scene: {args.repeats} repeats);
+this is a shared 2-core machine, so read ratios rather than absolute milliseconds.
+
+## One pair (`mcis bench model`)
+
+{_table([model_row], ['clip_frames', 'prefix_frames', 'steps', 'ms_per_pair_clip',
+                      'realtime_factor_pair'])}
+
+## Scene steps (`mcis bench scene`): the synthesis worker's work per 1 s clip
+
+Generation of every group plus the batched IK that turns the clip into joint values.
+
+{_table(scene_rows, ['characters', 'generation', 'steps', 'ms_per_clip',
+                     'ms_per_character_clip', 'capacity_realtime_factor'])}
+
+Sequential / batched time, same run:
+
+{_table(ratio, ['characters', 'sequential_over_batched'])}
+
+## The live graph (`mcis bench live`): all four nodes over real DDS, planner and markers on
+
+{args.live_seconds} s streamed per N (the first seconds are not measured);
+realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
+
+{_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
+                    'clip_compute_ms_p99', 'joint_state_latency_ms_p99', 'cpu_percent',
+                    'rss_mb'])}
+
+![per-character cost](img/performance_cost.png)
+
+## 64 characters for {args.long_seconds} s (`mcis bench live --characters 64 --duration
+{args.long_seconds}`)
+
+{long_txt}
+
+## Quality at 64 characters: live settings vs. the unbatched, full-step reference
+
+`mcis generate --characters 64 --clips 6 --policy random`, seeds 0-2, metrics of
+`mcis eval scene`, mean over seeds.
+
+{_table(quality, list(quality[0]))}
+
+## Where the time goes (cProfile of two 64-character scene steps)
+
+```
+{profile}
+```
+"""
+    args.out.write_text(md + _preserved(args.out))
+
+
+def _preserved(path: Path) -> str:
+    from mcis_ros.cli.docs import preserved_section
+    return preserved_section(path, '## Notes')
