@@ -84,7 +84,7 @@ def register(sub) -> None:
         'scene', help='offline scene steps: ms per clip, batched vs. sequential',
         description='Time InteractionScene.step (the work of the live synthesis worker: '
                     'generation and the batched IK that turns a clip into joint values) for N '
-                    'characters, batched and sequential, median of --repeats runs of --clips clips.')
+                    'characters, batched and sequential; median of --repeats runs.')
     sc.add_argument('--characters', type=positive_int, action='append', default=None,
                     help='N (repeatable; default 4 8 16 32 64 128 256)')
     sc.add_argument('--clips', type=positive_int, default=3)
