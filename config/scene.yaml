@@ -49,8 +49,14 @@
         smooth_scale: 0.05
         # frames around the clip boundary of the acceleration term
         smooth_window: 10
+        # gradient steps of the acceleration term per denoising step
+        smooth_iterations: 4
         # cap of one social push per frame and denoising step (m)
         max_step_m: 0.25
+        # partners whose pelvises come closer are pushed apart (m; 0: off; not in the seed)
+        partner_min_m: 0.4
+        # generated frames over which a jump at the clip boundary is blended away (0: off; not in the seed)
+        continuity_frames: 15
 
 # the synthesis node
 /**/synthesis:

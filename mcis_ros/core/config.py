@@ -143,7 +143,7 @@ class DiffusionConfig:
 
     train_steps: int = 1000
     schedule: str = 'cosine'
-    sample_steps: int = 10   # DDIM steps at inference
+    sample_steps: int = 8    # DDIM steps at inference (bench model: RTF >= 30 at 8)
     eta: float = 0.0         # DDIM stochasticity (0 = deterministic)
 
     def __post_init__(self):
@@ -219,15 +219,24 @@ class GuidanceConfig:
     social_scale: float = doc(0.15, 'step on the social-distance term per denoising step')
     smooth_scale: float = doc(0.05, 'step on the acceleration term per denoising step (< 1/16)')
     smooth_window: int = doc(10, 'frames around the clip boundary of the acceleration term')
+    smooth_iterations: int = doc(4, 'gradient steps of the acceleration term per denoising step')
     max_step_m: float = doc(0.25, 'cap of one social push per frame and denoising step (m)')
+    partner_min_m: float = doc(0.4, 'partners whose pelvises come closer are pushed apart '
+                                    '(m; 0: off; not in the seed)')
+    continuity_frames: int = doc(15, 'generated frames over which a jump at the clip boundary is '
+                                     'blended away (0: off; not in the seed)')
 
     def __post_init__(self):
         _check(self.tau_m2 > 0, 'tau_m2', 'must be > 0')
-        for name in ('social_scale', 'smooth_scale', 'max_step_m'):
+        for name in ('social_scale', 'smooth_scale', 'max_step_m', 'partner_min_m'):
             _check(getattr(self, name) >= 0, name, 'must be >= 0')
         # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
         _check(self.smooth_scale < 1.0 / 16.0, 'smooth_scale',
                'must be < 1/16 (larger steps make the smoothing oscillate)')
+        _check(isinstance(self.smooth_iterations, int) and self.smooth_iterations >= 1,
+               'smooth_iterations', 'must be an integer >= 1')
+        _check(isinstance(self.continuity_frames, int) and self.continuity_frames >= 0,
+               'continuity_frames', 'must be an integer >= 0')
         _check(isinstance(self.smooth_window, int) and self.smooth_window >= 3,
                'smooth_window', 'must be an integer >= 3')
 

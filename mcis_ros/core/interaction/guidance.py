@@ -30,7 +30,17 @@ For a group (i, j) being generated, per denoising step (Algorithm 1, "x0 <- x0 +
   joint positions over ``smooth_window`` frames around the clip boundary; gradient
   2 D2^T D2 p, step ``smooth_scale`` (descent), applied to generated frames only.
 
-Both act on the position channels of the normalised x0 and keep the velocity channels
+* boundary continuity (an addition to the seed, ``continuity_frames``): after a re-grouping
+  the small model sometimes starts a character's clip away from where its own prefix ends
+  (position or pose); at every step each joint of the first generated frame is moved onto the
+  constant-velocity extrapolation of the prefix, the shift fading out over
+  ``continuity_frames`` frames, and the model denoises around it (as InterGen's
+  trajectory-control hook overwrites root channels);
+* partner floor (an addition to the seed, ``partner_min_m``): the same kind of push between
+  the two partners of a group when their pelvises come closer than ``partner_min_m``; the
+  small model sometimes lets a close-hold pair drift into each other.
+
+All act on the position channels of the normalised x0 and keep the velocity channels
 consistent (v_f = p_{f+1} - p_f). Gradients are analytic: no autograd, no backward pass.
 """
 
@@ -118,6 +128,22 @@ def smooth_gradient(pos: torch.Tensor, boundary: int, window: int) -> torch.Tens
     return grad
 
 
+def continuity_shift(pos: torch.Tensor, prefix: int, frames: int) -> torch.Tensor:
+    """
+    Return per-joint shifts (B, T, 2, 22, 3) that remove the jump at the clip boundary.
+
+    Every joint of the first generated frame is moved onto the constant-velocity
+    extrapolation of the last two prefix frames; the shift fades out with a smoothstep over
+    ``frames`` frames, so the model's own motion takes over after that (motion blending).
+    """
+    expected = 2.0 * pos[:, prefix - 1] - pos[:, prefix - 2]  # (B, 2, 22, 3)
+    jump = expected - pos[:, prefix]
+    t = torch.arange(pos.shape[1], dtype=pos.dtype) - prefix
+    x = torch.clamp(t / max(frames, 1), 0.0, 1.0)
+    weight = torch.where(t >= 0, 1.0 - x * x * (3.0 - 2.0 * x), torch.zeros_like(x))
+    return weight[None, :, None, None, None] * jump[:, None]
+
+
 class InteractionGuidance:
     """The guidance callback of one generation call (both terms, one batch of groups)."""
 
@@ -145,7 +171,25 @@ class InteractionGuidance:
             norm = push.norm(dim=-1, keepdim=True)
             push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
             delta[..., _XZ] += push[:, :, :, None, :]  # translate all joints
+        if cfg.partner_min_m > 0 and cfg.social_scale > 0:
+            # Partners may dance close but not inside each other (an addition to the seed).
+            diff = pos[:, :, 0, 0, _XZ] - pos[:, :, 1, 0, _XZ]  # (B, T, 2)
+            d2 = (diff ** 2).sum(-1, keepdim=True)
+            inside = (d2 < cfg.partner_min_m ** 2).to(diff.dtype)
+            push = cfg.social_scale * 2.0 * diff * inside
+            norm = push.norm(dim=-1, keepdim=True)
+            push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
+            delta[:, :, 0, :, 0] += push[..., 0:1].expand(-1, -1, 22)
+            delta[:, :, 0, :, 2] += push[..., 1:2].expand(-1, -1, 22)
+            delta[:, :, 1, :, 0] -= push[..., 0:1].expand(-1, -1, 22)
+            delta[:, :, 1, :, 2] -= push[..., 1:2].expand(-1, -1, 22)
+        if cfg.continuity_frames > 0 and self.prefix >= 2:
+            delta += continuity_shift(pos + delta, self.prefix, cfg.continuity_frames) * \
+                free[..., None, None]
         if cfg.smooth_scale > 0 and self.prefix > 0:
-            delta -= cfg.smooth_scale * smooth_gradient(pos, self.prefix, cfg.smooth_window)
+            f = free[..., None, None]
+            for _ in range(cfg.smooth_iterations):
+                delta = delta - cfg.smooth_scale * f * smooth_gradient(
+                    pos + delta, self.prefix, cfg.smooth_window)
         delta = delta * free[..., None, None]
         return self.channels.shift(x0, delta)
