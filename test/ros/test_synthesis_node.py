@@ -1,0 +1,141 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The synthesis node over real DDS: rate, join/leave while running, bad inputs.
+
+Join 3 / leave 2 / join 1 while streaming; bad requests and parameters are refused with a
+reason while the streams go on; per-character publishers are created and destroyed (graph
+API).
+"""
+
+import math
+import time
+
+from mcis_ros.ros import qos, topics
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from test_loop import loop_model
+
+FPS = 30.0
+
+
+def _param(name, value):
+    if isinstance(value, str):
+        v = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    elif isinstance(value, bool):
+        v = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, int):
+        v = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    else:
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    return Parameter(name=name, value=v)
+
+
+class Client:
+    """Blocking calls of a SetParameters service from the probe."""
+
+    def __init__(self, probe, service):
+        self.probe = probe
+        self.cli = probe.node.create_client(SetParameters, service)
+        assert probe.spin_until(lambda: self.cli.service_is_ready(), 60.0), service
+
+    def __call__(self, **params):
+        req = SetParameters.Request(parameters=[_param(k, v) for k, v in params.items()])
+        future = self.cli.call_async(req)
+        assert self.probe.spin_until(future.done, 30.0)
+        result = future.result().results[0]
+        return result.successful, result.reason
+
+
+def _tracked(msgs):
+    return msgs[-1].data.split() if msgs else []
+
+
+def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
+    model = loop_model()
+    tracked = probe.collect(String, topics.TRACKED, qos.latched())
+    stamps = []
+    probe.node.create_subscription(JointState, topics.character('c0', 'joint_states'),
+                                   lambda m: stamps.append(time.monotonic()), qos.stream())
+    start_node('synthesis', {'model': model, 'characters': 4, 'threads': 1,
+                             'scene.max_characters': 8})
+    add = Client(probe, topics.ADD_CHARACTER)
+    remove = Client(probe, topics.REMOVE_CHARACTER)
+    assert probe.spin_until(lambda: len(stamps) > 30, 90.0), 'no joint states'
+
+    # The stream runs at the frame rate (+-10 %) over a few seconds.
+    n0, t0 = len(stamps), time.monotonic()
+    probe.spin_for(3.0)
+    rate = (len(stamps) - n0) / (time.monotonic() - t0)
+    assert abs(rate - FPS) < 0.1 * FPS, rate
+
+    # Join 3 (one with a spawn pose), leave 2, join 1.
+    joined = []
+    for i in range(3):
+        params = {'x': 2.0, 'y': -1.0, 'yaw': 0.5} if i == 1 else {}
+        ok, reason = add(**params)
+        assert ok, reason
+        joined.append(reason.split('=', 1)[1])
+    assert probe.spin_until(lambda: len(_tracked(tracked)) == 7, 20.0), _tracked(tracked)
+    for cid in ('c1', joined[0]):
+        ok, reason = remove(id=cid)
+        assert ok and reason == f'id={cid}', reason
+    assert probe.spin_until(lambda: len(_tracked(tracked)) == 5, 20.0), _tracked(tracked)
+    ok, reason = add(id='late')
+    assert ok and reason == 'id=late'
+    assert probe.spin_until(lambda: sorted(_tracked(tracked)) == sorted(
+        ['c0', 'c2', 'c3', joined[1], joined[2], 'late']), 20.0), _tracked(tracked)
+
+    # The publishers of the characters that left are gone (graph API of the probe).
+    left = topics.character('c1', 'joint_states')
+    full = f'{probe.node.get_namespace()}/{left}'
+    assert probe.spin_until(lambda: probe.node.count_publishers(full) == 0, 20.0)
+    assert probe.node.count_publishers(
+        f'{probe.node.get_namespace()}/{topics.character("late", "joint_states")}') == 1
+
+    # Bad requests: refused with a reason, nothing changes, the streams continue.
+    for params, why in (({'id': 'c0'}, 'duplicate'), ({'x': math.nan, 'y': 0.0, 'yaw': 0.0},
+                                                      'finite'),
+                        ({'x': 1.0}, 'x, y and yaw'), ({'colour': 'red'}, 'unknown'),
+                        ({'id': 'a b'}, 'spaces')):
+        ok, reason = add(**params)
+        assert not ok and why in reason, (params, reason)
+    ok, reason = add()  # the 7th real character
+    assert ok, reason
+    ok, reason = add()  # 8 = max_characters
+    assert ok, reason
+    ok, reason = add()
+    assert not ok and 'full' in reason, reason
+    for params, why in (({'id': 'nobody'}, 'unknown id'), ({}, 'needs one string')):
+        ok, reason = remove(**params)
+        assert not ok and why in reason, (params, reason)
+
+    # Parameters out of range are refused with the config's own reason.
+    params_cli = probe.node.create_client(SetParameters, '/mcis/synthesis/set_parameters')
+    assert probe.spin_until(params_cli.service_is_ready, 30.0)
+    for name, value, why in (('sample_steps', 0, 'sample_steps'),
+                             ('scene.guidance.smooth_scale', 0.5, 'smooth_scale'),
+                             ('decision_timeout_s', -1.0, 'decision_timeout_s'),
+                             ('scene.generation', 'parallel', 'generation')):
+        future = params_cli.call_async(SetParameters.Request(parameters=[_param(name, value)]))
+        assert probe.spin_until(future.done, 10.0)
+        res = future.result().results[0]
+        assert not res.successful and why in res.reason, (name, res.reason)
+    n1 = len(stamps)
+    probe.spin_for(2.0)
+    assert len(stamps) - n1 > 0.8 * 2.0 * FPS, 'the stream stopped'
