@@ -80,6 +80,14 @@ def register(sub) -> None:
                     help='parameter override, as mcis scene --param')
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
+    pl = bsub.add_parser(
+        'planner', help='time of one planner decision per cluster',
+        description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
+                    'median and p99 over --repeats calls.')
+    pl.add_argument('--planner', type=Path, default=None, help='planner stem (default shipped)')
+    pl.add_argument('--repeats', type=positive_int, default=2000)
+    pl.add_argument('--json', action='store_true')
+    pl.set_defaults(func=_bench_planner)
     sc = bsub.add_parser(
         'scene', help='offline scene steps: ms per clip, batched vs. sequential',
         description='Time InteractionScene.step (the work of the live synthesis worker: '
@@ -601,3 +609,25 @@ realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
 def _preserved(path: Path) -> str:
     from mcis_ros.cli.docs import preserved_section
     return preserved_section(path, '## Notes')
+
+
+def _bench_planner(args) -> int:
+    from mcis_ros.core.planner.policy import load_planner, PlannerLoadError
+    try:
+        planner = load_planner(args.planner or paths.find(paths.DEFAULT_PLANNER))
+    except (PlannerLoadError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    rng = np.random.default_rng(0)
+    xz = np.cumsum(rng.normal(0, 0.02, (4, 30, 2)), axis=1)
+    hd = np.cumsum(rng.normal(0, 0.05, (4, 30)), axis=1)
+    times = []
+    for n in range(args.repeats + 50):
+        t0 = time.perf_counter()
+        planner.decide('bench', xz, hd, 30.0, n % 3)
+        if n >= 50:
+            times.append((time.perf_counter() - t0) * 1000.0)
+    out = {'act_ms_p50': round(statistics.median(times), 4),
+           'act_ms_p99': round(float(np.percentile(times, 99)), 4), 'repeats': len(times),
+           'machine': machine()}
+    _emit(out, args.json)
+    return 0
