@@ -493,6 +493,7 @@ def _bench_all(args) -> int:
     t_start = time.time()
     bundle, stem = _load(None)
     model_row = model_timing(bundle, None, 20, 3)
+    model_row.update(planner_timing(None, 2000))
     print(json.dumps(model_row), flush=True)
     scene_rows = []
     for n in SIZES:
@@ -561,7 +562,9 @@ this is a shared 2-core machine, so read ratios rather than absolute millisecond
 ## One pair (`mcis bench model`)
 
 {_table([model_row], ['clip_frames', 'prefix_frames', 'steps', 'ms_per_pair_clip',
-                      'realtime_factor_pair'])}
+                      'realtime_factor_pair', 'act_ms_p50', 'act_ms_p99'])}
+
+(`act_ms`: one learned-planner decision for one 4-cluster, `mcis bench planner`.)
 
 ## Scene steps (`mcis bench scene`): the synthesis worker's work per 1 s clip
 
@@ -612,22 +615,27 @@ def _preserved(path: Path) -> str:
 
 
 def _bench_planner(args) -> int:
+    out = planner_timing(args.planner, args.repeats)
+    out['machine'] = machine()
+    _emit(out, args.json)
+    return 0
+
+
+def planner_timing(stem, repeats: int) -> Dict[str, object]:
+    """Return the act-time record of ``mcis bench planner``."""
     from mcis_ros.core.planner.policy import load_planner, PlannerLoadError
     try:
-        planner = load_planner(args.planner or paths.find(paths.DEFAULT_PLANNER))
+        planner = load_planner(stem or paths.find(paths.DEFAULT_PLANNER))
     except (PlannerLoadError, FileNotFoundError) as exc:
         raise CliError(str(exc)) from exc
     rng = np.random.default_rng(0)
     xz = np.cumsum(rng.normal(0, 0.02, (4, 30, 2)), axis=1)
     hd = np.cumsum(rng.normal(0, 0.05, (4, 30)), axis=1)
     times = []
-    for n in range(args.repeats + 50):
+    for n in range(repeats + 50):
         t0 = time.perf_counter()
         planner.decide('bench', xz, hd, 30.0, n % 3)
         if n >= 50:
             times.append((time.perf_counter() - t0) * 1000.0)
-    out = {'act_ms_p50': round(statistics.median(times), 4),
-           'act_ms_p99': round(float(np.percentile(times, 99)), 4), 'repeats': len(times),
-           'machine': machine()}
-    _emit(out, args.json)
-    return 0
+    return {'act_ms_p50': round(statistics.median(times), 4),
+            'act_ms_p99': round(float(np.percentile(times, 99)), 4), 'repeats': len(times)}
