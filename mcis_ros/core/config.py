@@ -274,18 +274,18 @@ class PlannerConfig:
     """Transition planner: MDP settings, policy network and PPO training."""
 
     obs_frames: int = 8             # frames sampled from the last clip per member
-    memory: int = 2                 # decisions remembered: 'novel' = not among the last K
+    memory: int = 1                 # 'novel' = not among the last K decisions (K=1: a change)
     smooth_scale_ms2: float = 6.0   # r_smooth = exp(-|acc_t - acc_t+1|^2 / scale^2); data: ~6
     episode_clips: int = 12         # decisions per training episode
     train_sample_steps: int = 4     # DDIM steps of the environment while training
     hidden: Tuple[int, ...] = (64, 64)
-    total_timesteps: int = 12000
+    total_timesteps: int = 24000
     learning_rate: float = 3e-4
     n_steps: int = 240
     batch_size: int = 60
     n_epochs: int = 10
     gamma: float = 0.9
-    ent_coef: float = 0.01
+    ent_coef: float = 0.05
     eval_every: int = 960           # timesteps between held-out evaluations
     eval_episodes: int = 4
     seed: int = 0

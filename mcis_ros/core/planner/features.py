@@ -25,7 +25,7 @@ the kind of motion (the seed's transfer argument):
   the cluster frame (m), pelvis x/z velocity (m/s / 2), heading as (cos, sin) in that frame;
 * the six pairwise pelvis distances on the last frame (m / 2);
 * the current pairing and the last ``memory`` decisions of this cluster, one-hot (3 each;
-  all-zero for unknown).
+  all-zero for unknown), and which of the three pairings would be novel now (3 flags).
 
 Reward (the seed's r = r_smooth + r_div): ``r_smooth = exp(-|acc_t - acc_{t+1}|^2 / s^2)``
 with acc_t / acc_{t+1} the mean joint accelerations (m/s^2) over the five frames before /
@@ -40,13 +40,13 @@ from typing import Sequence
 import numpy as np
 
 OBS_FRAMES = 8
-MEMORY = 2
+MEMORY = 1
 SMOOTH_HALF_WINDOW = 5
 
 
 def observation_size(obs_frames: int = OBS_FRAMES, memory: int = MEMORY) -> int:
     """Return the length of an observation vector."""
-    return 4 * obs_frames * 6 + 6 + 3 * (1 + memory)
+    return 4 * obs_frames * 6 + 6 + 3 * (1 + memory) + 3
 
 
 def cluster_observation(pelvis_xz: np.ndarray, heading: np.ndarray, fps: float,
@@ -80,7 +80,9 @@ def cluster_observation(pelvis_xz: np.ndarray, heading: np.ndarray, fps: float,
     hist = list(recent_decisions)[-memory:]
     hist = [-1] * (memory - len(hist)) + hist
     onehots += [_onehot(d) for d in hist]
-    return np.concatenate([per.ravel(), dist, np.concatenate(onehots)]).astype(np.float32)
+    novel = [1.0 if is_novel(a, recent_decisions, memory) else 0.0 for a in range(3)]
+    return np.concatenate([per.ravel(), dist, np.concatenate(onehots),
+                           novel]).astype(np.float32)
 
 
 def _onehot(i: int) -> np.ndarray:
