@@ -111,3 +111,5 @@
     partner_lines: true
     # draw an outline around each 4-cluster
     cluster_outlines: true
+    # motion of real characters: 'trajectory' (one message per clip, played by its stamps) or 'joint_states' (30 Hz)
+    source: 'trajectory'

@@ -364,6 +364,8 @@ class VisualizerConfig:
     labels: bool = doc(True, 'draw name labels')
     partner_lines: bool = doc(True, 'draw a line between partners')
     cluster_outlines: bool = doc(True, 'draw an outline around each 4-cluster')
+    source: str = doc('trajectory', "motion of real characters: 'trajectory' (one message per "
+                                    "clip, played by its stamps) or 'joint_states' (30 Hz)")
 
     def __post_init__(self):
         _check(self.rate_hz > 0, 'rate_hz', 'must be > 0')
@@ -371,3 +373,5 @@ class VisualizerConfig:
                'must be a non-empty string')
         _check(self.virtual in ('ghost', 'hide', 'show'), 'virtual',
                "must be 'ghost', 'hide' or 'show'")
+        _check(self.source in ('trajectory', 'joint_states'), 'source',
+               "must be 'trajectory' or 'joint_states'")

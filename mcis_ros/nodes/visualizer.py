@@ -18,11 +18,12 @@ The visualizer node: every character as RViz markers on ``markers``, at ``rate_h
 Inputs (docs/ros_interfaces.md): the latched tracked list of real characters, the latched
 ``clusters`` plan (groups, hence partners and colours; clusters; and, as the members that are
 not tracked, the virtual characters), and per character its latched ``robot_description``
-(the skeleton, via ``urdf.skeleton_from_urdf``) and its motion: ``joint_states`` for a real
-character, ``trajectory`` played by its stamps for a virtual one. Per-character subscriptions
-are created and destroyed as characters come and go (set difference). The markers follow
-``mcis_ros.viz.marker_layout``; anything that left gets a DELETE. Malformed messages are
-counted on ``/diagnostics`` and ignored.
+(the skeleton, via ``urdf.skeleton_from_urdf``) and its motion: by default the
+``trajectory`` of each clip played by its stamps (one message per clip instead of 30 a
+second), or with ``source:=joint_states`` the stream of a real character. Per-character
+subscriptions are created and destroyed as characters come and go (set difference). The
+markers follow ``mcis_ros.viz.marker_layout``; anything that left gets a DELETE. Malformed
+messages are counted on ``/diagnostics`` and ignored.
 """
 
 from collections import deque
@@ -67,7 +68,8 @@ class _Character:
         self.tracks: Deque[markers.Track] = deque(maxlen=3)
         self.subs = []
         specs = [(String, 'robot_description', node._on_description, qos.latched())]
-        if virtual:
+        self.from_tracks = virtual or node.source == 'trajectory'
+        if self.from_tracks:
             specs.append((JointTrajectory, 'trajectory', node._on_trajectory, qos.events(2)))
         else:
             specs.append((JointState, 'joint_states', node._on_joint_state, qos.stream()))
@@ -82,7 +84,7 @@ class _Character:
 
     def pose(self, now_ns: int) -> Optional[np.ndarray]:
         """Return the joint values to draw now, or None (nothing yet, or not started)."""
-        if not self.virtual:
+        if not self.from_tracks:
             return self.values
         started = [t for t in self.tracks if t.start_ns <= now_ns]
         return started[-1].sample(now_ns) if started else None
@@ -98,7 +100,9 @@ class VisualizerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('visualizer', **kwargs)
-        self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config)
+        self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config,
+                                       read_only=('source',))
+        self.source = self.params.config.source
         self.lock = threading.RLock()
         self.inputs = MutuallyExclusiveCallbackGroup()
         self.draw_group = MutuallyExclusiveCallbackGroup()

@@ -103,7 +103,7 @@ class _Feed:
 
 
 def test_markers_follow_characters_groups_and_leaves(start_node, probe):
-    node = start_node('visualizer', {'rate_hz': 10.0})
+    node = start_node('visualizer', {'rate_hz': 10.0, 'source': 'joint_states'})
     arrays = probe.collect(MarkerArray, topics.MARKERS, qos.stream())
     diags = probe.watch_diagnostics()
     feed = _Feed(probe)
