@@ -72,7 +72,7 @@
     # DDIM steps per clip
     sample_steps: 8
     # clips generated ahead of playback
-    lookahead_clips: 1
+    lookahead_clips: 2
     # wait this long for the clustering node (s)
     cluster_timeout_s: 0.15
     # wait this long for planner decisions (s)

@@ -314,7 +314,7 @@ class LiveConfig:
     fps: float = doc(30.0, 'joint-state stream rate (Hz); must equal the model frame rate')
     model: str = doc('', 'model checkpoint stem (empty: the shipped model)')
     sample_steps: int = doc(8, 'DDIM steps per clip')
-    lookahead_clips: int = doc(1, 'clips generated ahead of playback')
+    lookahead_clips: int = doc(2, 'clips generated ahead of playback')
     cluster_timeout_s: float = doc(0.15, 'wait this long for the clustering node (s)')
     decision_timeout_s: float = doc(0.3, 'wait this long for planner decisions (s)')
     frame_id: str = doc('world', 'fixed frame of all published poses')

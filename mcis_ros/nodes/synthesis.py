@@ -33,12 +33,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
-from mcis_ros.core.interaction.scene import InteractionScene, SceneError
-from mcis_ros.core.model.checkpoint import load_bundle
-from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
-from mcis_ros.core.motion.urdf import character_urdf, joint_state_names, \
-    pose_to_joint_positions
-from mcis_ros.core.sampler.clips import PairClipSampler
+from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
+from mcis_ros.core.interaction.scene import SceneError
+from mcis_ros.core.motion.skeleton import Skeleton
+from mcis_ros.core.motion.urdf import character_urdf, joint_state_names
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
@@ -77,6 +75,9 @@ class _Publishers:
         self.description = node.create_publisher(
             String, topics.character(cid, 'robot_description', virtual), qos.latched())
         self.description.publish(conv.string(urdf))
+        # One message per character, reused every frame: only the stamp and values change
+        # (rclpy serialises on publish), which saves re-validating 69 joint names each time.
+        self.state = conv.joint_state(self.names, np.zeros(len(self.names)), 0, '')
 
     def destroy(self) -> None:
         for pub in (self.joint_states, self.trajectory, self.description):
@@ -93,13 +94,22 @@ class SynthesisNode(Node):
             'characters', 'seed', 'fps', 'model', 'threads'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
-        bundle = load_bundle(live.model or paths.find(paths.DEFAULT_MODEL))
-        if abs(bundle.clip_cfg.fps - live.fps) > 1e-6:
+        model = live.model or str(paths.find(paths.DEFAULT_MODEL))
+        # The scene and the model live in a child process: generation never holds this
+        # process's interpreter lock while the stream publishes (see core/interaction/remote).
+        try:
+            self.scene = SceneProcess(model, self.scene_params.config, live.seed,
+                                      live.sample_steps, live.threads)
+        except SceneProcessError as exc:
+            raise ValueError(str(exc)) from exc
+        if abs(self.scene.clip_cfg['fps'] - live.fps) > 1e-6:
+            self.scene.close()
             raise ValueError(f'fps {live.fps} differs from the model frame rate '
-                             f'{bundle.clip_cfg.fps}')
-        self.sampler = PairClipSampler(bundle, steps=live.sample_steps, threads=live.threads)
-        self.scene = InteractionScene(self.sampler, self.scene_params.config, seed=live.seed,
-                                      record=False)
+                             f'{self.scene.clip_cfg["fps"]}')
+        self.w = int(self.scene.clip_cfg['clip_frames'])
+        self.scene_params.on_change = self._on_scene_config
+        self.counts = (0, 0, 0)
+        self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
         self.buffer_lock = threading.Lock()    # the playback buffer
         self.buffer: Deque[_Clip] = deque()
@@ -145,6 +155,7 @@ class SynthesisNode(Node):
         try:
             with self.lock:
                 result = self.scene.reset(self.params.config.characters)
+                self.counts = self.scene.counts()
             # Give a clustering node a moment to discover us (bounded; it is optional).
             deadline = time.monotonic() + 2.0
             while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
@@ -157,17 +168,17 @@ class SynthesisNode(Node):
                     break
                 live = self.params.config
                 with self.lock:
-                    self.sampler.steps = live.sample_steps
-                    plan = self.decisions.pop(self.scene.clip_index, {})
+                    plan = self.decisions.pop(self.counts[2], {})
                     t0 = time.perf_counter()
-                    result = self.scene.step(plan, rebalance=False)
+                    result = self.scene.step(plan, live.sample_steps)
                     self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
-                self.stats['undecided'] += result.undecided_clusters
-                self.stats['ignored'] += result.ignored_decisions
+                    self.counts = self.scene.counts()
+                self.stats['undecided'] += result['undecided_clusters']
+                self.stats['ignored'] += result['ignored_decisions']
                 self._buffer_clip(result)
         except Exception as exc:  # noqa: B902 - report and stop the worker, not the process
             if not (self.running and rclpy.ok()):
-                return  # shutting down: the context went away under a publish
+                return  # shutting down: the context (or the scene process) went away
             self.get_logger().fatal(f'generation worker stopped: {exc!r}')
             self.running = False
             raise
@@ -184,7 +195,7 @@ class SynthesisNode(Node):
         with self.lock:
             applied = False
             plan = self.cluster_plan
-            if plan is not None and plan.clip == self.scene.clip_index:
+            if plan is not None and plan.clip == snap.clip:
                 try:
                     self.scene.apply_rebalance(plan)
                     applied = True
@@ -196,7 +207,8 @@ class SynthesisNode(Node):
                 self.scene.apply_rebalance(plan)
                 self.stats['cluster_fallbacks'] += 1
                 self.cluster_pub.publish(conv.string(plan.to_json()))
-            target = self.scene.clip_index
+            self.counts = self.scene.counts()
+            target = self.counts[2]
         deadline = time.monotonic() + live.decision_timeout_s
         while time.monotonic() < deadline and target not in self.decisions:
             self.decision_event.wait(max(0.0, deadline - time.monotonic()))
@@ -208,27 +220,26 @@ class SynthesisNode(Node):
             with self.buffer_lock:
                 end = self.buffer[-1].start + self.buffer[-1].length if self.buffer else 0
             ahead = end - self.next_frame
-            if ahead <= self.params.config.lookahead_clips * self.scene.w:
+            if ahead <= self.params.config.lookahead_clips * self.w:
                 return
             time.sleep(0.005)
 
     def _buffer_clip(self, result) -> None:
-        """Convert a generated clip to joint values, publish its trajectories, queue it."""
+        """Queue a generated clip (joint values from the scene process), publish trajectories."""
         live = self.params.config
         values: Dict[str, np.ndarray] = {}
-        with self.lock:
-            chars = {c: self.scene.characters.get(c) for c in result.positions}
-        ids = [c for c in result.positions if chars[c] is not None]
-        # One batched IK for every character (each with its own skeleton).
-        root, rot = inverse_kinematics_batch([chars[c].skeleton for c in ids],
-                                             np.stack([result.positions[c] for c in ids]))
-        joint_values = pose_to_joint_positions(chars[ids[0]].skeleton, root, rot)
-        for n, cid in enumerate(ids):
-            values[cid] = conv.unwrap_continuous(joint_values[n], self.last_values.get(cid))
+        for cid, (offsets, hinges) in result['skeletons'].items():
+            if cid not in self.skeletons:
+                self.skeletons[cid] = Skeleton(offsets, name=cid, hinge_axes=hinges)
+        for cid, v in result['values'].items():
+            values[cid] = conv.unwrap_continuous(v, self.last_values.get(cid))
             self.last_values[cid] = values[cid][-1]
         self.last_values = {c: v for c, v in self.last_values.items() if c in values}
-        clip = _Clip(result.clip_index, result.start_frame, len(next(iter(values.values()))),
-                     values, {c: result.virtual.get(c, False) for c in values})
+        self.skeletons = {c: sk for c, sk in self.skeletons.items() if c in values}
+        clip = _Clip(result['clip_index'], result['start_frame'],
+                     len(next(iter(values.values()))), values,
+                     {c: result['virtual'].get(c, False) for c in values})
+        chars = self.skeletons
         self._sync_publishers(clip, chars)
         start_ns = self._frame_time_ns(clip.start)
         with self.pubs_lock:
@@ -256,7 +267,7 @@ class SynthesisNode(Node):
                 if pubs is None or pubs.virtual != virtual:
                     if pubs is not None:
                         pubs.destroy()
-                    urdf = character_urdf(f'{cid}/', chars[cid].skeleton, live.frame_id)
+                    urdf = character_urdf(f'{cid}/', chars[cid], live.frame_id)
                     self.pubs[cid] = _Publishers(self, cid, virtual, urdf)
 
     def _retire_publishers(self, clip: _Clip) -> None:
@@ -264,6 +275,10 @@ class SynthesisNode(Node):
         with self.pubs_lock:
             for cid in [c for c in self.pubs if c not in clip.virtual]:
                 self.pubs.pop(cid).destroy()
+
+    def _on_scene_config(self, cfg: SceneConfig) -> None:
+        with self.lock:
+            self.scene.set_config(cfg)
 
     # ------------------------------------------------------------------ streaming
     def _stream_loop(self) -> None:
@@ -316,8 +331,8 @@ class SynthesisNode(Node):
             for cid, virtual in clip.virtual.items():
                 pubs = self.pubs.get(cid)
                 if not virtual and pubs is not None and pubs.joint_states is not None:
-                    pubs.joint_states.publish(conv.joint_state(
-                        pubs.names, clip.values[cid][i], due, frame_id))
+                    pubs.joint_states.publish(conv.update_joint_state(
+                        pubs.state, clip.values[cid][i], due, frame_id))
         self.next_frame = f + 1
 
     # ------------------------------------------------------------------ inputs
@@ -354,7 +369,8 @@ class SynthesisNode(Node):
             with self.lock:
                 new_id = self.scene.add_character(cid, pose)
                 plan = self.scene.rebalance()
-        except (ValueError, SceneError) as exc:
+                self.counts = self.scene.counts()
+        except (ValueError, SceneError, SceneProcessError) as exc:
             return self._reply(response, False, str(exc))
         self.cluster_pub.publish(conv.string(plan.to_json()))
         self.get_logger().info(f'character {new_id} joins')
@@ -369,7 +385,8 @@ class SynthesisNode(Node):
             with self.lock:
                 self.scene.remove_character(cid)
                 plan = self.scene.rebalance()
-        except SceneError as exc:
+                self.counts = self.scene.counts()
+        except (SceneError, SceneProcessError) as exc:
             return self._reply(response, False, str(exc))
         self.cluster_pub.publish(conv.string(plan.to_json()))
         self.get_logger().info(f'character {cid} leaves')
@@ -378,9 +395,7 @@ class SynthesisNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
         ms = np.array(self.clip_ms) if self.clip_ms else np.zeros(1)
-        with self.lock:
-            real = len(self.scene.real_ids)
-            virtual = len(self.scene.virtual_ids)
+        real, virtual, _ = self.counts
         values = dict(self.stats, characters=real, virtual=virtual,
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
@@ -406,6 +421,7 @@ class SynthesisNode(Node):
         for thread in (self.worker, self.streamer):
             if thread.is_alive() and threading.current_thread() is not thread:
                 thread.join(timeout=5.0)
+        self.scene.close()
         with self.pubs_lock:
             for pubs in self.pubs.values():
                 pubs.destroy()

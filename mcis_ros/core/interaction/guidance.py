@@ -25,7 +25,10 @@ For a group (i, j) being generated, per denoising step (Algorithm 1, "x0 <- x0 +
   horizontal (x/z): guidance should move people apart on the floor, not lift them. Its
   gradient 2 (h - q) inside the threshold is applied as a translation of the whole body
   (all 22 joints) at that frame, capped at ``max_step_m``, with step ``social_scale``
-  (ascent: d_social <= 0 and 0 is best).
+  (ascent: d_social <= 0 and 0 is best). Per-frame pushes would shake the body frame by
+  frame (the threshold switches them on and off), so the gradient is projected onto a smooth
+  drift: each person moves by its mean push over the generated frames, ramped in with a
+  smoothstep from the clip boundary (``ramped``).
 * smoothness (the seed's d(M_ij, M^{t-1}_ij) = sum |acc|^2): squared second differences of all
   joint positions over ``smooth_window`` frames around the clip boundary; gradient
   2 D2^T D2 p, step ``smooth_scale`` (descent), applied to generated frames only.
@@ -128,6 +131,20 @@ def smooth_gradient(pos: torch.Tensor, boundary: int, window: int) -> torch.Tens
     return grad
 
 
+def ramped(push: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
+    """
+    Project per-frame pushes (B, T, 2, 2) onto a smooth drift over the generated frames.
+
+    Each person moves by the mean push of its generated frames, reached with a smoothstep
+    from zero at the clip boundary (continuity kept) to the full amount on the last frame.
+    ``free`` (B, T, 2) marks the generated frames.
+    """
+    count = free.sum(dim=1, keepdim=True).clamp_min(1.0)  # (B, 1, 2)
+    mean = (push * free[..., None]).sum(dim=1, keepdim=True) / count[..., None]
+    x = torch.clamp(torch.cumsum(free, dim=1) / count, 0.0, 1.0)  # (B, T, 2)
+    return mean * (x * x * (3.0 - 2.0 * x))[..., None]
+
+
 def continuity_shift(pos: torch.Tensor, prefix: int, frames: int) -> torch.Tensor:
     """
     Return per-joint shifts (B, T, 2, 22, 3) that remove the jump at the clip boundary.
@@ -170,7 +187,7 @@ class InteractionGuidance:
                                                   cfg.tau_m2)
             norm = push.norm(dim=-1, keepdim=True)
             push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
-            delta[..., _XZ] += push[:, :, :, None, :]  # translate all joints
+            delta[..., _XZ] += ramped(push, free)[:, :, :, None, :]  # translate all joints
         if cfg.partner_min_m > 0 and cfg.social_scale > 0:
             # Partners may dance close but not inside each other (an addition to the seed).
             diff = pos[:, :, 0, 0, _XZ] - pos[:, :, 1, 0, _XZ]  # (B, T, 2)
@@ -179,10 +196,8 @@ class InteractionGuidance:
             push = cfg.social_scale * 2.0 * diff * inside
             norm = push.norm(dim=-1, keepdim=True)
             push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
-            delta[:, :, 0, :, 0] += push[..., 0:1].expand(-1, -1, 22)
-            delta[:, :, 0, :, 2] += push[..., 1:2].expand(-1, -1, 22)
-            delta[:, :, 1, :, 0] -= push[..., 0:1].expand(-1, -1, 22)
-            delta[:, :, 1, :, 2] -= push[..., 1:2].expand(-1, -1, 22)
+            both = ramped(torch.stack([push, -push], dim=2), free)  # (B, T, 2, 2)
+            delta[..., _XZ] += both[:, :, :, None, :]
         if cfg.continuity_frames > 0 and self.prefix >= 2:
             delta += continuity_shift(pos + delta, self.prefix, cfg.continuity_frames) * \
                 free[..., None, None]

@@ -1,0 +1,211 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The interaction scene in a child process, so that generation never competes for the GIL.
+
+The live synthesis node streams 30 frames a second for every character while the next clip
+is being generated; both in one Python process means the stream waits for the interpreter lock
+between the model's small tensor operations, and the model waits for the stream.
+:class:`SceneProcess` runs an :class:`InteractionScene` in a ``spawn``-ed child and offers the
+calls the node needs over a pipe. The child also does the batched IK, so a step returns the
+joint values of every character ready to publish.
+
+The pipe carries plain Python values and numpy arrays between this process and the child it
+started itself (multiprocessing pickles them): nothing from outside is ever unpickled.
+"""
+
+import dataclasses
+import multiprocessing as mp
+import os
+import time
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+from mcis_ros.core.config import from_dict, SceneConfig, to_dict
+from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.scene import SceneError
+import numpy as np
+
+_STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
+              'regrouped', 'ignored_decisions', 'undecided_clusters')
+
+
+class SceneProcessError(RuntimeError):
+    """The child process failed or stopped answering."""
+
+
+def _clip_values(scene, result) -> Dict[str, Any]:
+    """Return a step result as plain data, with joint values from one batched IK."""
+    from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
+    from mcis_ros.core.motion.urdf import pose_to_joint_positions
+    ids = [c for c in result.positions if c in scene.characters]
+    t0 = time.perf_counter()
+    root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
+                                         np.stack([result.positions[c] for c in ids]))
+    values = pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
+    out = {k: getattr(result, k) for k in _STEP_KEYS}
+    out['values'] = {c: values[n] for n, c in enumerate(ids)}
+    out['skeletons'] = {c: (scene.characters[c].skeleton.offsets_m,
+                            scene.characters[c].skeleton.hinge_axes) for c in ids}
+    out['ik_seconds'] = time.perf_counter() - t0
+    return out
+
+
+def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
+           threads: int) -> None:
+    """Child main loop: build the scene, then answer (method, args) requests."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    import torch
+    from mcis_ros.core import paths
+    from mcis_ros.core.interaction.scene import InteractionScene
+    from mcis_ros.core.model.checkpoint import load_bundle
+    from mcis_ros.core.sampler.clips import PairClipSampler
+    try:
+        torch.set_num_threads(threads)
+        bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
+        sampler = PairClipSampler(bundle, steps=steps)
+        scene = InteractionScene(sampler, from_dict(SceneConfig, scene_cfg), seed=seed,
+                                 record=False)
+        conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid()}))
+    except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
+        conn.send(('error', f'{type(exc).__name__}: {exc}'))
+        return
+
+    def reset(n):
+        return _clip_values(scene, scene.reset(n))
+
+    def step(plan, steps_now):
+        sampler.steps = int(steps_now)
+        return _clip_values(scene, scene.step(plan, rebalance=False))
+
+    def apply_rebalance(text):
+        scene.apply_rebalance(RebalancePlan.from_json(text))
+
+    def rebalance():
+        return scene.rebalance().to_json()
+
+    def counts():
+        return len(scene.real_ids), len(scene.virtual_ids), scene.clip_index
+
+    handlers = {
+        'reset': reset, 'step': step, 'snapshot': lambda: scene.snapshot().to_json(),
+        'apply_rebalance': apply_rebalance, 'rebalance': rebalance,
+        'add_character': scene.add_character, 'remove_character': scene.remove_character,
+        'counts': counts, 'set_config': lambda cfg: setattr(scene, 'cfg', from_dict(
+            SceneConfig, cfg)),
+    }
+    while True:
+        try:
+            method, args = conn.recv()
+        except (EOFError, OSError):
+            return
+        if method == 'stop':
+            conn.send(('ok', None))
+            return
+        try:
+            conn.send(('ok', handlers[method](*args)))
+        except (SceneError, ValueError) as exc:
+            conn.send(('refused', str(exc)))
+        except Exception as exc:  # noqa: B902 - report, keep serving
+            conn.send(('error', f'{type(exc).__name__}: {exc}'))
+
+
+class SceneProcess:
+    """Proxy of an InteractionScene living in a child process (see the module docstring)."""
+
+    def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
+                 threads: int, start_timeout_s: float = 120.0):
+        ctx = mp.get_context('spawn')
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, name='mcis-scene',
+                                args=(child, model, to_dict(scene_cfg), seed, steps, threads),
+                                daemon=True)
+        self.proc.start()
+        child.close()
+        self.cfg = scene_cfg
+        if not self.conn.poll(start_timeout_s):
+            self.close()
+            raise SceneProcessError('the scene process did not start')
+        status, value = self.conn.recv()
+        if status != 'ok':
+            self.close()
+            raise SceneProcessError(f'the scene process failed to start: {value}')
+        self.clip_cfg = value['clip']
+        self.pid = value['pid']
+
+    def _call(self, method: str, *args) -> Any:
+        if not self.proc.is_alive():
+            raise SceneProcessError('the scene process has stopped')
+        try:
+            self.conn.send((method, args))
+            status, value = self.conn.recv()
+        except (EOFError, OSError, BrokenPipeError) as exc:
+            raise SceneProcessError(f'the scene process stopped answering ({exc})') from exc
+        if status == 'refused':
+            raise SceneError(value)
+        if status == 'error':
+            raise SceneProcessError(value)
+        return value
+
+    def reset(self, n: int) -> Dict[str, Any]:
+        """Start the scene; return the first clip as data (see ``_clip_values``)."""
+        return self._call('reset', int(n))
+
+    def step(self, plan: Dict[int, int], steps: int) -> Dict[str, Any]:
+        """Generate the next clip (no rebalance) with ``steps`` DDIM steps."""
+        return self._call('step', dict(plan), int(steps))
+
+    def snapshot(self) -> SceneSnapshot:
+        """Return the scene snapshot."""
+        return SceneSnapshot.from_json(self._call('snapshot'))
+
+    def apply_rebalance(self, plan: RebalancePlan) -> None:
+        """Carry out a plan (raises SceneError if it does not fit)."""
+        self._call('apply_rebalance', plan.to_json())
+
+    def rebalance(self) -> RebalancePlan:
+        """Rebalance with the scene's own plan and return it."""
+        return RebalancePlan.from_json(self._call('rebalance'))
+
+    def add_character(self, cid: Optional[str], pose: Optional[Sequence[float]]) -> str:
+        """Add a character (SceneError on a bad request)."""
+        return self._call('add_character', cid, None if pose is None else tuple(pose))
+
+    def remove_character(self, cid: str) -> None:
+        """Remove a character (SceneError on a bad request)."""
+        self._call('remove_character', cid)
+
+    def counts(self) -> Tuple[int, int, int]:
+        """Return (real characters, virtual characters, next clip index)."""
+        return tuple(self._call('counts'))
+
+    def set_config(self, cfg: SceneConfig) -> None:
+        """Use a new scene config from the next call on."""
+        self._call('set_config', to_dict(cfg))
+        self.cfg = dataclasses.replace(cfg)
+
+    def close(self) -> None:
+        """Stop the child (politely, then for good)."""
+        if self.proc.is_alive():
+            try:
+                self.conn.send(('stop', ()))
+                self.conn.poll(2.0)
+            except (OSError, BrokenPipeError):
+                pass
+            self.proc.join(timeout=3.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(timeout=3.0)
+        self.conn.close()
