@@ -69,8 +69,14 @@
     fps: 30.0
     # model checkpoint stem (empty: the shipped model)
     model: ''
-    # DDIM steps per clip
+    # DDIM steps per clip (the most; see adaptive_steps)
     sample_steps: 8
+    # use fewer steps (down to min_sample_steps) while clips take longer than step_budget of their duration
+    adaptive_steps: true
+    # fewest DDIM steps adaptive_steps may use (capped at sample_steps)
+    min_sample_steps: 4
+    # fraction of a clip duration that generating it may take
+    step_budget: 0.7
     # clips generated ahead of playback
     lookahead_clips: 2
     # wait this long for the clustering node (s)
@@ -79,8 +85,8 @@
     decision_timeout_s: 0.3
     # fixed frame of all published poses
     frame_id: 'world'
-    # torch threads of the generation worker
-    threads: 2
+    # torch threads of the generation process (1 leaves a core to the streams and the other nodes)
+    threads: 1
     # publish the clips of virtual characters (for the planner)
     publish_virtual: true
 

@@ -68,7 +68,8 @@ def register(sub) -> None:
                     'streaming and measure, after --warmup seconds: realtime_factor (seconds '
                     'of motion streamed per wall second), underruns (frames due but not '
                     'generated), clip compute time p50/p99, joint-state latency p99 (receive '
-                    'time minus the due time of the frame in header.stamp, all characters), '
+                    'time minus the due time of the frame in header.stamp, every 8th '
+                    'character), '
                     'CPU percent and resident memory summed over the four node processes.')
     lv.add_argument('--characters', type=positive_int, required=True)
     lv.add_argument('--duration', type=positive_int, default=60, help='seconds streamed')
@@ -329,6 +330,17 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         overrides_file = scene_cli.write_overrides(overrides, ns.namespace, Path(tmp))
         runner = Runner(params_file, overrides_file, ns.namespace, scene_cli.NODES,
                         float(duration_s), [], None, 300.0, 0, fps)
+        # The probe times the joint states of every 8th character (c0, c8, ...) and reads
+        # the rest from the synthesis node's diagnostics: subscribing to all 1920 messages
+        # a second of 64 characters would load the machine that is being measured.
+        sampled = {f'c{i}' for i in range(0, characters, 8)}
+
+        def accept(topic: str) -> bool:
+            if topic.endswith('/joint_states'):
+                return topic.split('/')[-2] in sampled
+            return not topic.endswith(('/trajectory', '/markers', '/robot_description'))
+
+        runner.topic_filter = accept
         stop = threading.Event()
         sampler = threading.Thread(target=sample, args=(runner, stop), daemon=True)
         sampler.start()

@@ -338,6 +338,7 @@ class SceneRunner:
         self.accepted: List[Tuple[str, str]] = []    # ('join'|'leave', id) in order
         self.replay_after: Optional[float] = None    # synthesis restarted at (monotonic)
         self.last_joint_state = 0.0
+        self.topic_filter = None  # optional topic -> bool: subscribe to fewer topics
 
     # ------------------------------------------------------------ messages (executor thread)
     def _elapsed(self) -> float:
@@ -516,7 +517,8 @@ class SceneRunner:
         node = rclpy.create_node('mcis_scene_runner', namespace=f'/{self.namespace}',
                                  context=context)
         recorder = McapRecorder(self.record) if self.record else None
-        graph = GraphRecorder(node, self.namespace, recorder, on_message=self._on_message)
+        graph = GraphRecorder(node, self.namespace, recorder, on_message=self._on_message,
+                              accept=self.topic_filter)
         self.add_client = node.create_client(SetParameters, 'add_character')
         self.remove_client = node.create_client(SetParameters, 'remove_character')
         executor = SingleThreadedExecutor(context=context)

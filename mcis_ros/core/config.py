@@ -313,12 +313,18 @@ class LiveConfig:
     seed: int = doc(0, 'random seed of the scene (noise, layout)')
     fps: float = doc(30.0, 'joint-state stream rate (Hz); must equal the model frame rate')
     model: str = doc('', 'model checkpoint stem (empty: the shipped model)')
-    sample_steps: int = doc(8, 'DDIM steps per clip')
+    sample_steps: int = doc(8, 'DDIM steps per clip (the most; see adaptive_steps)')
+    adaptive_steps: bool = doc(True, 'use fewer steps (down to min_sample_steps) while clips '
+                                     'take longer than step_budget of their duration')
+    min_sample_steps: int = doc(4, 'fewest DDIM steps adaptive_steps may use (capped at '
+                                   'sample_steps)')
+    step_budget: float = doc(0.7, 'fraction of a clip duration that generating it may take')
     lookahead_clips: int = doc(2, 'clips generated ahead of playback')
     cluster_timeout_s: float = doc(0.15, 'wait this long for the clustering node (s)')
     decision_timeout_s: float = doc(0.3, 'wait this long for planner decisions (s)')
     frame_id: str = doc('world', 'fixed frame of all published poses')
-    threads: int = doc(2, 'torch threads of the generation worker')
+    threads: int = doc(1, 'torch threads of the generation process (1 leaves a core to the '
+                          'streams and the other nodes)')
     publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
 
     def __post_init__(self):
@@ -328,6 +334,9 @@ class LiveConfig:
         _check(self.fps > 0, 'fps', 'must be > 0')
         _check(isinstance(self.sample_steps, int) and self.sample_steps >= 1, 'sample_steps',
                'must be an integer >= 1')
+        _check(isinstance(self.min_sample_steps, int) and self.min_sample_steps >= 1,
+               'min_sample_steps', 'must be an integer >= 1')
+        _check(0.0 < self.step_budget <= 1.0, 'step_budget', 'must be in (0, 1]')
         _check(isinstance(self.lookahead_clips, int) and self.lookahead_clips >= 1,
                'lookahead_clips', 'must be an integer >= 1')
         for name in ('cluster_timeout_s', 'decision_timeout_s'):

@@ -37,6 +37,7 @@ from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf, joint_state_names
+from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
@@ -121,6 +122,7 @@ class SynthesisNode(Node):
         self.stats = {'underruns': 0, 'clips': 0, 'undecided': 0, 'ignored': 0,
                       'cluster_fallbacks': 0, 'bad_messages': 0, 'late_frames': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
+        self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
         self.publish_delay_ms: Deque[float] = deque(maxlen=3000)
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
@@ -167,10 +169,11 @@ class SynthesisNode(Node):
                 if not self.running:
                     break
                 live = self.params.config
+                steps = self._steps(live)
                 with self.lock:
                     plan = self.decisions.pop(self.counts[2], {})
                     t0 = time.perf_counter()
-                    result = self.scene.step(plan, live.sample_steps)
+                    result = self.scene.step(plan, steps)
                     self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
                     self.counts = self.scene.counts()
                 self.stats['undecided'] += result['undecided_clusters']
@@ -182,6 +185,16 @@ class SynthesisNode(Node):
             self.get_logger().fatal(f'generation worker stopped: {exc!r}')
             self.running = False
             raise
+
+    def _steps(self, live: LiveConfig) -> int:
+        """Return the DDIM steps of the next clip (fewer while clips run over the budget)."""
+        if not live.adaptive_steps or not self.clip_ms:
+            self.steps_now = live.sample_steps
+        else:
+            self.steps_now = adapt_steps(self.steps_now, self.clip_ms[-1],
+                                         live.step_budget * 1000.0 * self.w / live.fps,
+                                         live.min_sample_steps, live.sample_steps)
+        return self.steps_now
 
     def _planning_round(self) -> None:
         """Publish the state, take the clustering node's plan (or compute it), await decisions."""
@@ -402,7 +415,8 @@ class SynthesisNode(Node):
                       publish_delay_ms_p99=round(float(np.percentile(
                           np.array(self.publish_delay_ms) if self.publish_delay_ms
                           else np.zeros(1), 99)), 3),
-                      next_frame=self.next_frame, worker_alive=self.worker.is_alive())
+                      next_frame=self.next_frame, worker_alive=self.worker.is_alive(),
+                      sample_steps=self.steps_now)
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if self.worker.is_alive() and not self.stats['underruns']
             else DiagnosticStatus.WARN,

@@ -70,6 +70,15 @@ def joint_state(names: List[str], values: np.ndarray, stamp_ns: int, frame_id: s
     return msg
 
 
+def update_joint_state(msg: JointState, values: np.ndarray, stamp_ns: int,
+                       frame_id: str) -> JointState:
+    """Refresh a JointState built by :func:`joint_state` in place (same joint names)."""
+    msg.header.stamp = time_msg(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.position = _doubles(values)
+    return msg
+
+
 def joint_trajectory(names: List[str], values: np.ndarray, start_ns: int, fps: float,
                      frame_id: str) -> JointTrajectory:
     """Build a JointTrajectory from (F, n) joint values, one point per frame at 1/fps."""

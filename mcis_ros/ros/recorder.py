@@ -262,8 +262,10 @@ class GraphRecorder:
 
     def __init__(self, node: Node, namespace: str, recorder: Optional[McapRecorder] = None,
                  on_message: Optional[Callable[[str, str, bytes, int], None]] = None,
-                 poll_s: float = 0.25, extra_topics: Tuple[str, ...] = ('/diagnostics',)):
+                 poll_s: float = 0.25, extra_topics: Tuple[str, ...] = ('/diagnostics',),
+                 accept: Optional[Callable[[str], bool]] = None):
         self.node = node
+        self.accept = accept
         self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
         self.extra = set(extra_topics)
         self.recorder = recorder
@@ -274,7 +276,9 @@ class GraphRecorder:
         self.timer = node.create_timer(poll_s, self.discover)
 
     def wanted(self, topic: str) -> bool:
-        """Return whether a topic is recorded."""
+        """Return whether a topic is recorded (and passes ``accept``, if given)."""
+        if self.accept is not None and not self.accept(topic):
+            return False
         return topic in self.extra or topic.startswith(self.prefix)
 
     def discover(self) -> None:

@@ -148,3 +148,19 @@ def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips:
         nxt = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen)
         feats = np.concatenate([feats, nxt], axis=1)
     return feats
+
+
+def adapt_steps(steps: int, last_ms: float, budget_ms: float, fewest: int, most: int) -> int:
+    """
+    Return the DDIM steps of the next clip from the time the last one took.
+
+    One step fewer while the last clip took longer than ``budget_ms``; one step more when
+    the last clip's per-step time says one more step would still take under 60 % of the
+    budget; always within ``[min(fewest, most), most]``.
+    """
+    fewest = min(fewest, most)
+    if last_ms > budget_ms and steps > fewest:
+        steps -= 1
+    elif last_ms * (steps + 1) / max(steps, 1) < 0.6 * budget_ms and steps < most:
+        steps += 1
+    return max(fewest, min(most, steps))
