@@ -228,32 +228,39 @@ def _bench_model(args) -> int:
     return 0
 
 
-def _bench_train(args) -> int:
+def train_timing(iterations: int, threads: int) -> Dict[str, object]:
+    """Return the median seconds per training iteration of the default setup, and projection."""
+    import tempfile
+
     import torch
     from mcis_ros.core.config import (
         ClipConfig, DiffusionConfig, LossConfig, ModelConfig, TrainConfig)
     from mcis_ros.core.model.train import Trainer, TrainSetup
     from mcis_ros.core.motion.dataset import load_motion_set, load_split
-    import tempfile
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(threads)
     data = load_motion_set(paths.find(paths.DEFAULT_DATA))
     split = load_split(paths.find(paths.DEFAULT_SPLIT))
-    train_cfg = TrainConfig(threads=args.threads)
+    train_cfg = TrainConfig(threads=threads)
     setup = TrainSetup(ModelConfig(), DiffusionConfig(), ClipConfig(), LossConfig(), train_cfg)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(setup, data.subset(split['train'][:2]), None, tmp)
         for _ in range(5):
             trainer.step()
         times = []
-        for _ in range(args.iterations):
+        for _ in range(iterations):
             t0 = time.perf_counter()
             trainer.step()
             times.append(time.perf_counter() - t0)
     s = statistics.median(times)
-    out = {'seconds_per_iteration': round(s, 4), 'iterations_timed': len(times),
-           'default_iterations': train_cfg.iterations,
-           'projected_minutes': round(s * train_cfg.iterations / 60.0, 1),
-           'batch_size': train_cfg.batch_size, 'machine': machine()}
+    return {'seconds_per_iteration': round(s, 4), 'iterations_timed': len(times),
+            'default_iterations': train_cfg.iterations,
+            'projected_minutes': round(s * train_cfg.iterations / 60.0, 1),
+            'batch_size': train_cfg.batch_size, 'threads': threads}
+
+
+def _bench_train(args) -> int:
+    out = train_timing(args.iterations, args.threads)
+    out['machine'] = machine()
     _emit(out, args.json)
     return 0
 
@@ -287,6 +294,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         latencies: List[float] = []
         samples: List[Dict[str, float]] = []
         marks: Dict[str, Dict[str, str]] = {}
+        steps_seen: List[int] = []  # DDIM steps of the synthesis node, once a diagnostic
 
         def _on_message(self, topic, type_name, data, t_ns):
             super()._on_message(topic, type_name, data, t_ns)
@@ -303,6 +311,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                     key = 'start' if el < window[0] else 'end'
                     if key == 'start' or el <= window[1] + 1.5:
                         self.marks[key] = dict(status, t=str(el))
+                    if key == 'end' and el <= window[1] and 'sample_steps' in status:
+                        self.steps_seen.append(int(status['sample_steps']))
 
     def sample(runner, stop):
         procs = {}
@@ -380,6 +390,9 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'restarts': sum(n['restarts'] for n in summary['nodes'].values()),
         'policy': resolved['planner']['policy'],
         'sample_steps': resolved['synthesis']['sample_steps'],
+        'adaptive_steps': resolved['synthesis']['adaptive_steps'],
+        'steps_min': min(runner.steps_seen) if runner.steps_seen else None,
+        'steps_median': (float(np.median(runner.steps_seen)) if runner.steps_seen else None),
     }
 
 
@@ -522,7 +535,10 @@ def _bench_all(args) -> int:
     if args.long_seconds:
         long_row = live_bench(64, args.long_seconds, 10)
         print(json.dumps(long_row), flush=True)
-    live_cfg_steps = live_rows[0]['sample_steps']
+    # Quality at the fewest DDIM steps the 64-character graph used (adaptive steps), so the
+    # comparison covers the worst clips the live graph streamed.
+    row64 = long_row or next(r for r in live_rows if r['characters'] == 64)
+    live_cfg_steps = row64['steps_min'] or row64['sample_steps']
     q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps)
     q_ref = quality_at(64, 6, 3, 'sequential', 50)
     profile = profile_step(64)
@@ -563,7 +579,7 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
     long_txt = '(skipped)' if long_row is None else _table(
         [long_row], ['characters', 'duration_s', 'realtime_factor', 'underruns',
                      'joint_state_latency_ms_p99', 'clip_compute_ms_p99', 'cpu_percent',
-                     'rss_mb_first', 'rss_mb_last'])
+                     'rss_mb_first', 'rss_mb_last', 'steps_min', 'steps_median'])
     md = f"""# Performance
 
 Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
@@ -596,7 +612,11 @@ realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
                     'clip_compute_ms_p99', 'joint_state_latency_ms_p99', 'cpu_percent',
-                    'rss_mb'])}
+                    'rss_mb', 'steps_min', 'steps_median'])}
+
+`steps_min` / `steps_median`: DDIM steps per clip the synthesis node used (at most
+`sample_steps`; `adaptive_steps` lowers them while clips take longer than `step_budget` of
+their duration).
 
 ![per-character cost](img/performance_cost.png)
 

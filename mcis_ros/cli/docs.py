@@ -100,7 +100,7 @@ def _md_table(rows: List[Dict[str, object]], cols: List[str]) -> str:
 
 def _docs_model(args) -> int:
     import torch
-    from mcis_ros.cli.bench import machine, model_timing, STEPS_TABLE
+    from mcis_ros.cli.bench import machine, model_timing, STEPS_TABLE, train_timing
     from mcis_ros.cli.eval import model_report
     from mcis_ros.core.config import to_dict
     from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
@@ -119,6 +119,7 @@ def _docs_model(args) -> int:
     t_start = time.time()
     default_steps = bundle.diffusion_cfg.sample_steps
     speed = model_timing(bundle, None, 20, 3)
+    train_speed = train_timing(200, args.threads)
     table = []
     for steps in STEPS_TABLE:
         row = model_timing(bundle, steps, 10, 2)
@@ -180,8 +181,11 @@ cost (one window per pair per clip) stays far below real time.
         'batch_size')} on random windows of the training takes (mirroring and person-order
 swap), AdamW, EMA of the weights (shipped), seed {train_info.get('seed')}:
 {train_info.get('train_seconds', 0) / 60:.0f} min of training wall time on this machine
-(while other jobs shared its two cores; `mcis bench train` gives the undisturbed time per
-iteration). Command: `mcis train model --out runs/model_v1 --ship`.
+(while other jobs shared its two cores). Undisturbed, measured here by `mcis bench train
+--iterations 200` (median of 200 iterations, {train_speed['threads']} threads):
+{train_speed['seconds_per_iteration'] * 1000:.0f} ms per iteration, so the default
+{train_speed['default_iterations']:,} iterations take {train_speed['projected_minutes']:.0f} min
+plus checkpoints and validation. Command: `mcis train model --out runs/model_v1 --ship`.
 
 {curve}
 Losses as InterGen (weights: {json.dumps(train_info.get('loss_config', {}))}); changes: frames

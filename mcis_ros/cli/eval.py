@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+import shutil
 import time
 from typing import Dict, List, Sequence
 
@@ -109,6 +110,9 @@ def register(sub) -> None:
     pp.add_argument('--clips', type=positive_int, default=20)
     pp.add_argument('--large', type=positive_int, default=32)
     pp.add_argument('--planner', type=Path, default=None, help='planner stem (default shipped)')
+    pp.add_argument('--planner-run', type=Path, default=None,
+                    help='training run folder of that planner (mcis train planner --out): '
+                         'its learning curve and held-out returns go into the report')
     pp.add_argument('--out', type=Path, default=Path('docs/results.md'))
     pp.add_argument('--threads', type=positive_int, default=2)
     pp.add_argument('--json', action='store_true', help='print one JSON object per row')
@@ -381,6 +385,7 @@ def _eval_paper(args) -> int:
     from mcis_ros.viz.render import render, RenderConfig
     torch.set_num_threads(args.threads)
     t_start = time.time()
+    training = planner_training(args.planner_run) if args.planner_run else None
     seeds = list(range(args.seeds))
     methods = {'intergen': ('intergen', 'keep'), 'intergen_dagger': ('space', 'random'),
                'ours': ('space', 'learned')}
@@ -441,11 +446,34 @@ def _eval_paper(args) -> int:
                img / f'results_{n}.gif',
                RenderConfig(render_fps=10.0, colour='by_group', partner_lines=True,
                             trail_s=1.0, virtual='hide'))
-    _write_results(args, rows, machine(), time.time() - t_start)
+    if training:
+        shutil.copyfile(args.planner_run / 'learning.png', img / 'planner_learning.png')
+    _write_results(args, rows, machine(), time.time() - t_start, training)
     if args.json:
         for row in rows:
             print(json.dumps(row))
     return 0
+
+
+def planner_training(run: Path) -> Dict[str, float]:
+    """Return first/final held-out returns of a planner run (its eval.csv); checks files."""
+    import csv
+    for name in ('eval.csv', 'learning.png'):
+        if not (run / name).is_file():
+            raise CliError(f'--planner-run {run}: no {name} (a mcis train planner --out folder?)')
+    with open(run / 'eval.csv', newline='') as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise CliError(f'--planner-run {run}: eval.csv has no rows')
+    try:
+        first, last = rows[0], rows[-1]
+        return {'first_return': float(first['return_mean']),
+                'final_return': float(last['return_mean']),
+                'final_r_smooth': float(last['r_smooth']), 'final_r_div': float(last['r_div']),
+                'random_return': float(last['random_return_mean']),
+                'timesteps': int(float(last['timesteps'])), 'seconds': float(last['seconds'])}
+    except (KeyError, ValueError) as exc:
+        raise CliError(f'--planner-run {run}: eval.csv: bad column or value ({exc})') from exc
 
 
 def _plot_density(densities: Dict[str, np.ndarray], out: Path) -> None:
@@ -476,7 +504,7 @@ def _fmt(row, key):
     return f'{v:.4g} ± {s:.2g}' if s is not None else f'{v:.4g}'
 
 
-def _write_results(args, rows, m, seconds) -> None:
+def _write_results(args, rows, m, seconds, training=None) -> None:
     from mcis_ros.cli.docs import preserved_section
     t1 = ['| method | TS (m/frame^3) ↓ | HD (m^2) | penetration rate | TS at re-groupings |',
           '|---|---|---|---|---|']
@@ -489,6 +517,18 @@ def _write_results(args, rows, m, seconds) -> None:
         t2.append(f"| {r['row']} | {_fmt(r, 'ts')} | {_fmt(r, 'hd')} | "
                   f"{_fmt(r, 'penetration_rate')} | {r['note']} |")
     t1_s, t2_s = '\n'.join(t1), '\n'.join(t2)
+    if training:
+        planner_s = (
+            f'From `{args.planner_run}/eval.csv` (`mcis train planner`): PPO over '
+            f"{training['timesteps']} clips in {training['seconds'] / 60:.0f} min. Held-out "
+            'return per 12-clip episode (deterministic policy, 4 held-out seeds): '
+            f"{training['first_return']:.2f} untrained, {training['final_return']:.2f} "
+            f"trained (r_smooth {training['final_r_smooth']:.2f} + r_div "
+            f"{training['final_r_div']:.2f}); a uniformly random choice gets "
+            f"{training['random_return']:.2f}.\n\n"
+            '![planner learning curve](img/planner_learning.png)\n')
+    else:
+        planner_s = '(not reported: run with `--planner-run` to include the learning curve)\n'
     md = f"""# The seed's evaluation, reproduced on our model
 
 Written by `mcis eval paper --seeds {args.seeds} --clips {args.clips} --large {args.large}`
@@ -506,6 +546,9 @@ penetration the fraction of (frame, pair in different groups) with pelvises < 0.
 
 {t2_s}
 
+## The planner's training
+
+{planner_s}
 ## HD density
 
 ![HD density](img/results_hd_density.png)
