@@ -24,12 +24,15 @@ nodes, so the graph stays connected). Example::
     ros2 launch mcis_ros scene.launch.py characters:=6 rviz:=false
 """
 
+import os
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
+from mcis_ros.ros.qos import transport_environment
 
 PACKAGE = 'mcis_ros'
 NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
@@ -83,6 +86,9 @@ def _nodes(context):
     params_file = _text(context, 'params_file')
     remappings = [(topic, LaunchConfiguration(arg)) for topic, arg in REMAPPABLE.items()]
     overrides = _overrides(context)
+    # The graph's DDS transport (see mcis_ros/ros/qos.py), unless the user chose one.
+    transport = {k: v for k, v in transport_environment(dict(os.environ)).items()
+                 if k not in os.environ}
     nodes = []
     for name in NODES:
         parameters = [params_file]
@@ -91,7 +97,7 @@ def _nodes(context):
         nodes.append(Node(
             package=PACKAGE, executable=name, name=name, namespace=namespace,
             parameters=parameters, remappings=remappings, output='screen',
-            emulate_tty=True))
+            emulate_tty=True, additional_env=transport))
     return nodes
 
 

@@ -70,7 +70,8 @@ def register(sub) -> None:
                     'generated), clip compute time p50/p99, joint-state latency p99 (receive '
                     'time minus the due time of the frame in header.stamp, every 8th '
                     'character), '
-                    'CPU percent and resident memory summed over the four node processes.')
+                    'CPU percent and resident memory summed over the four node processes and '
+                    'the processes they start (the scene process of the synthesis node).')
     lv.add_argument('--characters', type=positive_int, required=True)
     lv.add_argument('--duration', type=positive_int, default=60, help='seconds streamed')
     lv.add_argument('--warmup', type=non_negative_int, default=10, help='seconds not measured')
@@ -321,13 +322,23 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                 continue
             el = time.monotonic() - runner.t0
             cpu = rss = 0.0
+            pids = []
             for name, child in runner.children.items():
                 if not child.running:
                     continue
-                pid = child.proc.pid
+                # A node and the processes it started (the synthesis node's scene process).
+                try:
+                    top = psutil.Process(child.proc.pid)
+                    pids += [top.pid] + [p.pid for p in top.children(recursive=True)]
+                except psutil.Error:
+                    continue
+            for pid in pids:
                 if pid not in procs:
-                    procs[pid] = psutil.Process(pid)
-                    procs[pid].cpu_percent(None)
+                    try:
+                        procs[pid] = psutil.Process(pid)
+                        procs[pid].cpu_percent(None)
+                    except psutil.Error:
+                        pass
                     continue
                 try:
                     cpu += procs[pid].cpu_percent(None)

@@ -317,7 +317,8 @@ class SceneRunner:
         self.startup_timeout_s = startup_timeout_s
         self.max_restarts = max_restarts
         self.fps = fps
-        env = dict(os.environ, PYTHONUNBUFFERED='1')
+        from mcis_ros.ros.qos import transport_environment
+        env = transport_environment(dict(os.environ, PYTHONUNBUFFERED='1'))
         env[PARENT_ENV] = str(os.getpid())
         ros_args = ['--ros-args', '--params-file', str(params_file), '--params-file',
                     str(overrides_file), '-r', f'__ns:=/{self.namespace}']
@@ -512,6 +513,10 @@ class SceneRunner:
 
         handlers = {s: signal.signal(s, lambda *_: self.stop('signal'))
                     for s in (signal.SIGINT, signal.SIGTERM)}
+        # This process's participant uses the graph's transport too (set before it exists).
+        from mcis_ros.ros.qos import transport_environment
+        for key, value in transport_environment(dict(os.environ)).items():
+            os.environ.setdefault(key, value)
         context = rclpy.Context()
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node('mcis_scene_runner', namespace=f'/{self.namespace}',

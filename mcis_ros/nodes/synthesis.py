@@ -27,7 +27,7 @@ from collections import deque
 from dataclasses import dataclass
 import threading
 import time
-from typing import Deque, Dict, List, Optional
+from typing import Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core import paths
@@ -164,8 +164,9 @@ class SynthesisNode(Node):
                 time.sleep(0.05)
             self._buffer_clip(result)
             while self.running and rclpy.ok():
-                self._planning_round()
-                self._wait_for_room()
+                target, deadline = self._planning_round()
+                self._wait_for_room()  # the planner decides meanwhile
+                self._await_decisions(target, deadline)
                 if not self.running:
                     break
                 live = self.params.config
@@ -196,8 +197,12 @@ class SynthesisNode(Node):
                                          live.min_sample_steps, live.sample_steps)
         return self.steps_now
 
-    def _planning_round(self) -> None:
-        """Publish the state, take the clustering node's plan (or compute it), await decisions."""
+    def _planning_round(self) -> Tuple[int, float]:
+        """
+        Publish the state and take the clustering node's plan (or compute it).
+
+        Return the clip the planner's decisions are for and the monotonic deadline for them.
+        """
         live = self.params.config
         with self.lock:
             snap = self.scene.snapshot()
@@ -222,7 +227,10 @@ class SynthesisNode(Node):
                 self.cluster_pub.publish(conv.string(plan.to_json()))
             self.counts = self.scene.counts()
             target = self.counts[2]
-        deadline = time.monotonic() + live.decision_timeout_s
+        return target, time.monotonic() + live.decision_timeout_s
+
+    def _await_decisions(self, target: int, deadline: float) -> None:
+        """Wait (until the deadline at most) for the planner's decisions of clip ``target``."""
         while time.monotonic() < deadline and target not in self.decisions:
             self.decision_event.wait(max(0.0, deadline - time.monotonic()))
             self.decision_event.clear()

@@ -38,3 +38,21 @@ def events(depth: int = 10) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+# Transport of the graph's processes. Each clip is a burst of one ~35 KB JointTrajectory per
+# character (2.2 MB at 64 characters) to the planner and the visualizer; with Fast DDS's
+# default transports (512 KB shared-memory segment) a burst under load loses samples that the
+# reliable protocol repairs only on its next heartbeat, seconds later: the planner then misses
+# its clips (measured: 400 of 960 cluster decisions missed at 64 characters in 60 s).
+# LARGE_DATA (UDP for discovery only, then SHM/TCP with larger buffers) delivers them all.
+TRANSPORT_ENV = {'FASTDDS_BUILTIN_TRANSPORTS': 'LARGE_DATA'}
+
+
+def transport_environment(env: dict) -> dict:
+    """Return ``env`` with :data:`TRANSPORT_ENV` added where the user did not set it."""
+    out = dict(env)
+    if out.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
+        for key, value in TRANSPORT_ENV.items():
+            out.setdefault(key, value)
+    return out

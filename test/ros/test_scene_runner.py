@@ -217,8 +217,10 @@ def test_sequence_holds_the_streamed_characters(scene):
     assert seq.fps == pytest.approx(30.0)
     assert seq.character_ids == ['c0', 'c1', 'c2', 'c3', 'c4', 'c5']
     c1, c5 = seq.character_ids.index('c1'), seq.character_ids.index('c5')
-    assert seq.active[0, c1] and not seq.active[-1, c1]
-    assert not seq.active[0, c5] and seq.active[-1, c5]
+    # c1 streams from the start (its first frames may reach the recorder's late-matched
+    # subscription a few frames late) and has left by the end; c5 joined mid-run.
+    assert seq.active[:15, c1].any() and not seq.active[-1, c1]
+    assert not seq.active[:15, c5].any() and seq.active[-1, c5]
     assert 7.5 <= seq.num_frames / seq.fps <= 8.6
     assert np.isfinite(seq.positions).all()
 
