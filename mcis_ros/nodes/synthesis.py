@@ -25,6 +25,7 @@ arrive as services and take effect from the next generated clip.
 
 from collections import deque
 from dataclasses import dataclass
+import sys
 import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
@@ -453,6 +454,9 @@ class SynthesisNode(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the synthesis node until shut down."""
+    # The stream thread must get the GIL within about a millisecond of a frame's due time
+    # while the worker and executor threads run Python (default switch interval: 5 ms).
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     node = None
     try:
