@@ -32,7 +32,6 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
-from mcis_ros.ros.qos import transport_environment
 
 PACKAGE = 'mcis_ros'
 NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
@@ -53,6 +52,9 @@ OVERRIDES = {
     'model': (('synthesis', 'model', str),),
 }
 BOOLEANS = {'true': True, 'false': False}
+# The graph's DDS transport, as mcis_ros.ros.qos.TRANSPORT_ENV (a test keeps them equal): the
+# per-clip trajectory bursts need Fast DDS's LARGE_DATA buffers. A value set by the user wins.
+TRANSPORT_ENV = {'FASTDDS_BUILTIN_TRANSPORTS': 'LARGE_DATA'}
 
 
 def _text(context, name):
@@ -87,8 +89,9 @@ def _nodes(context):
     remappings = [(topic, LaunchConfiguration(arg)) for topic, arg in REMAPPABLE.items()]
     overrides = _overrides(context)
     # The graph's DDS transport (see mcis_ros/ros/qos.py), unless the user chose one.
-    transport = {k: v for k, v in transport_environment(dict(os.environ)).items()
-                 if k not in os.environ}
+    transport = {}
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
+        transport = {k: v for k, v in TRANSPORT_ENV.items() if k not in os.environ}
     nodes = []
     for name in NODES:
         parameters = [params_file]

@@ -168,3 +168,15 @@ def test_installed_package_finds_its_share_copy(installed, tmp_path):
     share = prefix / 'share' / PKG / 'data'
     assert Path(data) == share / 'salsa_v1.npz'
     assert Path(split) == share / 'salsa_split.json'
+
+
+def test_launch_file_sets_the_same_dds_transport_as_mcis_scene():
+    # The launch file cannot import mcis_ros.ros (it imports only launch and launch_ros), so
+    # it repeats the transport environment: both ways of starting the graph must agree.
+    import ast
+    from mcis_ros.ros.qos import TRANSPORT_ENV
+    tree = ast.parse((ROOT / 'launch' / 'scene.launch.py').read_text())
+    values = [ast.literal_eval(node.value) for node in ast.walk(tree)
+              if isinstance(node, ast.Assign) and any(
+                  isinstance(t, ast.Name) and t.id == 'TRANSPORT_ENV' for t in node.targets)]
+    assert values == [TRANSPORT_ENV]
