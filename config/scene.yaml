@@ -105,8 +105,10 @@
 # the visualizer node
 /**/visualizer:
   ros__parameters:
-    # marker publishing rate (Hz)
+    # marker publishing rate (Hz); the most, see cpu_budget
     rate_hz: 15.0
+    # largest share of one core that drawing and publishing markers may take: ticks are skipped to stay within it, so large scenes get fewer marker updates, never a slower graph (0: no limit)
+    cpu_budget: 0.25
     # frame of the markers
     frame_id: 'world'
     # virtual characters: 'ghost', 'hide' or 'show'

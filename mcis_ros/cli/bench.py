@@ -623,11 +623,13 @@ realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
                     'clip_compute_ms_p99', 'joint_state_latency_ms_p99', 'cpu_percent',
-                    'rss_mb', 'steps_min', 'steps_median'])}
+                    'rss_mb', 'steps_min', 'steps_median', 'undecided'])}
 
 `steps_min` / `steps_median`: DDIM steps per clip the synthesis node used (at most
 `sample_steps`; `adaptive_steps` lowers them while clips take longer than `step_budget` of
-their duration).
+their duration). `undecided`: cluster decisions the planner did not deliver in time within
+the measured window (such a cluster keeps its pairing for that clip). The visualizer draws
+markers at up to `rate_hz` within its `cpu_budget`.
 
 ![per-character cost](img/performance_cost.png)
 

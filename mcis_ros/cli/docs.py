@@ -326,11 +326,18 @@ the previous denoising step (before the first step: their prefix, held). The def
 
 ## Guidance
 
-Analytic gradients (no autograd): social term `min(|h - q|^2 - tau, 0)` on horizontal hip
-distances to the other characters within 2 sqrt(tau), tau = {g['tau_m2']} m^2, applied as a
-whole-body translation per frame, step {g['social_scale']}, capped at {g['max_step_m']} m per
-denoising step; acceleration term over {g['smooth_window']} frames around the boundary, step
-{g['smooth_scale']} (explicit steps on the 4th-difference operator are stable below 1/16).
+Analytic gradients (no autograd), per denoising step on the x0 estimate:
+- social term `min(|h - q|^2 - tau, 0)` on horizontal hip distances to the other characters
+  within 2 sqrt(tau), tau = {g['tau_m2']} m^2, step {g['social_scale']}, capped at
+  {g['max_step_m']} m per step; the per-frame pushes are projected onto one smooth drift per
+  person (its mean push, ramped in from the clip boundary), so they cannot shake the body;
+- partner floor (an addition): the same push between the two partners when their pelvises
+  come closer than {g['partner_min_m']} m;
+- acceleration term over {g['smooth_window']} frames around the boundary, step
+  {g['smooth_scale']}, {g['smooth_iterations']} iterations (explicit steps on the
+  4th-difference operator are stable below 1/16);
+- boundary continuity (an addition): the first generated frame is moved onto the prefix's
+  constant-velocity extrapolation, fading out over {g['continuity_frames']} frames.
 See `mcis_ros/core/interaction/guidance.py`.
 
 ## Clustering and virtual characters

@@ -367,7 +367,11 @@ class PlannerNodeConfig:
 class VisualizerConfig:
     """The RViz marker node."""
 
-    rate_hz: float = doc(15.0, 'marker publishing rate (Hz)')
+    rate_hz: float = doc(15.0, 'marker publishing rate (Hz); the most, see cpu_budget')
+    cpu_budget: float = doc(0.25, 'largest share of one core that drawing and publishing '
+                                  'markers may take: ticks are skipped to stay within it, so '
+                                  'large scenes get fewer marker updates, never a slower '
+                                  'graph (0: no limit)')
     frame_id: str = doc('world', 'frame of the markers')
     virtual: str = doc('ghost', "virtual characters: 'ghost', 'hide' or 'show'")
     labels: bool = doc(True, 'draw name labels')
@@ -378,6 +382,7 @@ class VisualizerConfig:
 
     def __post_init__(self):
         _check(self.rate_hz > 0, 'rate_hz', 'must be > 0')
+        _check(0.0 <= self.cpu_budget <= 1.0, 'cpu_budget', 'must be in [0, 1]')
         _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
                'must be a non-empty string')
         _check(self.virtual in ('ghost', 'hide', 'show'), 'virtual',

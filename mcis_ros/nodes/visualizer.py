@@ -113,6 +113,9 @@ class VisualizerNode(Node):
         self.stats = {'bad_messages': 0, 'published': 0}
         self.build_ms: Deque[float] = deque(maxlen=200)
         self.drawn = 0
+        self.next_ns = 0  # earliest time of the next marker update (cpu_budget)
+        self.published_ns: Deque[int] = deque(maxlen=50)
+        self.stats['skipped'] = 0
         cfg = self.params.config
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())
@@ -231,6 +234,9 @@ class VisualizerNode(Node):
 
     def _publish(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        if now_ns < self.next_ns:
+            self.stats['skipped'] += 1
+            return
         t0 = time.perf_counter()
         with self.lock:
             ids, offsets, values, virtual, slots, partners, clusters = self._snapshot(now_ns)
@@ -247,6 +253,20 @@ class VisualizerNode(Node):
         self.drawn = len(keep)
         self.marker_pub.publish(msg)
         self.stats['published'] += 1
+        cfg = self.params.config
+        if cfg.cpu_budget > 0:
+            # Rest long enough that this update's cost is at most cpu_budget of the interval.
+            cost_ns = (time.perf_counter() - t0) * 1e9
+            self.next_ns = now_ns + int(cost_ns / cfg.cpu_budget) - int(0.5e9 / cfg.rate_hz)
+            with self.lock:  # markers must outlive the (longer) interval between updates
+                self.builder.lifetime_s = max(self._lifetime(cfg),
+                                              LIFETIME_TICKS * (self.next_ns - now_ns) / 1e9)
+        self.published_ns.append(now_ns)
+
+    def _rate_hz(self) -> float:
+        """Return the recent marker update rate (Hz; rate_hz unless cpu_budget lowers it)."""
+        t = list(self.published_ns)
+        return (len(t) - 1) * 1e9 / (t[-1] - t[0]) if len(t) >= 2 and t[-1] > t[0] else 0.0
 
     def _diagnostics(self) -> None:
         ms = np.array(self.build_ms) if self.build_ms else np.zeros(1)
@@ -257,6 +277,7 @@ class VisualizerNode(Node):
             subs = sum(len(c.subs) for c in self.chars.values())
         values = dict(self.stats, characters=real, virtual=virtual, drawn=self.drawn,
                       waiting_for_description=waiting, subscriptions=subs,
+                      marker_rate_hz=round(self._rate_hz(), 2),
                       build_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       build_ms_p99=round(float(np.percentile(ms, 99)), 2))
         status = DiagnosticStatus(
