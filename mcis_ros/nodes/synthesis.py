@@ -54,6 +54,10 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 
+TRAJECTORY_BURST = 4         # trajectories published back to back ...
+TRAJECTORY_PAUSE_S = 0.004   # ... then a pause, so that the readers keep up
+
+
 @dataclass
 class _Clip:
     index: int
@@ -264,8 +268,13 @@ class SynthesisNode(Node):
         chars = self.skeletons
         self._sync_publishers(clip, chars)
         start_ns = self._frame_time_ns(clip.start)
-        with self.pubs_lock:
-            for cid, v in values.items():
+        # Paced: a burst of every character's ~35 KB clip at once overflows Fast DDS's
+        # shared-memory segment under load, and lost samples are repaired only seconds later
+        # (see docs/ros_interfaces.md, "DDS transport").
+        for n, (cid, v) in enumerate(values.items()):
+            if n and n % TRAJECTORY_BURST == 0:
+                time.sleep(TRAJECTORY_PAUSE_S)
+            with self.pubs_lock:
                 pubs = self.pubs.get(cid)
                 if pubs is not None and (not clip.virtual[cid] or live.publish_virtual):
                     pubs.trajectory.publish(conv.joint_trajectory(
