@@ -21,7 +21,8 @@ import statistics
 import time
 from typing import Dict, List, Optional
 
-from mcis_ros.cli.common import CliError, non_negative_int, positive_int, print_json
+from mcis_ros.cli.common import (
+    CliError, display_path, non_negative_int, positive_int, print_json)
 from mcis_ros.core import paths
 import numpy as np
 
@@ -595,8 +596,9 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
 
 Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
 {m.get('memory_gb')} GB, torch {m['torch']} (CPU), {time.strftime('%Y-%m-%d')}, in
-{seconds / 60:.0f} min. Model `{stem}`. Timings are medians (scene: {args.repeats} repeats);
-this is a shared 2-core machine, so read ratios rather than absolute milliseconds.
+{seconds / 60:.0f} min. Model `{display_path(stem)}`. Timings are medians (scene:
+{args.repeats} repeats); this is a shared 2-core machine, so read ratios rather than
+absolute milliseconds.
 
 ## One pair (`mcis bench model`)
 

@@ -78,3 +78,15 @@ def print_json(obj: Any) -> None:
     """Print one JSON document on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)
     sys.stdout.write('\n')
+
+
+def display_path(path) -> str:
+    """Return ``path`` as written in generated documents: relative, never machine-specific."""
+    p = Path(path).resolve()
+    package_root = Path(__file__).resolve().parents[2]  # the folder holding mcis_ros/
+    for base in (Path.cwd().resolve(), package_root):
+        try:
+            return str(p.relative_to(base))
+        except ValueError:
+            continue
+    return p.name

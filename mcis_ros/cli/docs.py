@@ -20,7 +20,7 @@ import shutil
 import time
 from typing import Dict, List
 
-from mcis_ros.cli.common import CliError, positive_int
+from mcis_ros.cli.common import CliError, display_path, positive_int
 from mcis_ros.core import paths
 import numpy as np
 
@@ -153,8 +153,9 @@ def _docs_model(args) -> int:
 
 Measured by `mcis docs model` (this file is written by it) on {machine().get('cpu', '?')},
 {machine()['cpus']} cores, torch {machine()['torch']}, {time.strftime('%Y-%m-%d')};
-model `{stem}` ({bundle.model.num_parameters():,} parameters, {size_mb:.1f} MB safetensors),
-data `{bundle.data_version}`. Timings on a shared 2-core machine are noisy: read ratios.
+model `{display_path(stem)}` ({bundle.model.num_parameters():,} parameters,
+{size_mb:.1f} MB safetensors), data `{bundle.data_version}`. Timings on a shared 2-core
+machine are noisy: read ratios.
 
 ## Architecture (InterGen's design, small)
 

@@ -42,6 +42,7 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.spin import spin
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -472,7 +473,7 @@ def main(args: Optional[List[str]] = None) -> int:
         node = SynthesisNode()
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
-        executor.spin()
+        spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

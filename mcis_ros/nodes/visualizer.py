@@ -39,6 +39,7 @@ from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.spin import spin
 import numpy as np
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -319,7 +320,7 @@ def main(args: Optional[List[str]] = None) -> int:
         node = VisualizerNode()
         executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
-        executor.spin()
+        spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

@@ -1,0 +1,46 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Spinning an executor so that a node survives entities destroyed while it waits."""
+
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+InvalidHandle = _rclpy.InvalidHandle
+
+
+def spin(executor: Executor, node, max_invalid: int = 1000) -> int:
+    """
+    Spin ``executor`` until its context shuts down; return how many waits were retried.
+
+    The nodes create and destroy per-character publishers and subscriptions as characters
+    come and go. rclpy raises ``InvalidHandle`` ("destruction was requested") when an entity
+    is destroyed by another thread while the executor is adding it to its wait set; the
+    executor then only needs a new wait set, so the wait is retried instead of ending the
+    node. More than ``max_invalid`` such errors in a row are re-raised (a real fault).
+    """
+    retried = streak = 0
+    while executor.context.ok():
+        try:
+            executor.spin_once(timeout_sec=0.5)
+            streak = 0
+        except ExternalShutdownException:
+            break
+        except InvalidHandle as exc:
+            retried += 1
+            streak += 1
+            node.get_logger().debug(f'wait retried after a destroyed entity: {exc}')
+            if streak > max_invalid:
+                raise
+    return retried
