@@ -163,7 +163,7 @@ class SynthesisNode(Node):
         try:
             with self.lock:
                 result = self.scene.reset(self.params.config.characters)
-                self.counts = self.scene.counts()
+                self.counts = tuple(result['counts'])
             # Give a clustering node a moment to discover us (bounded; it is optional).
             deadline = time.monotonic() + 2.0
             while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
@@ -182,7 +182,7 @@ class SynthesisNode(Node):
                     t0 = time.perf_counter()
                     result = self.scene.step(plan, steps)
                     self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
-                    self.counts = self.scene.counts()
+                    self.counts = tuple(result['counts'])
                 self.stats['undecided'] += result['undecided_clusters']
                 self.stats['ignored'] += result['ignored_decisions']
                 self._buffer_clip(result)

@@ -111,12 +111,11 @@ class VisualizerNode(Node):
         self.slots: Dict[str, int] = {}
         self.tracked: List[str] = []
         self.plan: Optional[RebalancePlan] = None
-        self.stats = {'bad_messages': 0, 'published': 0}
+        self.stats = {'bad_messages': 0, 'published': 0, 'skipped': 0}
         self.build_ms: Deque[float] = deque(maxlen=200)
         self.drawn = 0
         self.next_ns = 0  # earliest time of the next marker update (cpu_budget)
         self.published_ns: Deque[int] = deque(maxlen=50)
-        self.stats['skipped'] = 0
         cfg = self.params.config
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())

@@ -17,9 +17,7 @@
 
 import json
 
-from mcis_ros.core import paths
 from mcis_ros.core.config import PlannerConfig
-from mcis_ros.core.model.checkpoint import load_bundle
 from mcis_ros.core.planner import features
 from mcis_ros.core.planner.env import ClusterEnv
 from mcis_ros.core.planner.policy import (
@@ -27,17 +25,12 @@ from mcis_ros.core.planner.policy import (
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import pytest
-import torch
 
 
 @pytest.fixture(scope='module')
-def env():
-    try:
-        bundle = load_bundle(paths.find(paths.DEFAULT_MODEL))
-    except FileNotFoundError:
-        pytest.skip('no shipped model')
-    torch.set_num_threads(1)
-    return ClusterEnv(PairClipSampler(bundle, steps=2), PlannerConfig(episode_clips=3), seed=3)
+def env(shipped_bundle):
+    return ClusterEnv(PairClipSampler(shipped_bundle, steps=2), PlannerConfig(episode_clips=3),
+                      seed=3)
 
 
 def test_env_passes_stable_baselines3_check_env(env):

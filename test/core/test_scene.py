@@ -18,17 +18,14 @@
 import dataclasses
 
 from mcis_ros.cli.eval import scene_metrics
-from mcis_ros.core import paths
 from mcis_ros.core.config import GuidanceConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance
 from mcis_ros.core.interaction.scene import (
     InteractionScene, plan_keep, plan_random, SceneError)
-from mcis_ros.core.model.checkpoint import load_bundle
 from mcis_ros.core.motion.representation import feature_positions
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import pytest
-import torch
 
 STEPS = 4  # cheap sampler settings for tests; the same code path as the default
 
@@ -39,13 +36,8 @@ MAX_BOUNDARY_JUMP_M = 0.25
 
 
 @pytest.fixture(scope='module')
-def sampler():
-    try:
-        bundle = load_bundle(paths.find(paths.DEFAULT_MODEL))
-    except FileNotFoundError:
-        pytest.skip('no shipped model (mcis_ros/assets/weights/model.*)')
-    torch.set_num_threads(1)
-    return PairClipSampler(bundle, steps=STEPS)
+def sampler(shipped_bundle):
+    return PairClipSampler(shipped_bundle, steps=STEPS)
 
 
 def _scene(sampler, seed=0, **cfg):
@@ -195,3 +187,13 @@ def test_intergen_layout_overlaps_and_space_does_not(sampler):
         out[layout] = scene_metrics(scene.to_sequence())
     assert out['origin']['hd'] < 0.5 * out['grid']['hd']
     assert out['origin']['penetration_rate'] > out['grid']['penetration_rate']
+
+
+def test_set_config_takes_effect_in_the_guidance_too(sampler):
+    # A live parameter change (synthesis node -> scene process) must reach the guidance,
+    # which is built from the config, not only the scene's own settings.
+    scene = InteractionScene(sampler, SceneConfig(), seed=0, record=False)
+    off = dataclasses.replace(SceneConfig(), guidance=GuidanceConfig(enabled=False))
+    scene.set_config(off)
+    assert scene.cfg is off
+    assert scene.guidance.cfg.enabled is False

@@ -131,6 +131,12 @@ def smooth_gradient(pos: torch.Tensor, boundary: int, window: int) -> torch.Tens
     return grad
 
 
+def _capped(push: torch.Tensor, max_step_m: float) -> torch.Tensor:
+    """Return horizontal pushes (..., 2) scaled down to at most ``max_step_m`` each."""
+    norm = push.norm(dim=-1, keepdim=True)
+    return push * torch.clamp(max_step_m / norm.clamp_min(1e-9), max=1.0)
+
+
 def ramped(push: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
     """
     Project per-frame pushes (B, T, 2, 2) onto a smooth drift over the generated frames.
@@ -183,19 +189,15 @@ class InteractionGuidance:
         pos = self.channels.positions(x0)
         delta = torch.zeros_like(pos)
         if others_xz is not None and cfg.social_scale > 0 and bool(others_valid.any()):
-            push = cfg.social_scale * social_push(pos[..., 0, _XZ], others_xz, others_valid,
-                                                  cfg.tau_m2)
-            norm = push.norm(dim=-1, keepdim=True)
-            push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
+            push = _capped(cfg.social_scale * social_push(
+                pos[..., 0, _XZ], others_xz, others_valid, cfg.tau_m2), cfg.max_step_m)
             delta[..., _XZ] += ramped(push, free)[:, :, :, None, :]  # translate all joints
         if cfg.partner_min_m > 0 and cfg.social_scale > 0:
             # Partners may dance close but not inside each other (an addition to the seed).
             diff = pos[:, :, 0, 0, _XZ] - pos[:, :, 1, 0, _XZ]  # (B, T, 2)
             d2 = (diff ** 2).sum(-1, keepdim=True)
             inside = (d2 < cfg.partner_min_m ** 2).to(diff.dtype)
-            push = cfg.social_scale * 2.0 * diff * inside
-            norm = push.norm(dim=-1, keepdim=True)
-            push = push * torch.clamp(cfg.max_step_m / norm.clamp_min(1e-9), max=1.0)
+            push = _capped(cfg.social_scale * 2.0 * diff * inside, cfg.max_step_m)
             both = ramped(torch.stack([push, -push], dim=2), free)  # (B, T, 2, 2)
             delta[..., _XZ] += both[:, :, :, None, :]
         if cfg.continuity_frames > 0 and self.prefix >= 2:

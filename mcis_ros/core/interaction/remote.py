@@ -59,7 +59,13 @@ def _clip_values(scene, result) -> Dict[str, Any]:
     out['skeletons'] = {c: (scene.characters[c].skeleton.offsets_m,
                             scene.characters[c].skeleton.hinge_axes) for c in ids}
     out['ik_seconds'] = time.perf_counter() - t0
+    out['counts'] = _counts(scene)
     return out
+
+
+def _counts(scene) -> Tuple[int, int, int]:
+    """Return (real characters, virtual characters, next clip index)."""
+    return len(scene.real_ids), len(scene.virtual_ids), scene.clip_index
 
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
@@ -96,15 +102,12 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     def rebalance():
         return scene.rebalance().to_json()
 
-    def counts():
-        return len(scene.real_ids), len(scene.virtual_ids), scene.clip_index
-
     handlers = {
         'reset': reset, 'step': step, 'snapshot': lambda: scene.snapshot().to_json(),
         'apply_rebalance': apply_rebalance, 'rebalance': rebalance,
         'add_character': scene.add_character, 'remove_character': scene.remove_character,
-        'counts': counts, 'set_config': lambda cfg: setattr(scene, 'cfg', from_dict(
-            SceneConfig, cfg)),
+        'counts': lambda: _counts(scene),
+        'set_config': lambda cfg: scene.set_config(from_dict(SceneConfig, cfg)),
     }
     while True:
         try:

@@ -137,6 +137,11 @@ class InteractionScene:
         self._real_names = itertools.count()
         self.clips: List[_ClipRecord] = []
 
+    def set_config(self, cfg: SceneConfig) -> None:
+        """Use ``cfg`` from the next step on (the guidance is rebuilt from it)."""
+        self.cfg = cfg
+        self.guidance = InteractionGuidance(cfg.guidance, self.sampler.bundle.normalizer, self.k)
+
     # ------------------------------------------------------------------ queries
     @property
     def real_ids(self) -> List[str]:
