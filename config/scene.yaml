@@ -57,6 +57,10 @@
         partner_min_m: 0.4
         # generated frames over which a jump at the clip boundary is blended away (0: off; not in the seed)
         continuity_frames: 15
+        # DDIM steps social_scale is set for: a run of S < this steps scales each social push by sqrt(calibration_steps / S), so that fewer pushes still keep groups apart (the live graph lowers S under load; 0: off)
+        calibration_steps: 8
+        # batched generation: characters farther than 2 sqrt(tau) + this from both of a group at the clip start are left out of its social term (m), which only reaches 2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data
+        neighbour_margin_m: 4.0
 
 # the synthesis node
 /**/synthesis:
@@ -89,6 +93,10 @@
     threads: 1
     # publish the clips of virtual characters (for the planner)
     publish_virtual: true
+    # nice increment of the generation process (0-19) so that the streams and the other nodes get the CPU first (no gain measured on the 2-core VM: docs/performance.md)
+    generation_niceness: 0
+    # SCHED_FIFO priority of the stream thread (1-99; 0: normal scheduling); needs CAP_SYS_NICE or an rtprio limit, a refusal is logged and the stream runs normally
+    stream_priority: 0
 
 # the planner node
 /**/planner:

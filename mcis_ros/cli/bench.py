@@ -24,6 +24,7 @@ from typing import Dict, List, Optional
 from mcis_ros.cli.common import (
     CliError, display_path, non_negative_int, positive_int, print_json)
 from mcis_ros.core import paths
+from mcis_ros.core.config import SPACINGS
 import numpy as np
 
 STEPS_TABLE = (2, 4, 6, 8, 10, 16, 25, 50)
@@ -46,6 +47,8 @@ def register(sub) -> None:
                     '`mcis eval model` (16 pairs x 10 s vs the test takes).')
     m.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
     m.add_argument('--steps', type=positive_int, default=None, help='DDIM steps')
+    m.add_argument('--spacing', choices=SPACINGS, default=None,
+                   help="DDIM timestep spacing (default: the model's own)")
     m.add_argument('--clips', type=positive_int, default=20, help='timed clips (default 20)')
     m.add_argument('--warmup', type=non_negative_int, default=3, help='untimed clips first')
     m.add_argument('--threads', type=positive_int, default=2, help='torch threads (default 2)')
@@ -68,9 +71,10 @@ def register(sub) -> None:
                     'real DDS, as `mcis scene`) with N characters for --duration seconds of '
                     'streaming and measure, after --warmup seconds: realtime_factor (seconds '
                     'of motion streamed per wall second), underruns (frames due but not '
-                    'generated), clip compute time p50/p99, joint-state latency p99 (receive '
-                    'time minus the due time of the frame in header.stamp, every 8th '
-                    'character), '
+                    'generated), clip compute time p50/p99, joint-state latency p50/p99 '
+                    '(callback time in a subscriber process of its own, mcis_ros.ros.probe, '
+                    'minus the due time of the frame in header.stamp, every 8th character; '
+                    'delivery: the middleware receive time instead), '
                     'CPU percent and resident memory summed over the four node processes and '
                     'the processes they start (the scene process of the synthesis node).')
     lv.add_argument('--characters', type=positive_int, required=True)
@@ -91,6 +95,16 @@ def register(sub) -> None:
     pl.add_argument('--repeats', type=positive_int, default=2000)
     pl.add_argument('--json', action='store_true')
     pl.set_defaults(func=_bench_planner)
+    ms = bsub.add_parser(
+        'messages', help='building + serializing the stream messages: plain vs. pre-serialized',
+        description='Time one JointState (69 joints) and one 30-point JointTrajectory from '
+                    'joint values to serialized bytes, the plain way (build the message, '
+                    'rclpy serializes it) and with the pre-serialized templates the synthesis '
+                    'node publishes (mcis_ros/ros/serialized.py); median microseconds over '
+                    '--repeats.')
+    ms.add_argument('--repeats', type=positive_int, default=2000)
+    ms.add_argument('--json', action='store_true')
+    ms.set_defaults(func=_bench_messages)
     sc = bsub.add_parser(
         'scene', help='offline scene steps: ms per clip, batched vs. sequential',
         description='Time InteractionScene.step (the work of the live synthesis worker: '
@@ -150,14 +164,14 @@ def machine() -> Dict[str, object]:
 
 
 def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
-                    seed: int = 0) -> List[float]:
+                    seed: int = 0, spacing: Optional[str] = None) -> List[float]:
     """Return the wall ms of each timed next-clip call for one pair (live protocol)."""
     import torch
     from mcis_ros.core.config import GuidanceConfig
     from mcis_ros.core.interaction.guidance import InteractionGuidance
     from mcis_ros.core.motion.representation import heading_frame
     from mcis_ros.core.sampler.clips import PairClipSampler
-    sampler = PairClipSampler(bundle, steps=steps)
+    sampler = PairClipSampler(bundle, steps=steps, spacing=spacing)
     k = sampler.clip.prefix_frames
     guide = InteractionGuidance(GuidanceConfig(), bundle.normalizer, k)
 
@@ -187,13 +201,14 @@ def _load(stem):
         raise CliError(str(exc)) from exc
 
 
-def model_timing(bundle, steps, clips, warmup) -> Dict[str, object]:
+def model_timing(bundle, steps, clips, warmup, spacing=None) -> Dict[str, object]:
     """Return the ``mcis bench model`` record for one step count."""
-    times = time_pair_clips(bundle, steps, clips, warmup)
+    times = time_pair_clips(bundle, steps, clips, warmup, spacing=spacing)
     clip = bundle.clip_cfg
     ms = statistics.median(times)
     return {'clip_frames': clip.clip_frames, 'prefix_frames': clip.prefix_frames,
             'steps': int(steps or bundle.diffusion_cfg.sample_steps),
+            'spacing': spacing or bundle.diffusion_cfg.sample_spacing,
             'ms_per_pair_clip': round(ms, 3),
             'ms_per_pair_clip_p90': round(float(np.percentile(times, 90)), 3),
             'realtime_factor_pair': round((clip.clip_frames / clip.fps) / (ms / 1000.0), 2),
@@ -205,7 +220,7 @@ def _bench_model(args) -> int:
     torch.set_num_threads(args.threads)
     bundle, stem = _load(args.model)
     if not args.table:
-        out = model_timing(bundle, args.steps, args.clips, args.warmup)
+        out = model_timing(bundle, args.steps, args.clips, args.warmup, args.spacing)
         out.update(model=stem, machine=machine())
         _emit(out, args.json)
         return 0
@@ -215,9 +230,9 @@ def _bench_model(args) -> int:
     split = load_split(paths.find(paths.DEFAULT_SPLIT))
     rows = []
     for steps in STEPS_TABLE:
-        row = model_timing(bundle, steps, max(5, args.clips // 2), args.warmup)
+        row = model_timing(bundle, steps, max(5, args.clips // 2), args.warmup, args.spacing)
         report, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps,
-                                 threads=args.threads)
+                                 threads=args.threads, spacing=args.spacing)
         for key in ('frechet_distance', 'foot_skate', 'transition_smoothness',
                     'penetration_rate', 'partner_distance_mean_m', 'bone_length_cv'):
             row[key] = report[key]['model']
@@ -270,7 +285,11 @@ def _bench_train(args) -> int:
 def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, model=None,
                params: Optional[List[str]] = None) -> Dict[str, object]:
     """Run the graph via the scene runner and return the ``mcis bench live`` record."""
+    import os
+    import signal
     import struct
+    import subprocess
+    import sys
     import tempfile
     import threading
 
@@ -366,9 +385,32 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         stop = threading.Event()
         sampler = threading.Thread(target=sample, args=(runner, stop), daemon=True)
         sampler.start()
-        summary = runner.run()
+        # The latency probe: a subscriber process of its own, as an avatar controller is.
+        probe_out = Path(tmp) / 'latency.npy'
+        from mcis_ros.ros.qos import transport_environment
+        env = dict(os.environ)
+        env.update({k: v for k, v in transport_environment(env).items() if k not in env})
+        probe = subprocess.Popen(
+            [sys.executable, '-m', 'mcis_ros.ros.probe', '--namespace', ns.namespace,
+             '--ids', ','.join(sorted(sampled)), '--out', str(probe_out),
+             '--max-seconds', str(duration_s + 600)], env=env)
+        try:
+            summary = runner.run()
+        finally:
+            probe.send_signal(signal.SIGINT)
+            try:
+                probe.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                probe.kill()
         stop.set()
         sampler.join(timeout=3.0)
+        epoch_offset_ns = time.time_ns() - time.monotonic_ns()
+        probed = np.load(probe_out) if probe_out.is_file() else np.zeros((0, 3), np.int64)
+        if runner.t0 is not None and len(probed):
+            t0_ns = int(runner.t0 * 1e9) + epoch_offset_ns
+            inside = ((probed[:, 0] >= t0_ns + int(window[0] * 1e9))
+                      & (probed[:, 0] <= t0_ns + int(window[1] * 1e9)))
+            probed = probed[inside]
     if not summary['ok'] and summary.get('error'):
         raise CliError(f'live run failed: {summary["error"]}')
     start, end = runner.marks.get('start', {}), runner.marks.get('end', {})
@@ -383,7 +425,9 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     frames = delta('next_frame')
     rtf = (frames / fps) / (t_end - t_start) if frames is not None and t_end > t_start else None
     inside = [x for x in runner.samples if window[0] <= x['t'] <= window[1]]
-    lat = np.array(runner.latencies) if runner.latencies else np.zeros(1)
+    lat_runner = np.array(runner.latencies) if runner.latencies else np.zeros(1)
+    callback_ms = (probed[:, 2] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
+    delivery_ms = (probed[:, 1] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
     rss = [x['rss_mb'] for x in inside] or [0.0]
     return {
         'characters': characters, 'duration_s': duration_s, 'warmup_s': warmup_s,
@@ -392,9 +436,15 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'underruns': delta('underruns'),
         'clip_compute_ms_p50': float(end.get('clip_compute_ms_p50', 'nan')),
         'clip_compute_ms_p99': float(end.get('clip_compute_ms_p99', 'nan')),
-        'joint_state_latency_ms_p50': round(float(np.percentile(lat, 50)), 3),
-        'joint_state_latency_ms_p99': round(float(np.percentile(lat, 99)), 3),
-        'joint_states_timed': int(len(runner.latencies)),
+        'joint_state_latency_ms_p50': _pct(callback_ms, 50),
+        'joint_state_latency_ms_p99': _pct(callback_ms, 99),
+        'joint_state_delivery_ms_p99': _pct(delivery_ms, 99),
+        'joint_states_timed': int(len(probed)),
+        'joint_state_latency_runner_ms_p99': _pct(lat_runner, 99),
+        # the synthesis node's own view (its diagnostics at the end of the window): how late
+        # the stream thread woke for a frame, and how long publishing one frame took
+        'stream_wake_ms_p99': float(end.get('publish_delay_ms_p99', 'nan')),
+        'stream_publish_ms_p99': float(end.get('stream_publish_ms_p99', 'nan')),
         'cpu_percent': round(float(np.median([x['cpu'] for x in inside] or [0.0])), 1),
         'rss_mb': round(float(np.median(rss)), 1),
         'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
@@ -406,6 +456,10 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'steps_min': min(runner.steps_seen) if runner.steps_seen else None,
         'steps_median': (float(np.median(runner.steps_seen)) if runner.steps_seen else None),
     }
+
+
+def _pct(values: np.ndarray, q: float) -> float:
+    return round(float(np.percentile(values, q)), 3)
 
 
 def _bench_live(args) -> int:
@@ -496,7 +550,9 @@ def quality_at(n: int, clips: int, seeds: int, generation: str, steps) -> Dict[s
         m = scene_metrics(scene.to_sequence())
         for k in vals:
             vals[k].append(m[k])
-    return {k: float(np.mean(v)) for k, v in vals.items()}
+    out = {k: float(np.mean(v)) for k, v in vals.items()}
+    out.update({f'{k}_std': float(np.std(v)) for k, v in vals.items()})
+    return out
 
 
 def _plot_costs(scene_rows, live_rows, out: Path) -> None:
@@ -532,6 +588,8 @@ def _bench_all(args) -> int:
     model_row = model_timing(bundle, None, 20, 3)
     model_row.update(planner_timing(None, 2000))
     print(json.dumps(model_row), flush=True)
+    message_row = message_timing(2000)
+    print(json.dumps(message_row), flush=True)
     scene_rows = []
     for n in SIZES:
         for generation in ('batched', 'sequential'):
@@ -558,7 +616,7 @@ def _bench_all(args) -> int:
     img.mkdir(parents=True, exist_ok=True)
     _plot_costs(scene_rows, live_rows, img / 'performance_cost.png')
     _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
-                       profile, time.time() - t_start, stem, live_cfg_steps)
+                       profile, time.time() - t_start, stem, live_cfg_steps, message_row)
     print(f'wrote {args.out}')
     return 0
 
@@ -572,7 +630,7 @@ def _table(rows, cols) -> str:
 
 
 def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
-                       profile, seconds, stem, steps) -> None:
+                       profile, seconds, stem, steps, message_row) -> None:
     m = machine()
     ratio = []
     for n in SIZES:
@@ -586,11 +644,15 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
         return f'{(a - b) / b * 100:+.1f} %' if b else 'n/a'
 
     quality = [{'metric': k, 'live (batched, %d steps)' % steps: q_live[k],
+                'live std over seeds': q_live[f'{k}_std'],
                 'reference (sequential, 50 steps)': q_ref[k],
-                'difference': rel(q_live[k], q_ref[k])} for k in q_live]
+                'reference std': q_ref[f'{k}_std'],
+                'difference': rel(q_live[k], q_ref[k])}
+               for k in q_live if not k.endswith('_std')]
     long_txt = '(skipped)' if long_row is None else _table(
         [long_row], ['characters', 'duration_s', 'realtime_factor', 'underruns',
-                     'joint_state_latency_ms_p99', 'clip_compute_ms_p99', 'cpu_percent',
+                     'joint_state_latency_ms_p50', 'joint_state_latency_ms_p99',
+                     'joint_state_delivery_ms_p99', 'clip_compute_ms_p99', 'cpu_percent',
                      'rss_mb_first', 'rss_mb_last', 'steps_min', 'steps_median'])
     md = f"""# Performance
 
@@ -606,6 +668,14 @@ absolute milliseconds.
                       'realtime_factor_pair', 'act_ms_p50', 'act_ms_p99'])}
 
 (`act_ms`: one learned-planner decision for one 4-cluster, `mcis bench planner`.)
+
+## Stream messages (`mcis bench messages`): joint values to serialized bytes, µs
+
+{_table([message_row], ['joint_state_plain_us', 'joint_state_preserialized_us',
+                        'trajectory_plain_us', 'trajectory_preserialized_us'])}
+
+Plain: build the message and let rclpy serialize it; pre-serialized: what the synthesis node
+publishes (`mcis_ros/ros/serialized.py`).
 
 ## Scene steps (`mcis bench scene`): the synthesis worker's work per 1 s clip
 
@@ -624,8 +694,14 @@ Sequential / batched time, same run:
 realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
-                    'clip_compute_ms_p99', 'joint_state_latency_ms_p99', 'cpu_percent',
-                    'rss_mb', 'steps_min', 'steps_median', 'undecided'])}
+                    'clip_compute_ms_p99', 'joint_state_latency_ms_p99',
+                    'joint_state_delivery_ms_p99', 'cpu_percent', 'rss_mb', 'steps_min',
+                    'steps_median', 'undecided'])}
+
+`joint_state_latency`: the callback time in a subscriber process of its own
+(`mcis_ros.ros.probe`, subscribed like an avatar controller to every 8th character) minus
+`header.stamp`, which the synthesis node sets to the frame's due time; `delivery`: the
+middleware's receive time of the same messages minus the stamp.
 
 `steps_min` / `steps_median`: DDIM steps per clip the synthesis node used (at most
 `sample_steps`; `adaptive_steps` lowers them while clips take longer than `step_budget` of
@@ -659,6 +735,46 @@ markers at up to `rate_hz` within its `cpu_budget`.
 def _preserved(path: Path) -> str:
     from mcis_ros.cli.docs import preserved_section
     return preserved_section(path, '## Notes')
+
+
+def message_timing(repeats: int) -> Dict[str, object]:
+    """Return median microseconds of plain vs. pre-serialized stream messages."""
+    from mcis_ros.core.motion.urdf import joint_state_names
+    from mcis_ros.ros import conversions as conv
+    from mcis_ros.ros.serialized import JointStateBytes, TrajectoryBytes
+    from rclpy.serialization import serialize_message
+    names = joint_state_names('c0/')
+    rng = np.random.default_rng(0)
+    row, clip = rng.normal(size=len(names)), rng.normal(size=(30, len(names)))
+    state = conv.joint_state(names, row, 0, 'world')
+    fast_state, fast_clip = JointStateBytes(names, 'world'), TrajectoryBytes(
+        names, 30, 30.0, 'world')
+    cases = {
+        'joint_state_plain_us': lambda: serialize_message(
+            conv.update_joint_state(state, row, 123, 'world')),
+        'joint_state_preserialized_us': lambda: fast_state.serialize(row, 123),
+        'trajectory_plain_us': lambda: serialize_message(
+            conv.joint_trajectory(names, clip, 123, 30.0, 'world')),
+        'trajectory_preserialized_us': lambda: fast_clip.serialize(clip, 123),
+    }
+    out: Dict[str, object] = {}
+    for key, fn in cases.items():
+        n = repeats if 'joint_state' in key else max(1, repeats // 20)
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            times.append((time.perf_counter() - t0) * 1e6)
+        out[key] = round(statistics.median(times), 2)
+    out['repeats'] = repeats
+    return out
+
+
+def _bench_messages(args) -> int:
+    out = message_timing(args.repeats)
+    out['machine'] = machine()
+    _emit(out, args.json)
+    return 0
 
 
 def _bench_planner(args) -> int:

@@ -54,6 +54,7 @@ def register(sub) -> None:
 
 
 ASSESSMENT = '## Assessment'
+TRAILING_ROWS = (4, 8, 50)  # steps/quality rows also run with the trailing spacing
 
 
 def preserved_section(path: Path, heading: str) -> str:
@@ -121,9 +122,15 @@ def _docs_model(args) -> int:
     speed = model_timing(bundle, None, 20, 3)
     train_speed = train_timing(200, args.threads)
     table = []
-    for steps in STEPS_TABLE:
-        row = model_timing(bundle, steps, 10, 2)
-        rep, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps)
+    # Every step count with the model's spacing, and the trailing spacing at a few for
+    # comparison (same model, same seed).
+    rows = [(s, None) for s in STEPS_TABLE] + [
+        (s, 'trailing') for s in TRAILING_ROWS
+        if bundle.diffusion_cfg.sample_spacing != 'trailing']
+    for steps, spacing in rows:
+        row = model_timing(bundle, steps, 10, 2, spacing)
+        rep, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps,
+                              spacing=spacing)
         for key in ('frechet_distance', 'foot_skate', 'transition_smoothness',
                     'penetration_rate', 'partner_distance_mean_m', 'bone_length_cv'):
             row[key] = rep[key]['model']
@@ -166,8 +173,10 @@ embedding; both persons are updated from the previous layer's features; the netw
 x0. Width {mcfg['latent_dim']}, {mcfg['num_heads']} heads, feed-forward {mcfg['ff_dim']},
 dropout {mcfg['dropout']} (attention {mcfg['attn_dropout']}), `add_zero_attn` as InterGen.
 Addition: a learned embedding marks observed (inpainted prefix) frames, which enter clean.
-Cosine schedule, {bundle.diffusion_cfg.train_steps} steps, DDIM with trailing spacing,
-{default_steps} steps by default.
+Cosine schedule, {bundle.diffusion_cfg.train_steps} steps, DDIM with
+{bundle.diffusion_cfg.sample_spacing} timestep spacing, {default_steps} steps by default
+(quadratic: the DDIM paper's t_i = 999 (i/n)^2, for 4 steps 999, 562, 250, 62; the last
+prediction sees a nearly clean input, which keeps few-step clips free of jitter).
 
 Clip protocol: each clip generates w = {bundle.clip_cfg.clip_frames} new frames (1 s) after an
 inpainted prefix of k = {bundle.clip_cfg.prefix_frames} frames of each person's own motion;
@@ -204,8 +213,8 @@ composite clip (observed frames from data), so the velocity term also sees the b
 Quality columns: `mcis eval model` with 16 pairs x 10 s at that step count (data side in the
 next table).
 
-{_md_table(table, ['steps', 'ms_per_pair_clip', 'realtime_factor_pair', 'frechet_distance',
-                   'foot_skate', 'transition_smoothness', 'penetration_rate',
+{_md_table(table, ['steps', 'spacing', 'ms_per_pair_clip', 'realtime_factor_pair',
+                   'frechet_distance', 'foot_skate', 'transition_smoothness', 'penetration_rate',
                    'partner_distance_mean_m', 'bone_length_cv'])}
 
 ## Model vs. held-out data (`mcis eval model --json`, {default_steps} steps)

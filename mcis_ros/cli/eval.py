@@ -31,6 +31,7 @@ from typing import Dict, List, Sequence
 from mcis_ros.cli.common import (
     CliError, non_negative_int, positive_float, positive_int, print_json)
 from mcis_ros.core import metrics, paths
+from mcis_ros.core.config import SPACINGS
 from mcis_ros.core.metrics.kinematic import JERK_STENCIL
 import numpy as np
 
@@ -86,6 +87,8 @@ def register(sub) -> None:
                    help='seed of the generation and of the train-window draw (default 0)')
     m.add_argument('--steps', type=positive_int, default=None,
                    help="DDIM sampler steps (default: the model's own)")
+    m.add_argument('--spacing', choices=SPACINGS, default=None,
+                   help="DDIM timestep spacing (default: the model's own)")
     m.add_argument('--threads', type=non_negative_int, default=0,
                    help='torch CPU threads, 0: leave as is (default)')
     m.add_argument('--json', action='store_true', help='print one JSON document')
@@ -228,7 +231,7 @@ def _eval_model(args) -> int:
         raise CliError(str(exc)) from exc
     report, _ = model_report(bundle, data, split, pairs=args.pairs, seconds=args.seconds,
                              fd_seconds=args.fd_seconds, seed=args.seed, steps=args.steps,
-                             threads=args.threads)
+                             spacing=args.spacing, threads=args.threads)
     report['meta'].update(model=str(stem), data=str(data_path), split=str(split_path))
     if args.json:
         print_json(report)
@@ -239,7 +242,7 @@ def _eval_model(args) -> int:
 
 def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
                  seconds: float = DEFAULT_SECONDS, fd_seconds: float = DEFAULT_FD_SECONDS,
-                 seed: int = 0, steps=None, threads: int = 0):
+                 seed: int = 0, steps=None, threads: int = 0, spacing=None):
     """
     Return the report of ``mcis eval model`` and the generated positions (B, T, 2, 22, 3).
 
@@ -279,7 +282,7 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     # Model side: chained sequences, trimmed to the requested length.
     t0 = time.monotonic()
     try:
-        sampler = PairClipSampler(bundle, steps=steps, threads=threads)
+        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads)
         feats = generate_pair_sequences(sampler, pairs, num_clips, seed=seed)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
@@ -332,7 +335,7 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
         'clip_frames': clip.clip_frames,
         'prefix_frames': clip.prefix_frames,
         'clip_boundaries': boundaries,
-        'steps': int(sampler.steps),
+        'steps': int(sampler.steps), 'spacing': sampler.spacing,
         'eta': float(sampler.eta),
         'seeds': {'generation': int(seed), 'train_windows': int(seed)},
         'generation_s': round(gen_s, 3),

@@ -20,7 +20,7 @@ import time
 
 from mcis_ros.cli.common import CliError, non_negative_int, positive_int
 from mcis_ros.core import paths
-from mcis_ros.core.config import ConfigError, GuidanceConfig, SceneConfig
+from mcis_ros.core.config import ConfigError, GuidanceConfig, SceneConfig, SPACINGS
 
 MODES = ('space', 'intergen')
 POLICIES = ('keep', 'random', 'learned')
@@ -45,6 +45,8 @@ def register(sub) -> None:
     p.add_argument('--generation', choices=('batched', 'sequential'), default=None,
                    help='group generation order (default: SceneConfig)')
     p.add_argument('--steps', type=positive_int, default=None, help='DDIM steps')
+    p.add_argument('--spacing', choices=SPACINGS, default=None,
+                   help="DDIM timestep spacing (default: the model's, quadratic)")
     p.add_argument('--no-guidance', action='store_true', help='switch classifier guidance off')
     p.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
     p.add_argument('--planner', type=Path, default=None,
@@ -54,7 +56,7 @@ def register(sub) -> None:
 
 
 def build_scene(model=None, steps=None, generation=None, guidance=True, mode='space', seed=0,
-                threads=0):
+                threads=0, spacing=None):
     """Return an InteractionScene set up as ``mcis generate`` does (shared with eval/bench)."""
     from mcis_ros.core.interaction.scene import InteractionScene
     from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
@@ -71,7 +73,7 @@ def build_scene(model=None, steps=None, generation=None, guidance=True, mode='sp
             cfg = dataclasses.replace(cfg, guidance=GuidanceConfig(enabled=False))
     except ConfigError as exc:
         raise CliError(str(exc)) from exc
-    sampler = PairClipSampler(bundle, steps=steps, threads=threads)
+    sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads)
     return InteractionScene(sampler, cfg, seed=seed,
                             layout='origin' if mode == 'intergen' else 'grid')
 
@@ -118,13 +120,14 @@ def _generate(args) -> int:
     if args.out.suffix != '.npz':
         raise CliError(f'{args.out}: the output must be a .npz sequence file')
     scene = build_scene(args.model, args.steps, args.generation, not args.no_guidance,
-                        args.mode, args.seed)
+                        args.mode, args.seed, spacing=args.spacing)
     plan_fn = make_policy(args.policy, args.seed, args.planner)
     seconds = run_scene(scene, args.characters, args.clips, plan_fn)
     meta = {'generator': 'mcis generate', 'characters': args.characters, 'clips': args.clips,
             'policy': args.policy, 'mode': args.mode, 'seed': args.seed,
             'generation': scene.cfg.generation, 'guidance': scene.cfg.guidance.enabled,
-            'steps': scene.sampler.steps, 'wall_seconds': round(seconds, 2),
+            'steps': scene.sampler.steps, 'spacing': scene.sampler.spacing,
+            'wall_seconds': round(seconds, 2),
             'name': f'{args.mode} {args.policy} N={args.characters} seed={args.seed}'}
     seq = scene.to_sequence(meta)
     args.out.parent.mkdir(parents=True, exist_ok=True)

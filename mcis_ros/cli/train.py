@@ -18,6 +18,7 @@ import dataclasses
 import json
 from pathlib import Path
 import shutil
+import time
 
 from mcis_ros.cli.common import CliError, non_negative_int, positive_float, positive_int
 from mcis_ros.core import paths
@@ -84,6 +85,7 @@ def _override(cfg, **values):
 
 
 def _train_model(args) -> int:
+    t_start = time.monotonic()
     from mcis_ros.core.model.train import Trainer, TrainSetup
     from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
     try:
@@ -113,8 +115,9 @@ def _train_model(args) -> int:
         raise CliError(str(exc)) from exc
     stem = args.out / 'model'
     print(f'wrote {stem}.json / .safetensors ({bundle.model.num_parameters()} parameters, '
-          f'{bundle.train_info["train_seconds"]:.0f} s of training), log {args.out}/log.csv, '
-          f'curve {args.out}/loss.png')
+          f'{bundle.train_info["train_seconds"]:.0f} s of training, '
+          f'{time.monotonic() - t_start:.0f} s wall for this command with data loading, '
+          f'checkpoints and validation), log {args.out}/log.csv, curve {args.out}/loss.png')
     if args.ship:
         dest = paths.PACKAGE_DIR / 'assets' / paths.DEFAULT_MODEL
         dest.parent.mkdir(parents=True, exist_ok=True)

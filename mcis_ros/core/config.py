@@ -137,6 +137,9 @@ class ModelConfig:
                'must be an integer >= 0')
 
 
+SPACINGS = ('quadratic', 'trailing', 'leading')
+
+
 @dataclass(frozen=True)
 class DiffusionConfig:
     """Noise schedule and sampler."""
@@ -145,6 +148,9 @@ class DiffusionConfig:
     schedule: str = 'cosine'
     sample_steps: int = 8    # DDIM steps at inference (bench model: RTF >= 30 at 8)
     eta: float = 0.0         # DDIM stochasticity (0 = deterministic)
+    # DDIM timesteps: 'quadratic' (the DDIM paper's quadratic selection: more steps at low
+    # noise; what keeps few-step clips smooth, docs/model.md), 'trailing' or 'leading'.
+    sample_spacing: str = 'quadratic'
 
     def __post_init__(self):
         _check(isinstance(self.train_steps, int) and self.train_steps >= 2, 'train_steps',
@@ -153,6 +159,8 @@ class DiffusionConfig:
         _check(isinstance(self.sample_steps, int) and 1 <= self.sample_steps <= self.train_steps,
                'sample_steps', f'must be an integer in [1, {self.train_steps}]')
         _check(0.0 <= self.eta <= 1.0, 'eta', 'must be in [0, 1]')
+        _check(self.sample_spacing in SPACINGS, 'sample_spacing',
+               f'must be one of {", ".join(SPACINGS)}')
 
 
 @dataclass(frozen=True)
@@ -225,16 +233,27 @@ class GuidanceConfig:
                                     '(m; 0: off; not in the seed)')
     continuity_frames: int = doc(15, 'generated frames over which a jump at the clip boundary is '
                                      'blended away (0: off; not in the seed)')
+    calibration_steps: int = doc(
+        8, 'DDIM steps social_scale is set for: a run of S < this steps scales each social '
+           'push by sqrt(calibration_steps / S), so that fewer pushes still keep groups apart '
+           '(the live graph lowers S under load; 0: off)')
+    neighbour_margin_m: float = doc(
+        4.0, 'batched generation: characters farther than 2 sqrt(tau) + this from both of a '
+             'group at the clip start are left out of its social term (m), which only reaches '
+             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data')
 
     def __post_init__(self):
         _check(self.tau_m2 > 0, 'tau_m2', 'must be > 0')
-        for name in ('social_scale', 'smooth_scale', 'max_step_m', 'partner_min_m'):
+        for name in ('social_scale', 'smooth_scale', 'max_step_m', 'partner_min_m',
+                     'neighbour_margin_m'):
             _check(getattr(self, name) >= 0, name, 'must be >= 0')
         # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
         _check(self.smooth_scale < 1.0 / 16.0, 'smooth_scale',
                'must be < 1/16 (larger steps make the smoothing oscillate)')
         _check(isinstance(self.smooth_iterations, int) and self.smooth_iterations >= 1,
                'smooth_iterations', 'must be an integer >= 1')
+        _check(isinstance(self.calibration_steps, int) and self.calibration_steps >= 0,
+               'calibration_steps', 'must be an integer >= 0')
         _check(isinstance(self.continuity_frames, int) and self.continuity_frames >= 0,
                'continuity_frames', 'must be an integer >= 0')
         _check(isinstance(self.smooth_window, int) and self.smooth_window >= 3,
@@ -326,6 +345,12 @@ class LiveConfig:
     threads: int = doc(1, 'torch threads of the generation process (1 leaves a core to the '
                           'streams and the other nodes)')
     publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
+    generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
+                                      'the streams and the other nodes get the CPU first (no '
+                                      'gain measured on the 2-core VM: docs/performance.md)')
+    stream_priority: int = doc(0, 'SCHED_FIFO priority of the stream thread (1-99; 0: normal '
+                                  'scheduling); needs CAP_SYS_NICE or an rtprio limit, a '
+                                  'refusal is logged and the stream runs normally')
 
     def __post_init__(self):
         _check(isinstance(self.characters, int) and self.characters >= 1, 'characters',
@@ -345,6 +370,10 @@ class LiveConfig:
                'must be a non-empty string')
         _check(isinstance(self.threads, int) and self.threads >= 1, 'threads',
                'must be an integer >= 1')
+        _check(isinstance(self.generation_niceness, int) and 0 <= self.generation_niceness <= 19,
+               'generation_niceness', 'must be an integer in [0, 19]')
+        _check(isinstance(self.stream_priority, int) and 0 <= self.stream_priority <= 99,
+               'stream_priority', 'must be an integer in [0, 99]')
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ arrive as services and take effect from the next generated clip.
 
 from collections import deque
 from dataclasses import dataclass
+import os
 import sys
 import threading
 import time
@@ -42,6 +43,7 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.serialized import JointStateBytes, TrajectoryBytes
 from mcis_ros.ros.spin import spin
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -82,9 +84,41 @@ class _Publishers:
         self.description = node.create_publisher(
             String, topics.character(cid, 'robot_description', virtual), qos.latched())
         self.description.publish(conv.string(urdf))
-        # One message per character, reused every frame: only the stamp and values change
-        # (rclpy serialises on publish), which saves re-validating 69 joint names each time.
+        # Pre-serialized messages refreshed in place (mcis_ros/ros/serialized.py): rclpy's
+        # field-by-field conversion of 69 names per frame held the interpreter lock that the
+        # stream thread waits for. Plain messages where the fast path is refused.
+        self._state_bytes: Optional[JointStateBytes] = None
+        self._trajectory_bytes: Dict[int, TrajectoryBytes] = {}
+        self._fallback = False
         self.state = conv.joint_state(self.names, np.zeros(len(self.names)), 0, '')
+
+    def joint_state(self, values: np.ndarray, stamp_ns: int, frame_id: str):
+        """Return the JointState of one frame: CDR bytes, or a message on the fallback."""
+        ser = self._state_bytes
+        if not self._fallback and (ser is None or ser.frame_id != frame_id):
+            ser = self._state_bytes = self._fast(JointStateBytes, self.names, frame_id)
+        if self._fallback:
+            return conv.update_joint_state(self.state, values, stamp_ns, frame_id)
+        return ser.serialize(values, stamp_ns)
+
+    def joint_trajectory(self, values: np.ndarray, start_ns: int, fps: float, frame_id: str):
+        """Return the JointTrajectory of a clip: CDR bytes, or a message on the fallback."""
+        ser = self._trajectory_bytes.get(len(values))
+        if not self._fallback and (ser is None or ser.frame_id != frame_id or ser.fps != fps):
+            ser = self._fast(TrajectoryBytes, self.names, len(values), fps, frame_id)
+            self._trajectory_bytes[len(values)] = ser
+        if self._fallback:
+            return conv.joint_trajectory(self.names, values, start_ns, fps, frame_id)
+        return ser.serialize(values, start_ns)
+
+    def _fast(self, cls, *args):
+        try:
+            return cls(*args)
+        except ValueError as exc:
+            self.node.get_logger().warn(f'serialized fast path off ({exc}); plain messages',
+                                        once=True)
+            self._fallback = True
+            return None
 
     def destroy(self) -> None:
         for pub in (self.joint_states, self.trajectory, self.description):
@@ -98,7 +132,8 @@ class SynthesisNode(Node):
     def __init__(self, **kwargs):
         super().__init__('synthesis', **kwargs)
         self.params = ConfigParameters(self, LiveConfig(), read_only=(
-            'characters', 'seed', 'fps', 'model', 'threads'))
+            'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
+            'stream_priority'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -106,7 +141,8 @@ class SynthesisNode(Node):
         # process's interpreter lock while the stream publishes (see core/interaction/remote).
         try:
             self.scene = SceneProcess(model, self.scene_params.config, live.seed,
-                                      live.sample_steps, live.threads)
+                                      live.sample_steps, live.threads,
+                                      niceness=live.generation_niceness)
         except SceneProcessError as exc:
             raise ValueError(str(exc)) from exc
         if abs(self.scene.clip_cfg['fps'] - live.fps) > 1e-6:
@@ -130,6 +166,7 @@ class SynthesisNode(Node):
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
         self.publish_delay_ms: Deque[float] = deque(maxlen=3000)
+        self.stream_ms: Deque[float] = deque(maxlen=3000)  # one frame's publish loop
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
         self.plan_event = threading.Event()
@@ -278,8 +315,8 @@ class SynthesisNode(Node):
             with self.pubs_lock:
                 pubs = self.pubs.get(cid)
                 if pubs is not None and (not clip.virtual[cid] or live.publish_virtual):
-                    pubs.trajectory.publish(conv.joint_trajectory(
-                        pubs.names, v, start_ns, live.fps, live.frame_id))
+                    pubs.trajectory.publish(pubs.joint_trajectory(
+                        v, start_ns, live.fps, live.frame_id))
         with self.buffer_lock:
             self.buffer.append(clip)
         self.stats['clips'] += 1
@@ -313,8 +350,21 @@ class SynthesisNode(Node):
             self.scene.set_config(cfg)
 
     # ------------------------------------------------------------------ streaming
+    def _stream_priority(self, priority: int) -> None:
+        """Put the calling (stream) thread on SCHED_FIFO ``priority``; log a refusal."""
+        if priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (AttributeError, OSError) as exc:  # not Linux, or no CAP_SYS_NICE / rtprio
+            self.get_logger().warn(f'stream_priority {priority}: SCHED_FIFO refused ({exc}); '
+                                   'the stream runs with normal scheduling (docs/performance.md)')
+            return
+        self.get_logger().info(f'stream thread on SCHED_FIFO priority {priority}')
+
     def _stream_loop(self) -> None:
         """Sleep until each frame is due, then publish it (a thread: no timer phase lag)."""
+        self._stream_priority(self.params.config.stream_priority)
         while self.running and rclpy.ok():
             if self.t0_ns is None:
                 time.sleep(0.01)
@@ -351,6 +401,7 @@ class SynthesisNode(Node):
         if now - due > 0.5e9 / self.params.config.fps:
             self.stats['late_frames'] += 1
         i = f - clip.start
+        start = time.monotonic_ns()
         frame_id = self.params.config.frame_id
         if clip.index != self._playing:
             self._playing = clip.index
@@ -363,8 +414,9 @@ class SynthesisNode(Node):
             for cid, virtual in clip.virtual.items():
                 pubs = self.pubs.get(cid)
                 if not virtual and pubs is not None and pubs.joint_states is not None:
-                    pubs.joint_states.publish(conv.update_joint_state(
-                        pubs.state, clip.values[cid][i], due, frame_id))
+                    pubs.joint_states.publish(pubs.joint_state(
+                        clip.values[cid][i], due, frame_id))
+        self.stream_ms.append((time.monotonic_ns() - start) / 1e6)
         self.next_frame = f + 1
 
     # ------------------------------------------------------------------ inputs
@@ -431,9 +483,8 @@ class SynthesisNode(Node):
         values = dict(self.stats, characters=real, virtual=virtual,
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
-                      publish_delay_ms_p99=round(float(np.percentile(
-                          np.array(self.publish_delay_ms) if self.publish_delay_ms
-                          else np.zeros(1), 99)), 3),
+                      publish_delay_ms_p99=_p99(self.publish_delay_ms),
+                      stream_publish_ms_p99=_p99(self.stream_ms),
                       next_frame=self.next_frame, worker_alive=self.worker.is_alive(),
                       sample_steps=self.steps_now)
         status = DiagnosticStatus(
@@ -460,6 +511,11 @@ class SynthesisNode(Node):
                 pubs.destroy()
             self.pubs.clear()
         return super().destroy_node()
+
+
+def _p99(values) -> float:
+    values = list(values)  # one atomic copy of a deque another thread appends to
+    return round(float(np.percentile(values if values else [0.0], 99)), 3)
 
 
 def main(args: Optional[List[str]] = None) -> int:

@@ -79,6 +79,11 @@ def update_joint_state(msg: JointState, values: np.ndarray, stamp_ns: int,
     return msg
 
 
+def trajectory_velocities(values: np.ndarray, fps: float) -> np.ndarray:
+    """Return the per-frame velocities (F, n) of a trajectory's (F, n) joint values."""
+    return np.gradient(values, axis=0) * fps if len(values) > 1 else np.zeros_like(values)
+
+
 def joint_trajectory(names: List[str], values: np.ndarray, start_ns: int, fps: float,
                      frame_id: str) -> JointTrajectory:
     """Build a JointTrajectory from (F, n) joint values, one point per frame at 1/fps."""
@@ -86,7 +91,7 @@ def joint_trajectory(names: List[str], values: np.ndarray, start_ns: int, fps: f
     msg.header.stamp = time_msg(start_ns)
     msg.header.frame_id = frame_id
     msg.joint_names = names
-    vel = np.gradient(values, axis=0) * fps if len(values) > 1 else np.zeros_like(values)
+    vel = trajectory_velocities(values, fps)
     points = []
     for i in range(values.shape[0]):
         t_ns = int(round(i * NS_PER_S / fps))

@@ -18,11 +18,13 @@
 import dataclasses
 
 from mcis_ros.cli.eval import scene_metrics
+from mcis_ros.core import metrics
 from mcis_ros.core.config import GuidanceConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance
+from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.interaction.scene import (
-    InteractionScene, plan_keep, plan_random, SceneError)
-from mcis_ros.core.motion.representation import feature_positions
+    InteractionScene, neighbours, plan_keep, plan_random, SceneError)
+from mcis_ros.core.motion.representation import feature_positions, Normalizer
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import pytest
@@ -197,3 +199,73 @@ def test_set_config_takes_effect_in_the_guidance_too(sampler):
     scene.set_config(off)
     assert scene.cfg is off
     assert scene.guidance.cfg.enabled is False
+
+
+def test_neighbours_leave_out_only_characters_out_of_reach():
+    # Groups 0 and 1 close together, group 2 far away (x = 50 m).
+    hips = np.array([[[0.0, 0.0], [0.5, 0.0]],
+                     [[2.0, 0.0], [2.5, 0.0]],
+                     [[50.0, 0.0], [50.5, 0.0]]])
+    near = neighbours(hips, radius_m=6.0).numpy()
+    assert sorted(near[0][near[0] >= 0]) == [2, 3]     # group 1's characters, not its own
+    assert sorted(near[1][near[1] >= 0]) == [0, 1]
+    assert (near[2] < 0).all()                          # nobody within reach
+    assert near.shape == (3, 2)
+
+
+def test_neighbourhood_guidance_generates_what_guidance_over_everyone_does(sampler):
+    # 16 characters, clusters 2 m apart: the social term acts between groups, and several
+    # characters are beyond 2 sqrt(tau) + 4 m of a group; leaving those out must not change
+    # a single generated frame.
+    runs = {}
+    for name, margin, social in (('near', 4.0, 0.15), ('all', 1e6, 0.15), ('off', 4.0, 0.0)):
+        guidance = dataclasses.replace(GuidanceConfig(), neighbour_margin_m=margin,
+                                       social_scale=social, partner_min_m=0.0)
+        scene = _scene(sampler, seed=3, guidance=guidance, cluster_spacing_m=2.0)
+        scene.reset(16)
+        for _ in range(2):
+            scene.step(plan_keep(scene))
+        runs[name] = np.stack([scene.characters[c].history for c in sorted(scene.characters)])
+    assert np.abs(runs['near'] - runs['off']).max() > 0.05  # the social term matters here
+    np.testing.assert_allclose(runs['near'], runs['all'], atol=1e-4)
+
+
+def _unit_normalizer():
+    return Normalizer(np.zeros(262), np.ones(262))
+
+
+def test_social_step_is_calibrated_to_the_step_count():
+    g = InteractionGuidance(GuidanceConfig(social_scale=0.15, calibration_steps=8),
+                            _unit_normalizer(), 10)
+    assert g.social_step(4) == pytest.approx(0.15 * 2 ** 0.5)
+    assert g.social_step(8) == g.social_step(50) == g.social_step(0) == pytest.approx(0.15)
+    off = InteractionGuidance(GuidanceConfig(social_scale=0.15, calibration_steps=0),
+                              _unit_normalizer(), 10)
+    assert off.social_step(2) == pytest.approx(0.15)
+
+
+def _intrusion(seq) -> float:
+    """Return sum over frames and pairs in different groups of max(0, tau - d^2), per frame."""
+    groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
+                               seq.num_frames)
+    hip = seq.positions[:, :, 0][..., [0, 2]]
+    i, j = np.triu_indices(hip.shape[0], 1)
+    d2 = ((hip[i] - hip[j]) ** 2).sum(-1)
+    return float((np.clip(1.0 - d2, 0.0, None) * (groups[i] != groups[j])).sum() / hip.shape[1])
+
+
+def test_calibrated_few_step_guidance_keeps_groups_further_apart(sampler):
+    """Tight layout at 4 steps (the live floor): calibrated pushes cut the intrusion."""
+    means = {}
+    for cal in (8, 0):
+        values = []
+        for seed in range(3):
+            scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
+                           guidance=GuidanceConfig(calibration_steps=cal))
+            scene.reset(8)
+            for _ in range(4):
+                scene.step(plan_keep(scene))
+            values.append(_intrusion(scene.to_sequence()))
+        means[cal] = float(np.mean(values))
+    # measured: 0.29 vs 0.44 (each seed lower)
+    assert means[8] < 0.85 * means[0], means

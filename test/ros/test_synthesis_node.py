@@ -25,6 +25,7 @@ import math
 import time
 
 from mcis_ros.ros import qos, topics
+import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
@@ -69,9 +70,14 @@ def _tracked(msgs):
 def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
     model = loop_model()
     tracked = probe.collect(String, topics.TRACKED, qos.latched())
-    stamps = []
+    stamps, last = [], []
+
+    def on_state(msg):
+        stamps.append(time.monotonic())
+        last[:] = [(msg, time.time_ns())]
+
     probe.node.create_subscription(JointState, topics.character('c0', 'joint_states'),
-                                   lambda m: stamps.append(time.monotonic()), qos.stream())
+                                   on_state, qos.stream())
     start_node('synthesis', {'model': model, 'characters': 4, 'threads': 1,
                              'scene.max_characters': 8})
     add = Client(probe, topics.ADD_CHARACTER)
@@ -83,6 +89,14 @@ def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
     probe.spin_for(3.0)
     rate = (len(stamps) - n0) / (time.monotonic() - t0)
     assert abs(rate - FPS) < 0.1 * FPS, rate
+    # Each frame (pre-serialized by the node) decodes to the full message: the character's
+    # 69 joints, finite values, the fixed frame, and the due time as stamp (just passed).
+    msg, received_ns = last[0]
+    assert len(msg.name) == len(msg.position) == 69 and msg.name[0] == 'c0/pelvis_tx'
+    assert np.isfinite(msg.position).all() and not msg.velocity and not msg.effort
+    assert msg.header.frame_id == 'world'
+    stamp_ns = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+    assert 0 <= received_ns - stamp_ns < 0.5e9, (received_ns - stamp_ns) / 1e6
 
     # Join 3 (one with a spawn pose), leave 2, join 1.
     joined = []

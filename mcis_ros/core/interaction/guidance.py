@@ -25,7 +25,10 @@ For a group (i, j) being generated, per denoising step (Algorithm 1, "x0 <- x0 +
   horizontal (x/z): guidance should move people apart on the floor, not lift them. Its
   gradient 2 (h - q) inside the threshold is applied as a translation of the whole body
   (all 22 joints) at that frame, capped at ``max_step_m``, with step ``social_scale``
-  (ascent: d_social <= 0 and 0 is best). Per-frame pushes would shake the body frame by
+  (ascent: d_social <= 0 and 0 is best), set for ``calibration_steps`` DDIM steps: a run of
+  S fewer steps pushes fewer times, so each push is scaled by sqrt(calibration_steps / S)
+  (the quality check of docs/performance.md runs at the live graph's fewest steps).
+  Per-frame pushes would shake the body frame by
   frame (the threshold switches them on and off), so the gradient is projected onto a smooth
   drift: each person moves by its mean push over the generated frames, ramped in with a
   smoothstep from the clip boundary (``ramped``).
@@ -47,6 +50,7 @@ All act on the position channels of the normalised x0 and keep the velocity chan
 consistent (v_f = p_{f+1} - p_f). Gradients are analytic: no autograd, no backward pass.
 """
 
+import math
 from typing import Optional
 
 from mcis_ros.core.config import GuidanceConfig
@@ -175,10 +179,18 @@ class InteractionGuidance:
         self.channels = PositionChannels(normalizer)
         self.prefix = prefix_frames
 
+    def social_step(self, steps: int = 0) -> float:
+        """Return the social step of one denoising step of an ``steps``-step run."""
+        cal = self.cfg.calibration_steps
+        if cal and 0 < steps < cal:
+            return self.cfg.social_scale * math.sqrt(cal / steps)
+        return self.cfg.social_scale
+
     def apply(self, x0: torch.Tensor, others_xz: Optional[torch.Tensor],
-              others_valid: Optional[torch.Tensor], free: torch.Tensor) -> torch.Tensor:
+              others_valid: Optional[torch.Tensor], free: torch.Tensor,
+              steps: int = 0) -> torch.Tensor:
         """
-        Return the guided x0 (one denoising step).
+        Return the guided x0 (one denoising step of a run of ``steps``; 0: unknown).
 
         ``others_xz`` (B, M, T, 2) other characters' hips in each row's canonical frame (None:
         no social term); ``free`` (B, T, 2) float, 1 for generated (not observed) frames.
@@ -188,16 +200,17 @@ class InteractionGuidance:
             return x0
         pos = self.channels.positions(x0)
         delta = torch.zeros_like(pos)
-        if others_xz is not None and cfg.social_scale > 0 and bool(others_valid.any()):
-            push = _capped(cfg.social_scale * social_push(
+        social = self.social_step(steps)
+        if others_xz is not None and social > 0 and bool(others_valid.any()):
+            push = _capped(social * social_push(
                 pos[..., 0, _XZ], others_xz, others_valid, cfg.tau_m2), cfg.max_step_m)
             delta[..., _XZ] += ramped(push, free)[:, :, :, None, :]  # translate all joints
-        if cfg.partner_min_m > 0 and cfg.social_scale > 0:
+        if cfg.partner_min_m > 0 and social > 0:
             # Partners may dance close but not inside each other (an addition to the seed).
             diff = pos[:, :, 0, 0, _XZ] - pos[:, :, 1, 0, _XZ]  # (B, T, 2)
             d2 = (diff ** 2).sum(-1, keepdim=True)
             inside = (d2 < cfg.partner_min_m ** 2).to(diff.dtype)
-            push = _capped(cfg.social_scale * 2.0 * diff * inside, cfg.max_step_m)
+            push = _capped(social * 2.0 * diff * inside, cfg.max_step_m)
             both = ramped(torch.stack([push, -push], dim=2), free)  # (B, T, 2, 2)
             delta[..., _XZ] += both[:, :, :, None, :]
         if cfg.continuity_frames > 0 and self.prefix >= 2:

@@ -69,10 +69,14 @@ def _counts(scene) -> Tuple[int, int, int]:
 
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
-           threads: int) -> None:
+           threads: int, niceness: int = 0) -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    if niceness > 0:
+        # Generation is throughput work with a second of slack; the streams of the parent
+        # and the other nodes must get a core within a millisecond when they wake.
+        os.nice(niceness)
     import torch
     from mcis_ros.core import paths
     from mcis_ros.core.interaction.scene import InteractionScene
@@ -129,11 +133,12 @@ class SceneProcess:
     """Proxy of an InteractionScene living in a child process (see the module docstring)."""
 
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
-                 threads: int, start_timeout_s: float = 120.0):
+                 threads: int, start_timeout_s: float = 120.0, niceness: int = 0):
         ctx = mp.get_context('spawn')
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, name='mcis-scene',
-                                args=(child, model, to_dict(scene_cfg), seed, steps, threads),
+                                args=(child, model, to_dict(scene_cfg), seed, steps, threads,
+                                      niceness),
                                 daemon=True)
         self.proc.start()
         child.close()

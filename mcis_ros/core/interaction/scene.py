@@ -474,7 +474,7 @@ class InteractionScene:
                 return x0
             others, valid = _others_in_frames(prev, ctx.frame)
             free = torch.ones(x0.shape[:3])
-            return self.guidance.apply(x0, others, valid, free)
+            return self.guidance.apply(x0, others, valid, free, self.sampler.steps)
 
         return guide
 
@@ -487,11 +487,13 @@ class InteractionScene:
         hips = np.stack([hist_a[:, :, [0, 2]], hist_b[:, :, [0, 2]]], axis=2)  # (G, k, 2, 2)
         est = np.concatenate([hips, np.repeat(hips[:, -1:], window - k, axis=1)], axis=1)
         state = {'prev': torch.from_numpy(est.astype(np.float32))}
+        gcfg = self.cfg.guidance
+        near = neighbours(hips[:, -1], 2.0 * math.sqrt(gcfg.tau_m2) + gcfg.neighbour_margin_m)
 
         def guide(x0, step, t, ctx: ClipContext):
-            others, valid = _others_in_frames(state['prev'], ctx.frame)
+            others, valid = _others_in_frames(state['prev'], ctx.frame, near)
             free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
-            out = self.guidance.apply(x0, others, valid, free)
+            out = self.guidance.apply(x0, others, valid, free, self.sampler.steps)
             state['prev'] = self._hips_world(out, ctx.frame)
             return out
 
@@ -520,10 +522,10 @@ class InteractionScene:
         def guide(x0, step, t, ctx: ClipContext):
             free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
             if others_w is None:
-                return self.guidance.apply(x0, None, None, free)
+                return self.guidance.apply(x0, None, None, free, self.sampler.steps)
             others = _to_frame(others_w, ctx.frame)
             valid = torch.ones(others.shape[:2], dtype=torch.bool)
-            return self.guidance.apply(x0, others, valid, free)
+            return self.guidance.apply(x0, others, valid, free, self.sampler.steps)
 
         return guide
 
@@ -603,16 +605,46 @@ def _to_frame(points_w: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
     return torch.einsum('bmtj,bij->bmti', points_w - o[:, None, None, :], r)
 
 
-def _others_in_frames(hips_w: torch.Tensor, frame: CanonicalFrame):
+def neighbours(hips_xz: np.ndarray, radius_m: float) -> torch.Tensor:
     """
-    Return every other group's hips in each group's canonical frame, and a validity mask.
+    Return, per group, the characters that may enter its social term: (G, K) long, -1 pads.
 
-    ``hips_w`` (G, T, 2, 2) world pelvis x/z of all groups; returns (G, 2G, T, 2) and a
-    (G, 2G) mask that excludes each row's own two characters.
+    ``hips_xz`` (G, 2, 2): world pelvis x/z of each group's two characters at the clip start;
+    character ``j`` of the flattened (2G) list is a candidate of group ``g`` when it is not
+    one of g's own and within ``radius_m`` of one of them. The social term only counts
+    characters within 2 sqrt(tau) of a hip, so with a radius of that plus what two dancers
+    can close in one clip nothing is lost, and the term costs O(G K) instead of O(G^2)
+    (docs/performance.md).
+    """
+    g = hips_xz.shape[0]
+    pts = hips_xz.reshape(2 * g, 2)
+    d2 = ((hips_xz[:, :, None, :] - pts[None, None]) ** 2).sum(-1).min(axis=1)  # (G, 2G)
+    ok = d2 <= radius_m ** 2
+    rows = np.arange(g)
+    ok[rows, 2 * rows] = ok[rows, 2 * rows + 1] = False
+    k = max(1, int(ok.sum(axis=1).max()))
+    out = np.full((g, k), -1, dtype=np.int64)
+    for r in range(g):
+        idx = np.flatnonzero(ok[r])
+        out[r, :idx.size] = idx
+    return torch.from_numpy(out)
+
+
+def _others_in_frames(hips_w: torch.Tensor, frame: CanonicalFrame,
+                      candidates: Optional[torch.Tensor] = None):
+    """
+    Return other characters' hips in each group's canonical frame, and a validity mask.
+
+    ``hips_w`` (G, T, 2, 2) world pelvis x/z of all groups. Without ``candidates``: every
+    character, (G, 2G, T, 2), and a (G, 2G) mask that excludes each row's own two; with
+    ``candidates`` (G, K) from :func:`neighbours`: those, (G, K, T, 2), pads invalid.
     """
     g, t = hips_w.shape[:2]
-    flat = hips_w.permute(0, 2, 1, 3).reshape(1, 2 * g, t, 2).expand(g, -1, -1, -1)
-    others = _to_frame(flat, frame)
+    flat = hips_w.permute(0, 2, 1, 3).reshape(2 * g, t, 2)
+    if candidates is not None:
+        others = _to_frame(flat[candidates.clamp_min(0)], frame)
+        return others, candidates >= 0
+    others = _to_frame(flat[None].expand(g, -1, -1, -1), frame)
     valid = torch.ones(g, 2 * g, dtype=torch.bool)
     rows = torch.arange(g)
     valid[rows, 2 * rows] = False

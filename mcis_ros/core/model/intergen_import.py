@@ -69,9 +69,9 @@ INTERGEN_MODEL = ModelConfig(
     feature_dim=FEATURE_DIM, latent_dim=1024, num_layers=8, num_heads=8, ff_dim=2048,
     dropout=0.1, attn_dropout=0.1, cond_dim=768, max_frames=5000, obs_embedding=False,
     add_zero_attn=True)
-INTERGEN_DIFFUSION = DiffusionConfig(train_steps=1000, schedule='cosine', sample_steps=50,
-                                     eta=0.0)
 INTERGEN_SPACING = 'leading'   # DDIM-50 keeps steps {0, 20, ..., 980}
+INTERGEN_DIFFUSION = DiffusionConfig(train_steps=1000, schedule='cosine', sample_steps=50,
+                                     eta=0.0, sample_spacing=INTERGEN_SPACING)
 INTERGEN_CFG_WEIGHT = 3.5
 INTERGEN_MAX_WINDOW = 300      # longest training window (frames)
 # Live protocol for the imported model: 1 s observed prefix + 3 s new motion = 4 s window,

@@ -53,11 +53,11 @@ class PairClipSampler:
     """Generate clips for batches of pairs with a trained model bundle."""
 
     def __init__(self, bundle: ModelBundle, steps: Optional[int] = None,
-                 spacing: str = 'trailing', eta: Optional[float] = None, threads: int = 0):
+                 spacing: Optional[str] = None, eta: Optional[float] = None, threads: int = 0):
         self.bundle = bundle
         dcfg = bundle.diffusion_cfg
         self.steps = int(steps or dcfg.sample_steps)
-        self.spacing = spacing
+        self.spacing = spacing or dcfg.sample_spacing
         self.eta = dcfg.eta if eta is None else float(eta)
         self.schedule = NoiseSchedule(dcfg.train_steps, dcfg.schedule)
         self.clip = bundle.clip_cfg

@@ -72,7 +72,11 @@ class NoiseSchedule:
 
         ``leading`` is InterGen's respacing (stride T/n, steps {0, s, 2s, ...}; for n = 50:
         980, 960, ..., 0). ``trailing`` starts at T-1 ({T-1, T-1-s, ...}), so the first step
-        sees pure noise, which matters with few steps (Lin et al., 2024).
+        sees pure noise, which matters with few steps (Lin et al., 2024). ``quadratic`` is
+        the DDIM paper's quadratic selection, t_i = (T-1) (i/n)^2 for i = n..1 (Song et al.,
+        2021, Appendix D.2): it also starts at pure noise but spends more steps at low noise,
+        so the last prediction sees a nearly clean input (for n = 4: 999, 562, 250, 62);
+        where steps would coincide (large n) the lowest free timesteps fill in.
         """
         n = int(num_inference_steps)
         if not 1 <= n <= self.num_steps:
@@ -83,8 +87,15 @@ class NoiseSchedule:
         elif spacing == 'trailing':
             steps = np.round(np.arange(self.num_steps, 0, -self.num_steps / n)).astype(int) - 1
             steps = sorted(int(s) for s in steps)
+        elif spacing == 'quadratic':
+            frac = (np.arange(n, 0, -1) / n) ** 2
+            steps = sorted({int(s) for s in np.round(frac * (self.num_steps - 1))})
+            if len(steps) < n:  # many steps: the low end collapses; add the lowest free ones
+                rest = [s for s in range(self.num_steps) if s not in steps]
+                steps = sorted(steps + rest[:n - len(steps)])
         else:
-            raise ValueError(f"unknown spacing {spacing!r}; expected 'leading' or 'trailing'")
+            raise ValueError(f'unknown spacing {spacing!r}; '
+                             "expected 'leading', 'trailing' or 'quadratic'")
         return sorted(steps, reverse=True)
 
 

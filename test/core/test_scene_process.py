@@ -1,0 +1,50 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The generation child process: lower CPU priority than the streams, same clips."""
+
+import os
+
+from mcis_ros.core import paths
+from mcis_ros.core.config import ConfigError, LiveConfig, SceneConfig
+from mcis_ros.core.interaction.remote import SceneProcess
+import numpy as np
+import pytest
+
+
+def test_generation_runs_niced_and_continues_each_character(shipped_bundle):
+    scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
+                         threads=1, niceness=7)
+    try:
+        assert os.getpriority(os.PRIO_PROCESS, scene.pid) == min(19, os.nice(0) + 7)
+        first = scene.reset(4)
+        scene.apply_rebalance(scene.rebalance())
+        nxt = scene.step({}, 4)
+        assert sorted(nxt['values']) == sorted(first['values'])
+        for cid, values in nxt['values'].items():
+            assert values.shape == (30, 69)
+            # Root position continues from the last frame of the first clip (< 10 cm/frame).
+            jump = np.abs(values[0, :3] - first['values'][cid][-1, :3]).max()
+            assert jump < 0.1, (cid, jump)
+    finally:
+        scene.close()
+
+
+@pytest.mark.parametrize('field, value', [('generation_niceness', -1),
+                                          ('generation_niceness', 20),
+                                          ('stream_priority', 100),
+                                          ('stream_priority', -5)])
+def test_priority_settings_out_of_range_are_refused_by_name(field, value):
+    with pytest.raises(ConfigError, match=field):
+        LiveConfig(**{field: value})
