@@ -81,6 +81,8 @@
     min_sample_steps: 4
     # fraction of a clip duration that generating it may take
     step_budget: 0.7
+    # DDIM timestep spacing of the live clips: 'quadratic' keeps clips at the few steps the graph runs under load as smooth as the full-step reference (docs/performance.md); 'trailing', 'leading', or 'model' (the model's own)
+    sample_spacing: 'quadratic'
     # clips generated ahead of playback
     lookahead_clips: 2
     # wait this long for the clustering node (s)

@@ -452,6 +452,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'restarts': sum(n['restarts'] for n in summary['nodes'].values()),
         'policy': resolved['planner']['policy'],
         'sample_steps': resolved['synthesis']['sample_steps'],
+        'sample_spacing': resolved['synthesis']['sample_spacing'],
         'adaptive_steps': resolved['synthesis']['adaptive_steps'],
         'steps_min': min(runner.steps_seen) if runner.steps_seen else None,
         'steps_median': (float(np.median(runner.steps_seen)) if runner.steps_seen else None),
@@ -539,13 +540,14 @@ def profile_step(n: int = 64, clips: int = 2) -> str:
     return '\n'.join(keep)
 
 
-def quality_at(n: int, clips: int, seeds: int, generation: str, steps) -> Dict[str, float]:
-    """Return mean TS, HD and penetration over seeds of an n-character scene."""
+def quality_at(n: int, clips: int, seeds: int, generation: str, steps,
+               spacing: Optional[str] = None) -> Dict[str, float]:
+    """Return mean (and std) TS, HD and penetration over seeds of an n-character scene."""
     from mcis_ros.cli.eval import scene_metrics
     from mcis_ros.cli.generate import build_scene, make_policy, run_scene
     vals = {'ts': [], 'hd': [], 'penetration_rate': []}
     for seed in range(seeds):
-        scene = build_scene(steps=steps, generation=generation, seed=seed)
+        scene = build_scene(steps=steps, generation=generation, seed=seed, spacing=spacing)
         run_scene(scene, n, clips, make_policy('random', seed))
         m = scene_metrics(scene.to_sequence())
         for k in vals:
@@ -609,7 +611,9 @@ def _bench_all(args) -> int:
     # comparison covers the worst clips the live graph streamed.
     row64 = long_row or next(r for r in live_rows if r['characters'] == 64)
     live_cfg_steps = row64['steps_min'] or row64['sample_steps']
-    q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps)
+    live_spacing = row64['sample_spacing']
+    q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps,
+                        None if live_spacing == 'model' else live_spacing)
     q_ref = quality_at(64, 6, 3, 'sequential', 50)
     profile = profile_step(64)
     img = args.out.parent / 'img'
@@ -643,9 +647,10 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
     def rel(a, b):
         return f'{(a - b) / b * 100:+.1f} %' if b else 'n/a'
 
-    quality = [{'metric': k, 'live (batched, %d steps)' % steps: q_live[k],
+    spacing = (long_row or live_rows[-1])['sample_spacing']
+    quality = [{'metric': k, f'live (batched, {steps} steps, {spacing})': q_live[k],
                 'live std over seeds': q_live[f'{k}_std'],
-                'reference (sequential, 50 steps)': q_ref[k],
+                "reference (sequential, 50 steps, the model's spacing)": q_ref[k],
                 'reference std': q_ref[f'{k}_std'],
                 'difference': rel(q_live[k], q_ref[k])}
                for k in q_live if not k.endswith('_std')]

@@ -54,7 +54,7 @@ def register(sub) -> None:
 
 
 ASSESSMENT = '## Assessment'
-TRAILING_ROWS = (4, 8, 50)  # steps/quality rows also run with the trailing spacing
+COMPARE_ROWS = (4, 8, 50)  # steps/quality rows also run with the quadratic spacing
 
 
 def preserved_section(path: Path, heading: str) -> str:
@@ -122,11 +122,11 @@ def _docs_model(args) -> int:
     speed = model_timing(bundle, None, 20, 3)
     train_speed = train_timing(200, args.threads)
     table = []
-    # Every step count with the model's spacing, and the trailing spacing at a few for
-    # comparison (same model, same seed).
+    # Every step count with the model's spacing, and the quadratic spacing (the live graph's)
+    # at a few for comparison (same model, same seed).
     rows = [(s, None) for s in STEPS_TABLE] + [
-        (s, 'trailing') for s in TRAILING_ROWS
-        if bundle.diffusion_cfg.sample_spacing != 'trailing']
+        (s, 'quadratic') for s in COMPARE_ROWS
+        if bundle.diffusion_cfg.sample_spacing != 'quadratic']
     for steps, spacing in rows:
         row = model_timing(bundle, steps, 10, 2, spacing)
         rep, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps,
@@ -174,9 +174,11 @@ x0. Width {mcfg['latent_dim']}, {mcfg['num_heads']} heads, feed-forward {mcfg['f
 dropout {mcfg['dropout']} (attention {mcfg['attn_dropout']}), `add_zero_attn` as InterGen.
 Addition: a learned embedding marks observed (inpainted prefix) frames, which enter clean.
 Cosine schedule, {bundle.diffusion_cfg.train_steps} steps, DDIM with
-{bundle.diffusion_cfg.sample_spacing} timestep spacing, {default_steps} steps by default
-(quadratic: the DDIM paper's t_i = 999 (i/n)^2, for 4 steps 999, 562, 250, 62; the last
-prediction sees a nearly clean input, which keeps few-step clips free of jitter).
+{bundle.diffusion_cfg.sample_spacing} timestep spacing, {default_steps} steps by default. The
+live graph samples with the quadratic spacing (the DDIM paper's t_i = 999 (i/n)^2, for 4 steps
+999, 562, 250, 62: the last prediction sees a nearly clean input), which keeps clips at 4-8
+steps as smooth as the full-step reference; the rows marked quadratic below show its price
+on the raw model.
 
 Clip protocol: each clip generates w = {bundle.clip_cfg.clip_frames} new frames (1 s) after an
 inpainted prefix of k = {bundle.clip_cfg.prefix_frames} frames of each person's own motion;

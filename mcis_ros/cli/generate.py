@@ -46,7 +46,7 @@ def register(sub) -> None:
                    help='group generation order (default: SceneConfig)')
     p.add_argument('--steps', type=positive_int, default=None, help='DDIM steps')
     p.add_argument('--spacing', choices=SPACINGS, default=None,
-                   help="DDIM timestep spacing (default: the model's, quadratic)")
+                   help="DDIM timestep spacing (default: the model's)")
     p.add_argument('--no-guidance', action='store_true', help='switch classifier guidance off')
     p.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
     p.add_argument('--planner', type=Path, default=None,

@@ -148,9 +148,10 @@ class DiffusionConfig:
     schedule: str = 'cosine'
     sample_steps: int = 8    # DDIM steps at inference (bench model: RTF >= 30 at 8)
     eta: float = 0.0         # DDIM stochasticity (0 = deterministic)
-    # DDIM timesteps: 'quadratic' (the DDIM paper's quadratic selection: more steps at low
-    # noise; what keeps few-step clips smooth, docs/model.md), 'trailing' or 'leading'.
-    sample_spacing: str = 'quadratic'
+    # DDIM timesteps: 'trailing' (closest to the data, docs/model.md), 'quadratic' (the DDIM
+    # paper's quadratic selection: more steps at low noise, smoother clips with few steps;
+    # the live graph's default, LiveConfig.sample_spacing) or 'leading' (InterGen's).
+    sample_spacing: str = 'trailing'
 
     def __post_init__(self):
         _check(isinstance(self.train_steps, int) and self.train_steps >= 2, 'train_steps',
@@ -338,6 +339,11 @@ class LiveConfig:
     min_sample_steps: int = doc(4, 'fewest DDIM steps adaptive_steps may use (capped at '
                                    'sample_steps)')
     step_budget: float = doc(0.7, 'fraction of a clip duration that generating it may take')
+    sample_spacing: str = doc('quadratic', "DDIM timestep spacing of the live clips: "
+                                           "'quadratic' keeps clips at the few steps the graph "
+                                           "runs under load as smooth as the full-step "
+                                           "reference (docs/performance.md); 'trailing', "
+                                           "'leading', or 'model' (the model's own)")
     lookahead_clips: int = doc(2, 'clips generated ahead of playback')
     cluster_timeout_s: float = doc(0.15, 'wait this long for the clustering node (s)')
     decision_timeout_s: float = doc(0.3, 'wait this long for planner decisions (s)')
@@ -362,6 +368,8 @@ class LiveConfig:
         _check(isinstance(self.min_sample_steps, int) and self.min_sample_steps >= 1,
                'min_sample_steps', 'must be an integer >= 1')
         _check(0.0 < self.step_budget <= 1.0, 'step_budget', 'must be in (0, 1]')
+        _check(self.sample_spacing in SPACINGS + ('model',), 'sample_spacing',
+               f'must be one of {", ".join(SPACINGS)}, model')
         _check(isinstance(self.lookahead_clips, int) and self.lookahead_clips >= 1,
                'lookahead_clips', 'must be an integer >= 1')
         for name in ('cluster_timeout_s', 'decision_timeout_s'):

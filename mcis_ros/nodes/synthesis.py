@@ -133,7 +133,7 @@ class SynthesisNode(Node):
         super().__init__('synthesis', **kwargs)
         self.params = ConfigParameters(self, LiveConfig(), read_only=(
             'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
-            'stream_priority'))
+            'stream_priority', 'sample_spacing'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -142,7 +142,9 @@ class SynthesisNode(Node):
         try:
             self.scene = SceneProcess(model, self.scene_params.config, live.seed,
                                       live.sample_steps, live.threads,
-                                      niceness=live.generation_niceness)
+                                      niceness=live.generation_niceness,
+                                      spacing=None if live.sample_spacing == 'model'
+                                      else live.sample_spacing)
         except SceneProcessError as exc:
             raise ValueError(str(exc)) from exc
         if abs(self.scene.clip_cfg['fps'] - live.fps) > 1e-6:

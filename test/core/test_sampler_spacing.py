@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""DDIM timestep spacings, and why the few-step default is the quadratic one."""
+"""DDIM timestep spacings, and why the live graph samples with the quadratic one."""
 
 import dataclasses
 
@@ -48,9 +48,9 @@ def test_unknown_spacing_is_refused_by_name():
 
 
 def test_sampler_takes_the_bundle_spacing_unless_given_one(shipped_bundle):
-    assert shipped_bundle.diffusion_cfg.sample_spacing == 'quadratic'
-    assert PairClipSampler(shipped_bundle).spacing == 'quadratic'
-    assert PairClipSampler(shipped_bundle, spacing='trailing').spacing == 'trailing'
+    assert shipped_bundle.diffusion_cfg.sample_spacing == 'trailing'
+    assert PairClipSampler(shipped_bundle).spacing == 'trailing'
+    assert PairClipSampler(shipped_bundle, spacing='quadratic').spacing == 'quadratic'
     other = dataclasses.replace(
         shipped_bundle, diffusion_cfg=dataclasses.replace(shipped_bundle.diffusion_cfg,
                                                           sample_spacing='leading'))
@@ -66,8 +66,16 @@ def _mean_jerk(bundle, spacing: str) -> float:
 
 def test_four_quadratic_steps_give_far_smoother_motion_than_four_trailing(shipped_bundle):
     # With trailing spacing the last of 4 steps predicts x0 from t = 249 (noise std 0.39) and
-    # the clips jitter; quadratic ends at t = 62 (std 0.11). Measured at 64 characters, the
-    # whole-scene TS falls from 0.041 to 0.021 (docs/performance.md).
+    # the clips jitter; quadratic ends at t = 62 (std 0.11). The live graph runs 4-8 steps
+    # under load (docs/performance.md compares it with the 50-step reference).
     quadratic, trailing = _mean_jerk(shipped_bundle, 'quadratic'), _mean_jerk(
         shipped_bundle, 'trailing')
     assert quadratic < 0.75 * trailing, (quadratic, trailing)
+
+
+def test_live_spacing_setting_is_checked():
+    from mcis_ros.core.config import LiveConfig
+    assert LiveConfig().sample_spacing == 'quadratic'
+    assert LiveConfig(sample_spacing='model').sample_spacing == 'model'
+    with pytest.raises(ConfigError, match='sample_spacing'):
+        LiveConfig(sample_spacing='cubic')

@@ -69,7 +69,7 @@ def _counts(scene) -> Tuple[int, int, int]:
 
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
-           threads: int, niceness: int = 0) -> None:
+           threads: int, niceness: int = 0, spacing: Optional[str] = None) -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
@@ -85,7 +85,7 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     try:
         torch.set_num_threads(threads)
         bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
-        sampler = PairClipSampler(bundle, steps=steps)
+        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing)
         scene = InteractionScene(sampler, from_dict(SceneConfig, scene_cfg), seed=seed,
                                  record=False)
         conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid()}))
@@ -133,12 +133,13 @@ class SceneProcess:
     """Proxy of an InteractionScene living in a child process (see the module docstring)."""
 
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
-                 threads: int, start_timeout_s: float = 120.0, niceness: int = 0):
+                 threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
+                 spacing: Optional[str] = None):
         ctx = mp.get_context('spawn')
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, name='mcis-scene',
                                 args=(child, model, to_dict(scene_cfg), seed, steps, threads,
-                                      niceness),
+                                      niceness, spacing),
                                 daemon=True)
         self.proc.start()
         child.close()
