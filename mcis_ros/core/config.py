@@ -339,9 +339,9 @@ class LiveConfig:
     min_sample_steps: int = doc(4, 'fewest DDIM steps adaptive_steps may use (capped at '
                                    'sample_steps)')
     step_budget: float = doc(0.7, 'fraction of a clip duration that generating it may take')
-    sample_spacing: str = doc('quadratic', "DDIM timestep spacing of the live clips: "
+    sample_spacing: str = doc('quadratic', 'DDIM timestep spacing of the live clips: '
                                            "'quadratic' keeps clips at the few steps the graph "
-                                           "runs under load as smooth as the full-step "
+                                           'runs under load as smooth as the full-step '
                                            "reference (docs/performance.md); 'trailing', "
                                            "'leading', or 'model' (the model's own)")
     lookahead_clips: int = doc(2, 'clips generated ahead of playback')
