@@ -32,6 +32,7 @@ from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, Sce
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.spin import teardown_guard
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -104,10 +105,12 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'clustering: error: {exc}')
         return 2
     finally:
+        guard = teardown_guard('clustering')
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        guard.cancel()
     return 0
 
 

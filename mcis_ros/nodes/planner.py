@@ -51,6 +51,7 @@ from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.spin import teardown_guard
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -329,10 +330,12 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'planner: error: {exc}')
         return 2
     finally:
+        guard = teardown_guard('planner')
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        guard.cancel()
     return 0
 
 

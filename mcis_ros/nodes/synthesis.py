@@ -44,7 +44,7 @@ from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.serialized import JointStateBytes, TrajectoryBytes
-from mcis_ros.ros.spin import spin
+from mcis_ros.ros.spin import spin, teardown_guard
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -538,8 +538,10 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'synthesis: error: {exc}')
         return 2
     finally:
+        guard = teardown_guard('synthesis')
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        guard.cancel()
     return 0

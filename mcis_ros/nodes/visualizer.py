@@ -39,7 +39,7 @@ from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.spin import spin
+from mcis_ros.ros.spin import spin, teardown_guard
 import numpy as np
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -326,10 +326,12 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'visualizer: error: {exc}')
         return 2
     finally:
+        guard = teardown_guard('visualizer')
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        guard.cancel()
     return 0

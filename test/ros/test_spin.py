@@ -14,7 +14,10 @@
 
 """A node's executor survives InvalidHandle from an entity destroyed while it waits."""
 
+import subprocess
+import sys
 import threading
+import time
 
 from mcis_ros.ros.spin import InvalidHandle, spin
 import pytest
@@ -89,3 +92,17 @@ def test_a_persistent_fault_is_raised_not_hidden(ros_domain):
         node.destroy_node()
     with pytest.raises(KeyError):
         out['retried']
+
+
+def test_teardown_guard_ends_a_hung_teardown_and_cancels_cleanly():
+    code = ('import time; from mcis_ros.ros.spin import teardown_guard; '
+            'g = teardown_guard("demo", 0.3); {}; time.sleep(3.0); print("done")')
+    t0 = time.monotonic()
+    hung = subprocess.run([sys.executable, '-c', code.format('pass')], capture_output=True,
+                          text=True, timeout=30)
+    assert hung.returncode == 0 and time.monotonic() - t0 < 2.9
+    assert 'demo: teardown did not finish within 0.3 s' in hung.stderr
+    assert 'done' not in hung.stdout
+    ok = subprocess.run([sys.executable, '-c', code.format('g.cancel()')], capture_output=True,
+                        text=True, timeout=30)
+    assert ok.returncode == 0 and 'done' in ok.stdout and not ok.stderr
