@@ -287,7 +287,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     """Run the graph via the scene runner and return the ``mcis bench live`` record."""
     import os
     import signal
-    import struct
     import subprocess
     import sys
     import tempfile
@@ -296,6 +295,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     import psutil
     from mcis_ros.cli import scene as scene_cli
     from mcis_ros.cli.main import build_parser
+    from mcis_ros.ros.probe import stamp_ns
 
     argv = ['scene', '--characters', str(characters), '--duration', str(duration_s)]
     if policy:
@@ -321,10 +321,9 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             super()._on_message(topic, type_name, data, t_ns)
             if topic.endswith('/joint_states') and self.t0 is not None:
                 el = time.monotonic() - self.t0
-                if window[0] <= el <= window[1] and len(data) >= 12:
-                    fmt = '<iI' if data[1] == 1 else '>iI'
-                    sec, nsec = struct.unpack_from(fmt, data, 4)
-                    self.latencies.append((time.time_ns() - (sec * 10 ** 9 + nsec)) / 1e6)
+                stamp = stamp_ns(data)
+                if window[0] <= el <= window[1] and stamp is not None:
+                    self.latencies.append((t_ns - stamp) / 1e6)
             if topic == '/diagnostics' and self.t0 is not None:
                 el = time.monotonic() - self.t0
                 status = self.statuses.get(scene_cli.SYNTHESIS_STATUS)

@@ -84,19 +84,27 @@ def test_regrouping_keeps_each_character_continuous(sampler):
         assert np.linalg.norm(p[0] - last[c], axis=-1).max() < MAX_BOUNDARY_JUMP_M
 
 
+def _tight_layout_mean(sampler, guidance: GuidanceConfig, metric) -> float:
+    """Mean of ``metric(sequence)`` over seeds 0-2: 8 characters, tight layout, 4 clips kept."""
+    values = []
+    for seed in range(3):
+        scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
+                       guidance=guidance)
+        scene.reset(8)
+        for _ in range(4):
+            scene.step(plan_keep(scene))
+        values.append(metric(scene.to_sequence()))
+    return float(np.mean(values))
+
+
+def _penetration(seq) -> float:
+    return scene_metrics(seq)['penetration_rate']
+
+
 def test_guidance_lowers_penetration(sampler):
     """Tight layout, 8 characters, seeds 0-2: guidance must cut penetration by a third."""
-    rates = {}
-    for guided in (True, False):
-        values = []
-        for seed in range(3):
-            scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
-                           guidance=GuidanceConfig(enabled=guided))
-            scene.reset(8)
-            for _ in range(4):
-                scene.step(plan_keep(scene))
-            values.append(scene_metrics(scene.to_sequence())['penetration_rate'])
-        rates[guided] = float(np.mean(values))
+    rates = {guided: _tight_layout_mean(sampler, GuidanceConfig(enabled=guided), _penetration)
+             for guided in (True, False)}
     assert rates[True] < 0.67 * rates[False], rates
 
 
@@ -256,16 +264,7 @@ def _intrusion(seq) -> float:
 
 def test_calibrated_few_step_guidance_keeps_groups_further_apart(sampler):
     """Tight layout at 4 steps (the live floor): calibrated pushes cut the intrusion."""
-    means = {}
-    for cal in (8, 0):
-        values = []
-        for seed in range(3):
-            scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
-                           guidance=GuidanceConfig(calibration_steps=cal))
-            scene.reset(8)
-            for _ in range(4):
-                scene.step(plan_keep(scene))
-            values.append(_intrusion(scene.to_sequence()))
-        means[cal] = float(np.mean(values))
+    means = {cal: _tight_layout_mean(sampler, GuidanceConfig(calibration_steps=cal), _intrusion)
+             for cal in (8, 0)}
     # measured: 0.29 vs 0.44 (each seed lower)
     assert means[8] < 0.85 * means[0], means

@@ -623,10 +623,9 @@ def neighbours(hips_xz: np.ndarray, radius_m: float) -> torch.Tensor:
     rows = np.arange(g)
     ok[rows, 2 * rows] = ok[rows, 2 * rows + 1] = False
     k = max(1, int(ok.sum(axis=1).max()))
-    out = np.full((g, k), -1, dtype=np.int64)
-    for r in range(g):
-        idx = np.flatnonzero(ok[r])
-        out[r, :idx.size] = idx
+    # Each row's candidates in ascending order, then -1 pads (a stable sort puts True first).
+    order = np.argsort(~ok, axis=1, kind='stable')[:, :k]
+    out = np.where(np.take_along_axis(ok, order, axis=1), order, -1).astype(np.int64)
     return torch.from_numpy(out)
 
 
