@@ -14,6 +14,7 @@
 
 """``mcis bench``: measured speed of the model, the scene and the live graph (JSON)."""
 
+import argparse
 import json
 from pathlib import Path
 import platform
@@ -85,6 +86,7 @@ def register(sub) -> None:
     lv.add_argument('--model', default=None, help='model stem (default: shipped)')
     lv.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
                     help='parameter override, as mcis scene --param')
+    _priority_args(lv, 0)
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
     pl = bsub.add_parser(
@@ -130,7 +132,31 @@ def register(sub) -> None:
     al.add_argument('--long-seconds', type=positive_int, default=600,
                     help='length of the 64-character run (default 600; 0 skips it)')
     al.add_argument('--repeats', type=positive_int, default=3)
+    _priority_args(al, 50)
     al.set_defaults(func=_bench_all)
+
+
+def _priority_args(parser, default: int) -> None:
+    """Add --stream-priority and --rt-probe-priority (SCHED_FIFO, 0: normal scheduling)."""
+    parser.add_argument('--stream-priority', type=priority, default=default,
+                        help='synthesis:stream_priority of the runs (SCHED_FIFO priority of '
+                             f'the stream process; default {default}; refused without '
+                             'CAP_SYS_NICE or an rtprio limit, then normal scheduling)')
+    parser.add_argument('--rt-probe-priority', type=priority, default=default,
+                        help='also time the joint states in a second probe on SCHED_FIFO at '
+                             f'this priority, as a real-time controller runs (default '
+                             f'{default}; 0: no second probe)')
+
+
+def priority(text: str) -> int:
+    """Parse a SCHED_FIFO priority, 0 to 99 (an argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a priority in [0, 99]')
+    return value
 
 
 def _emit(out: Dict[str, object], pretty: bool) -> None:
@@ -283,7 +309,7 @@ def _bench_train(args) -> int:
 
 
 def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, model=None,
-               params: Optional[List[str]] = None) -> Dict[str, object]:
+               params: Optional[List[str]] = None, rt_priority: int = 0) -> Dict[str, object]:
     """Run the graph via the scene runner and return the ``mcis bench live`` record."""
     import os
     import signal
@@ -385,31 +411,50 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         sampler = threading.Thread(target=sample, args=(runner, stop), daemon=True)
         sampler.start()
         # The latency probe: a subscriber process of its own, as an avatar controller is.
-        probe_out = Path(tmp) / 'latency.npy'
         from mcis_ros.ros.qos import transport_environment
         env = dict(os.environ)
         env.update({k: v for k, v in transport_environment(env).items() if k not in env})
-        probe = subprocess.Popen(
-            [sys.executable, '-m', 'mcis_ros.ros.probe', '--namespace', ns.namespace,
-             '--ids', ','.join(sorted(sampled)), '--out', str(probe_out),
-             '--max-seconds', str(duration_s + 600)], env=env)
+        # A second one on SCHED_FIFO (rt_priority > 0), as a real-time controller runs: the
+        # same messages, without the subscriber's own wait for a core.
+        probes = {}
+        for key, priority in (('normal', 0), ('rt', rt_priority)):
+            if key == 'rt' and not priority:
+                continue
+            out = Path(tmp) / f'latency_{key}.npy'
+            probes[key] = (out, subprocess.Popen(
+                [sys.executable, '-m', 'mcis_ros.ros.probe', '--namespace', ns.namespace,
+                 '--ids', ','.join(sorted(sampled)), '--out', str(out),
+                 '--max-seconds', str(duration_s + 600), '--priority', str(priority)],
+                env=env))
         try:
             summary = runner.run()
         finally:
-            probe.send_signal(signal.SIGINT)
-            try:
-                probe.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                probe.kill()
+            for _, proc in probes.values():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=10.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
         stop.set()
         sampler.join(timeout=3.0)
         epoch_offset_ns = time.time_ns() - time.monotonic_ns()
-        probed = np.load(probe_out) if probe_out.is_file() else np.zeros((0, 3), np.int64)
-        if runner.t0 is not None and len(probed):
-            t0_ns = int(runner.t0 * 1e9) + epoch_offset_ns
-            inside = ((probed[:, 0] >= t0_ns + int(window[0] * 1e9))
-                      & (probed[:, 0] <= t0_ns + int(window[1] * 1e9)))
-            probed = probed[inside]
+
+        def rows(key):
+            """Return the probe's rows inside the window; None when it did not run."""
+            if key not in probes or probes[key][1].returncode == 3:
+                return None  # not asked for, or SCHED_FIFO refused (the probe said so)
+            path = probes[key][0]
+            got = np.load(path) if path.is_file() else np.zeros((0, 3), np.int64)
+            if runner.t0 is not None and len(got):
+                t0_ns = int(runner.t0 * 1e9) + epoch_offset_ns
+                inside = ((got[:, 0] >= t0_ns + int(window[0] * 1e9))
+                          & (got[:, 0] <= t0_ns + int(window[1] * 1e9)))
+                got = got[inside]
+            return got
+
+        probed = rows('normal')
+        probed_rt = rows('rt')
     if not summary['ok'] and summary.get('error'):
         raise CliError(f'live run failed: {summary["error"]}')
     start, end = runner.marks.get('start', {}), runner.marks.get('end', {})
@@ -427,6 +472,15 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     lat_runner = np.array(runner.latencies) if runner.latencies else np.zeros(1)
     callback_ms = (probed[:, 2] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
     delivery_ms = (probed[:, 1] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
+    if probed_rt is not None and len(probed_rt):
+        rt_ms = (probed_rt[:, 2] - probed_rt[:, 0]) / 1e6
+        rt = {'joint_state_latency_rt_ms_p50': _pct(rt_ms, 50),
+              'joint_state_latency_rt_ms_p99': _pct(rt_ms, 99),
+              'joint_state_delivery_rt_ms_p99': _pct((probed_rt[:, 1] - probed_rt[:, 0]) / 1e6,
+                                                     99)}
+    else:
+        rt = dict.fromkeys(('joint_state_latency_rt_ms_p50', 'joint_state_latency_rt_ms_p99',
+                            'joint_state_delivery_rt_ms_p99'))
     rss = [x['rss_mb'] for x in inside] or [0.0]
     return {
         'characters': characters, 'duration_s': duration_s, 'warmup_s': warmup_s,
@@ -439,11 +493,14 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'joint_state_latency_ms_p99': _pct(callback_ms, 99),
         'joint_state_delivery_ms_p99': _pct(delivery_ms, 99),
         'joint_states_timed': int(len(probed)),
+        **rt, 'rt_probe_priority': rt_priority if probed_rt is not None else 0,
         'joint_state_latency_runner_ms_p99': _pct(lat_runner, 99),
         # the synthesis node's own view (its diagnostics at the end of the window): how late
-        # the stream thread woke for a frame, and how long publishing one frame took
+        # the stream process woke for a frame, how long publishing one frame took, and its
+        # SCHED_FIFO priority (0: normal scheduling, asked for or not)
         'stream_wake_ms_p99': float(end.get('publish_delay_ms_p99', 'nan')),
         'stream_publish_ms_p99': float(end.get('stream_publish_ms_p99', 'nan')),
+        'stream_fifo_priority': int(end.get('stream_fifo_priority', 0) or 0),
         'cpu_percent': round(float(np.median([x['cpu'] for x in inside] or [0.0])), 1),
         'rss_mb': round(float(np.median(rss)), 1),
         'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
@@ -458,13 +515,21 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     }
 
 
+def _with_stream_priority(params: List[str], value: int) -> List[str]:
+    """Return ``params`` with synthesis:stream_priority (a --param given wins)."""
+    if value and not any(p.split('=')[0].endswith('stream_priority') for p in params):
+        return list(params) + [f'synthesis:stream_priority={value}']
+    return list(params)
+
+
 def _pct(values: np.ndarray, q: float) -> float:
     return round(float(np.percentile(values, q)), 3)
 
 
 def _bench_live(args) -> int:
     out = live_bench(args.characters, args.duration, args.warmup, args.policy, args.model,
-                     args.param)
+                     _with_stream_priority(args.param, args.stream_priority),
+                     args.rt_probe_priority)
     out['machine'] = machine()
     _emit(out, args.json)
     return 0
@@ -600,11 +665,15 @@ def _bench_all(args) -> int:
             print(json.dumps(scene_rows[-1]), flush=True)
     live_rows = []
     for n in SIZES:
-        live_rows.append(live_bench(n, args.live_seconds, min(10, args.live_seconds // 3)))
+        live_rows.append(live_bench(n, args.live_seconds, min(10, args.live_seconds // 3),
+                                    params=_with_stream_priority([], args.stream_priority),
+                                    rt_priority=args.rt_probe_priority))
         print(json.dumps(live_rows[-1]), flush=True)
     long_row = None
     if args.long_seconds:
-        long_row = live_bench(64, args.long_seconds, 10)
+        long_row = live_bench(64, args.long_seconds, 10,
+                              params=_with_stream_priority([], args.stream_priority),
+                              rt_priority=args.rt_probe_priority)
         print(json.dumps(long_row), flush=True)
     # Quality at the fewest DDIM steps the 64-character graph used (adaptive steps), so the
     # comparison covers the worst clips the live graph streamed.
@@ -655,9 +724,11 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
                for k in q_live if not k.endswith('_std')]
     long_txt = '(skipped)' if long_row is None else _table(
         [long_row], ['characters', 'duration_s', 'realtime_factor', 'underruns',
+                     'joint_state_latency_rt_ms_p50', 'joint_state_latency_rt_ms_p99',
                      'joint_state_latency_ms_p50', 'joint_state_latency_ms_p99',
-                     'joint_state_delivery_ms_p99', 'clip_compute_ms_p99', 'cpu_percent',
-                     'rss_mb_first', 'rss_mb_last', 'steps_min', 'steps_median'])
+                     'stream_wake_ms_p99', 'stream_publish_ms_p99', 'clip_compute_ms_p99',
+                     'cpu_percent', 'rss_mb_first', 'rss_mb_last', 'steps_min',
+                     'steps_median'])
     md = f"""# Performance
 
 Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
@@ -695,17 +766,24 @@ Sequential / batched time, same run:
 ## The live graph (`mcis bench live`): all four nodes over real DDS, planner and markers on
 
 {args.live_seconds} s streamed per N (the first seconds are not measured);
-realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up).
+realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up). Stream
+process on `SCHED_FIFO` priority {args.stream_priority} (`synthesis:stream_priority`; 0:
+normal scheduling; `stream_fifo_priority` in the JSON says what the node got).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
-                    'clip_compute_ms_p99', 'joint_state_latency_ms_p99',
-                    'joint_state_delivery_ms_p99', 'cpu_percent', 'rss_mb', 'steps_min',
+                    'clip_compute_ms_p99', 'joint_state_latency_rt_ms_p99',
+                    'joint_state_latency_ms_p99', 'stream_wake_ms_p99',
+                    'stream_publish_ms_p99', 'cpu_percent', 'rss_mb', 'steps_min',
                     'steps_median', 'undecided'])}
 
 `joint_state_latency`: the callback time in a subscriber process of its own
 (`mcis_ros.ros.probe`, subscribed like an avatar controller to every 8th character) minus
-`header.stamp`, which the synthesis node sets to the frame's due time; `delivery`: the
-middleware's receive time of the same messages minus the stamp.
+`header.stamp`, which the synthesis node sets to the frame's due time. `_rt`: a second probe
+on `SCHED_FIFO` priority {args.rt_probe_priority} timing the same messages in the same run, as
+a real-time controller runs (empty where refused or 0); the plain one runs with normal
+scheduling and also waits for a core on the loaded machine. `stream_wake` / `stream_publish`:
+the stream process's own view, how late it woke for a frame and how long publishing every
+character's frame took.
 
 `steps_min` / `steps_median`: DDIM steps per clip the synthesis node used (at most
 `sample_steps`; `adaptive_steps` lowers them while clips take longer than `step_budget` of

@@ -353,8 +353,8 @@ class LiveConfig:
     publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
     generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
                                       'the streams and the other nodes get the CPU first (no '
-                                      'gain measured on the 2-core VM: docs/performance.md)')
-    stream_priority: int = doc(0, 'SCHED_FIFO priority of the stream thread (1-99; 0: normal '
+                                      'gain measured on the 2-core VM, docs/performance.md)')
+    stream_priority: int = doc(0, 'SCHED_FIFO priority of the stream process (1-99; 0: normal '
                                   'scheduling); needs CAP_SYS_NICE or an rtprio limit, a '
                                   'refusal is logged and the stream runs normally')
 

@@ -16,17 +16,16 @@
 The synthesis node: owns the interaction scene and the model, streams every character.
 
 A worker thread generates clip n+1 while clip n plays (``lookahead_clips`` ahead), running the
-per-clip protocol of docs/ros_interfaces.md (scene state -> clusters -> decisions). A
-streaming thread sleeps until each frame is due on the wall clock and publishes every real
-character's frame as ``sensor_msgs/JointState``; a frame that is due but not generated is an
-underrun (counted, the schedule waits). Joins and leaves
-arrive as services and take effect from the next generated clip.
+per-clip protocol of docs/ros_interfaces.md (scene state -> clusters -> decisions), and
+publishes each clip's trajectories. The stream process (mcis_ros/ros/stream.py, a child with
+its own ROS node ``<name>_stream``) sleeps until each frame is due on the wall clock and
+publishes every real character's frame as ``sensor_msgs/JointState``; a frame that is due but
+not generated is an underrun (counted, the schedule waits). Joins and leaves arrive as
+services and take effect from the next generated clip.
 """
 
 from collections import deque
 from dataclasses import dataclass
-import os
-import sys
 import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
@@ -43,16 +42,17 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.serialized import JointStateBytes, TrajectoryBytes
+from mcis_ros.ros.serialized import TrajectoryBytes
 from mcis_ros.ros.spin import spin, teardown_guard
+from mcis_ros.ros.stream import StreamProcess, StreamProcessError
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
@@ -62,44 +62,35 @@ TRAJECTORY_PAUSE_S = 0.004   # ... then a pause, so that the readers keep up
 
 
 @dataclass
-class _Clip:
-    index: int
+class _Queued:
     start: int                      # first global frame
     length: int
-    values: Dict[str, np.ndarray]   # real character -> (length, 69) joint values
-    virtual: Dict[str, bool]
+    ids: frozenset                  # every character of the clip, real and virtual
 
 
 class _Publishers:
-    """Per-character publishers, created on join and destroyed on leave."""
+    """Per-character trajectory and description publishers (joint states: the stream)."""
 
     def __init__(self, node: Node, cid: str, virtual: bool, urdf: str):
         self.node = node
         self.virtual = virtual
         self.names = joint_state_names(f'{cid}/')
-        self.joint_states = None if virtual else node.create_publisher(
-            JointState, topics.character(cid, 'joint_states'), qos.stream())
+        # No QoS-event handlers: rclpy's default ones (two per publisher) are waitables that
+        # every executor iteration walks in Python, two publishers per character. A subscriber
+        # with incompatible QoS still gets rclpy's warning on its own side.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self.trajectory = node.create_publisher(
-            JointTrajectory, topics.character(cid, 'trajectory', virtual), qos.events(2))
+            JointTrajectory, topics.character(cid, 'trajectory', virtual), qos.events(2),
+            event_callbacks=quiet)
         self.description = node.create_publisher(
-            String, topics.character(cid, 'robot_description', virtual), qos.latched())
+            String, topics.character(cid, 'robot_description', virtual), qos.latched(),
+            event_callbacks=quiet)
         self.description.publish(conv.string(urdf))
         # Pre-serialized messages refreshed in place (mcis_ros/ros/serialized.py): rclpy's
-        # field-by-field conversion of 69 names per frame held the interpreter lock that the
-        # stream thread waits for. Plain messages where the fast path is refused.
-        self._state_bytes: Optional[JointStateBytes] = None
+        # field-by-field conversion of 30 points of 69 joints takes 5 times as long. Plain
+        # messages where the fast path is refused.
         self._trajectory_bytes: Dict[int, TrajectoryBytes] = {}
         self._fallback = False
-        self.state = conv.joint_state(self.names, np.zeros(len(self.names)), 0, '')
-
-    def joint_state(self, values: np.ndarray, stamp_ns: int, frame_id: str):
-        """Return the JointState of one frame: CDR bytes, or a message on the fallback."""
-        ser = self._state_bytes
-        if not self._fallback and (ser is None or ser.frame_id != frame_id):
-            ser = self._state_bytes = self._fast(JointStateBytes, self.names, frame_id)
-        if self._fallback:
-            return conv.update_joint_state(self.state, values, stamp_ns, frame_id)
-        return ser.serialize(values, stamp_ns)
 
     def joint_trajectory(self, values: np.ndarray, start_ns: int, fps: float, frame_id: str):
         """Return the JointTrajectory of a clip: CDR bytes, or a message on the fallback."""
@@ -121,9 +112,8 @@ class _Publishers:
             return None
 
     def destroy(self) -> None:
-        for pub in (self.joint_states, self.trajectory, self.description):
-            if pub is not None:
-                self.node.destroy_publisher(pub)
+        for pub in (self.trajectory, self.description):
+            self.node.destroy_publisher(pub)
 
 
 class SynthesisNode(Node):
@@ -151,34 +141,42 @@ class SynthesisNode(Node):
             self.scene.close()
             raise ValueError(f'fps {live.fps} differs from the model frame rate '
                              f'{self.scene.clip_cfg["fps"]}')
+        # The joint-state stream: a process of its own, so that a due frame never waits for
+        # this process's interpreter lock (mcis_ros/ros/stream.py).
+        try:
+            self.stream = StreamProcess(self.get_namespace(), f'{self.get_name()}_stream',
+                                        live.fps, live.stream_priority)
+        except StreamProcessError as exc:
+            self.scene.close()
+            raise ValueError(str(exc)) from exc
+        if self.stream.fifo_refused:
+            self.get_logger().warn(
+                f'stream_priority {live.stream_priority}: SCHED_FIFO refused '
+                f'({self.stream.fifo_refused}); the stream runs with normal scheduling '
+                '(docs/ros_interfaces.md, "Stream timing")')
+        elif live.stream_priority:
+            self.get_logger().info(f'stream on SCHED_FIFO priority {live.stream_priority}')
         self.w = int(self.scene.clip_cfg['clip_frames'])
         self.scene_params.on_change = self._on_scene_config
         self.counts = (0, 0, 0)
         self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
-        self.buffer_lock = threading.Lock()    # the playback buffer
-        self.buffer: Deque[_Clip] = deque()
+        self.queued: Deque[_Queued] = deque()  # clips handed to the stream, not yet over
         self.pubs: Dict[str, _Publishers] = {}
         self.pubs_lock = threading.Lock()
-        self._tracked: Optional[List[str]] = None
-        self._playing = -1
         self.last_values: Dict[str, np.ndarray] = {}
-        self.stats = {'underruns': 0, 'clips': 0, 'undecided': 0, 'ignored': 0,
-                      'cluster_fallbacks': 0, 'bad_messages': 0, 'late_frames': 0}
+        self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
+                      'bad_messages': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
-        self.publish_delay_ms: Deque[float] = deque(maxlen=3000)
-        self.stream_ms: Deque[float] = deque(maxlen=3000)  # one frame's publish loop
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
         self.plan_event = threading.Event()
         self.decision_event = threading.Event()
         self.running = True
-        self.t0_ns: Optional[int] = None
-        self.next_frame = 0
+        self.t0_ns: Optional[int] = None       # frame 0's wall time until the stream has it
 
         io_group = ReentrantCallbackGroup()
-        self.tracked_pub = self.create_publisher(String, topics.TRACKED, qos.latched())
         self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
         self.cluster_pub = self.create_publisher(String, topics.CLUSTERS, qos.latched())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -192,10 +190,7 @@ class SynthesisNode(Node):
                             callback_group=io_group)
         self.create_timer(1.0, self._diagnostics, callback_group=io_group)
         self.worker = threading.Thread(target=self._work, name='mcis-synthesis', daemon=True)
-        self.streamer = threading.Thread(target=self._stream_loop, name='mcis-stream',
-                                         daemon=True)
         self.worker.start()
-        self.streamer.start()
 
     # ------------------------------------------------------------------ generation
     def _work(self) -> None:
@@ -283,9 +278,11 @@ class SynthesisNode(Node):
     def _wait_for_room(self) -> None:
         """Block until fewer than ``lookahead_clips`` whole clips wait unplayed."""
         while self.running and rclpy.ok():
-            with self.buffer_lock:
-                end = self.buffer[-1].start + self.buffer[-1].length if self.buffer else 0
-            ahead = end - self.next_frame
+            if not self.stream.alive:
+                raise StreamProcessError('the stream process has stopped')
+            self._retire_publishers()
+            end = self.queued[-1].start + self.queued[-1].length if self.queued else 0
+            ahead = end - self.stream.next_frame
             if ahead <= self.params.config.lookahead_clips * self.w:
                 return
             time.sleep(0.005)
@@ -302,12 +299,13 @@ class SynthesisNode(Node):
             self.last_values[cid] = values[cid][-1]
         self.last_values = {c: v for c, v in self.last_values.items() if c in values}
         self.skeletons = {c: sk for c, sk in self.skeletons.items() if c in values}
-        clip = _Clip(result['clip_index'], result['start_frame'],
-                     len(next(iter(values.values()))), values,
-                     {c: result['virtual'].get(c, False) for c in values})
-        chars = self.skeletons
-        self._sync_publishers(clip, chars)
-        start_ns = self._frame_time_ns(clip.start)
+        virtual = {c: bool(result['virtual'].get(c, False)) for c in values}
+        start, length = int(result['start_frame']), len(next(iter(values.values())))
+        self._sync_publishers(virtual, self.skeletons)
+        start_ns = self._frame_time_ns(start)
+        self.stream.queue(result['clip_index'], start, self.t0_ns,
+                          {c: v for c, v in values.items() if not virtual[c]}, live.frame_id)
+        self.queued.append(_Queued(start, length, frozenset(values)))
         # Paced: a burst of every character's ~35 KB clip at once overflows Fast DDS's
         # shared-memory segment under load, and lost samples are repaired only seconds later
         # (see docs/ros_interfaces.md, "DDS transport").
@@ -316,110 +314,46 @@ class SynthesisNode(Node):
                 time.sleep(TRAJECTORY_PAUSE_S)
             with self.pubs_lock:
                 pubs = self.pubs.get(cid)
-                if pubs is not None and (not clip.virtual[cid] or live.publish_virtual):
+                if pubs is not None and (not virtual[cid] or live.publish_virtual):
                     pubs.trajectory.publish(pubs.joint_trajectory(
                         v, start_ns, live.fps, live.frame_id))
-        with self.buffer_lock:
-            self.buffer.append(clip)
         self.stats['clips'] += 1
 
     def _frame_time_ns(self, frame: int) -> int:
-        if self.t0_ns is None:
-            # Start streaming a little after the first clip exists.
-            self.t0_ns = self.get_clock().now().nanoseconds + int(0.2e9)
-        return self.t0_ns + int(round(frame * 1e9 / self.params.config.fps))
+        """Return the wall time (ns) a frame is due: the stream's schedule, after underruns."""
+        t0 = self.stream.t0_ns
+        if t0 is None:
+            if self.t0_ns is None:
+                # Start streaming a little after the first clip exists.
+                self.t0_ns = time.time_ns() + int(0.2e9)
+            t0 = self.t0_ns
+        return t0 + int(round(frame * 1e9 / self.params.config.fps))
 
-    def _sync_publishers(self, clip: _Clip, chars) -> None:
+    def _sync_publishers(self, virtual: Dict[str, bool], chars) -> None:
         """Create publishers for the characters of a clip before it streams."""
         live = self.params.config
         with self.pubs_lock:
-            for cid, virtual in clip.virtual.items():
+            for cid, is_virtual in virtual.items():
                 pubs = self.pubs.get(cid)
-                if pubs is None or pubs.virtual != virtual:
+                if pubs is None or pubs.virtual != is_virtual:
                     if pubs is not None:
                         pubs.destroy()
                     urdf = character_urdf(f'{cid}/', chars[cid], live.frame_id)
-                    self.pubs[cid] = _Publishers(self, cid, virtual, urdf)
+                    self.pubs[cid] = _Publishers(self, cid, is_virtual, urdf)
 
-    def _retire_publishers(self, clip: _Clip) -> None:
-        """Destroy the publishers of characters that are not in the clip that starts now."""
+    def _retire_publishers(self) -> None:
+        """Destroy the publishers of characters in no clip from the one now playing on."""
+        frame = self.stream.next_frame
+        while len(self.queued) > 1 and self.queued[1].start <= frame:
+            self.queued.popleft()
+        keep = set().union(*(q.ids for q in self.queued)) if self.queued else set()
         with self.pubs_lock:
-            for cid in [c for c in self.pubs if c not in clip.virtual]:
+            for cid in [c for c in self.pubs if c not in keep]:
                 self.pubs.pop(cid).destroy()
 
     def _on_scene_config(self, cfg: SceneConfig) -> None:
         with self.lock:
             self.scene.set_config(cfg)
-
-    # ------------------------------------------------------------------ streaming
-    def _stream_priority(self, priority: int) -> None:
-        """Put the calling (stream) thread on SCHED_FIFO ``priority``; log a refusal."""
-        if priority <= 0:
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (AttributeError, OSError) as exc:  # not Linux, or no CAP_SYS_NICE / rtprio
-            self.get_logger().warn(f'stream_priority {priority}: SCHED_FIFO refused ({exc}); '
-                                   'the stream runs with normal scheduling (docs/performance.md)')
-            return
-        self.get_logger().info(f'stream thread on SCHED_FIFO priority {priority}')
-
-    def _stream_loop(self) -> None:
-        """Sleep until each frame is due, then publish it (a thread: no timer phase lag)."""
-        self._stream_priority(self.params.config.stream_priority)
-        while self.running and rclpy.ok():
-            if self.t0_ns is None:
-                time.sleep(0.01)
-                continue
-            wait_ns = self._frame_time_ns(self.next_frame) - self.get_clock().now().nanoseconds
-            if wait_ns > 0:
-                time.sleep(min(wait_ns / 1e9, 0.05))
-                continue
-            try:
-                self._stream()
-            except Exception as exc:  # noqa: B902 - a failed publish must not stop the stream
-                if not (self.running and rclpy.ok()):
-                    return
-                self.get_logger().error(f'stream: {exc!r}', throttle_duration_sec=5.0)
-
-    def _stream(self) -> None:
-        """Publish the frame that is due (wall clock); count underruns."""
-        if self.t0_ns is None:
-            return
-        now = self.get_clock().now().nanoseconds
-        due = self._frame_time_ns(self.next_frame)
-        if now < due:
-            return
-        f = self.next_frame
-        with self.buffer_lock:
-            while self.buffer and self.buffer[0].start + self.buffer[0].length <= f:
-                self.buffer.popleft()
-            clip = self.buffer[0] if self.buffer and self.buffer[0].start <= f else None
-        if clip is None:
-            self.stats['underruns'] += 1
-            self.t0_ns += int(round(1e9 / self.params.config.fps))  # the stream waits
-            return
-        self.publish_delay_ms.append((now - due) / 1e6)
-        if now - due > 0.5e9 / self.params.config.fps:
-            self.stats['late_frames'] += 1
-        i = f - clip.start
-        start = time.monotonic_ns()
-        frame_id = self.params.config.frame_id
-        if clip.index != self._playing:
-            self._playing = clip.index
-            self._retire_publishers(clip)
-            real = sorted(c for c, v in clip.virtual.items() if not v)
-            if real != self._tracked:
-                self._tracked = real
-                self.tracked_pub.publish(conv.string(' '.join(real)))
-        with self.pubs_lock:
-            for cid, virtual in clip.virtual.items():
-                pubs = self.pubs.get(cid)
-                if not virtual and pubs is not None and pubs.joint_states is not None:
-                    pubs.joint_states.publish(pubs.joint_state(
-                        clip.values[cid][i], due, frame_id))
-        self.stream_ms.append((time.monotonic_ns() - start) / 1e6)
-        self.next_frame = f + 1
 
     # ------------------------------------------------------------------ inputs
     def _on_clusters(self, msg: String) -> None:
@@ -482,18 +416,19 @@ class SynthesisNode(Node):
     def _diagnostics(self) -> None:
         ms = np.array(self.clip_ms) if self.clip_ms else np.zeros(1)
         real, virtual, _ = self.counts
-        values = dict(self.stats, characters=real, virtual=virtual,
+        stream = self.stream.counters()
+        values = dict(self.stats, **stream, characters=real, virtual=virtual,
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
-                      publish_delay_ms_p99=_p99(self.publish_delay_ms),
-                      stream_publish_ms_p99=_p99(self.stream_ms),
-                      next_frame=self.next_frame, worker_alive=self.worker.is_alive(),
+                      next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
                       sample_steps=self.steps_now)
+        healthy = self.worker.is_alive() and stream['stream_alive']
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self.worker.is_alive() and not self.stats['underruns']
-            else DiagnosticStatus.WARN,
+            level=DiagnosticStatus.OK if healthy and not stream['underruns']
+            else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,
             name='mcis: synthesis', hardware_id='mcis_ros',
-            message=f'{real} characters, {self.stats["underruns"]} underruns',
+            message=f'{real} characters, {stream["underruns"]} underruns'
+            + ('' if stream['stream_alive'] else ', stream process stopped'),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -504,9 +439,9 @@ class SynthesisNode(Node):
         self.running = False
         self.plan_event.set()
         self.decision_event.set()
-        for thread in (self.worker, self.streamer):
-            if thread.is_alive() and threading.current_thread() is not thread:
-                thread.join(timeout=5.0)
+        if self.worker.is_alive() and threading.current_thread() is not self.worker:
+            self.worker.join(timeout=5.0)
+        self.stream.close()
         self.scene.close()
         with self.pubs_lock:
             for pubs in self.pubs.values():
@@ -515,16 +450,8 @@ class SynthesisNode(Node):
         return super().destroy_node()
 
 
-def _p99(values) -> float:
-    values = list(values)  # one atomic copy of a deque another thread appends to
-    return round(float(np.percentile(values if values else [0.0], 99)), 3)
-
-
 def main(args: Optional[List[str]] = None) -> int:
     """Run the synthesis node until shut down."""
-    # The stream thread must get the GIL within about a millisecond of a frame's due time
-    # while the worker and executor threads run Python (default switch interval: 5 ms).
-    sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     node = None
     try:

@@ -22,10 +22,13 @@ the epoch (the receive time is rmw's ``received_timestamp`` from the message inf
 on SIGINT/SIGTERM or after ``--max-seconds`` and writes an (M, 3) int64 array. ``mcis bench
 live`` runs it next to the graph: the synthesis node stamps each frame with its due time, so
 the columns give the delivery latency (receive - stamp) and what a subscriber's callback
-sees (callback - stamp).
+sees (callback - stamp). ``--priority N`` runs the whole probe on ``SCHED_FIFO`` priority N
+(set before the middleware starts, so its receive threads have it too), as a real-time
+controller would run; where that is refused it says so and exits with status 3.
 """
 
 import argparse
+import os
 import signal
 import struct
 import sys
@@ -52,11 +55,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--ids', required=True, help='comma-separated character ids')
     p.add_argument('--out', required=True, help='output .npy')
     p.add_argument('--max-seconds', type=float, default=3600.0)
+    p.add_argument('--priority', type=int, default=0,
+                   help='SCHED_FIFO priority of the probe (1-99; 0: normal scheduling)')
     args = p.parse_args(argv)
+    if not 0 <= args.priority <= 99:
+        p.error(f'--priority {args.priority}: must be in [0, 99]')
     ids = [c for c in args.ids.split(',') if c]
     if not ids:
         p.error('--ids names no character')
 
+    if args.priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
+        except (AttributeError, OSError) as exc:
+            print(f'probe: SCHED_FIFO {args.priority} refused ({exc})', file=sys.stderr)
+            return 3
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions

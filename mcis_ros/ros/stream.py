@@ -1,0 +1,315 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The joint-state stream in a process of its own: one thread, one interpreter lock, no waiting.
+
+The synthesis node hands every generated clip (the real characters' joint values) to a
+``spawn``-ed child, which sleeps until each frame is due on the wall clock and publishes every
+real character's ``sensor_msgs/JointState`` from a ROS node of its own
+(``<synthesis node name>_stream``, same namespace), together with the tracked list at each
+clip change. Nothing else runs Python in that process, so a frame that is due never waits for
+the interpreter lock behind the synthesis node's worker and executor threads (measured: the
+wake-up p99 of the stream thread inside the node was 6-8 ms at 64 characters, see
+docs/performance.md). ``priority`` > 0 puts the streaming thread on ``SCHED_FIFO``.
+
+The child writes its progress and counters into a shared integer array that the node reads
+without a round trip (:class:`StreamProcess` properties). The pipe carries plain values and
+numpy arrays from the node that started the child: nothing from outside is ever unpickled.
+"""
+
+from collections import deque
+import multiprocessing as mp
+import os
+import time
+from typing import Deque, Dict, List, Optional
+
+import numpy as np
+
+# Slots of the shared int64 array (written by the child, read by the node).
+NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, \
+    HEARTBEAT_NS, FIFO, N_SLOTS = range(10)
+
+# The child reads the pipe (a clip is about 1 MB at 64 characters) only while a frame is at
+# least this far from due, so that a transfer never delays a frame; the rest of the wait is a
+# time.sleep (precise; the pipe's poll timeout has millisecond granularity).
+_RECEIVE_BEFORE_S = 0.008
+
+
+class StreamProcessError(RuntimeError):
+    """The stream process failed to start or has stopped."""
+
+
+class _Clip:
+    __slots__ = ('index', 'start', 'length', 'values', 'frame_id')
+
+    def __init__(self, index: int, start: int, values: Dict[str, np.ndarray], frame_id: str):
+        self.index = index
+        self.start = start
+        self.length = len(next(iter(values.values()))) if values else 0
+        self.values = values
+        self.frame_id = frame_id
+
+
+class _Streamer:
+    """The child's state: the clip buffer, the publishers, the schedule and its counters."""
+
+    def __init__(self, node, shared, fps: float):
+        from mcis_ros.ros import qos, topics
+        from rclpy.event_handler import PublisherEventCallbacks
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        self.node = node
+        self.shared = shared
+        self.fps = fps
+        self.period_ns = 1e9 / fps
+        self.buffer: Deque[_Clip] = deque()
+        self.pubs: Dict[str, list] = {}  # id -> [publisher, JointStateBytes, names, message]
+        self.playing = -1
+        self.tracked: Optional[List[str]] = None
+        self.t0_ns: Optional[int] = None
+        self.next_frame = 0
+        self.wake_us: Deque[int] = deque(maxlen=3000)
+        self.publish_us: Deque[int] = deque(maxlen=3000)
+        self.fallback = False
+        self._types = (JointState, String)
+        self._topics = topics
+        self._qos = qos.stream()
+        self._quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
+
+    # ------------------------------------------------------------------ inputs
+    def take(self, message) -> bool:
+        """Handle one message of the node; return False on 'stop'."""
+        kind = message[0]
+        if kind == 'stop':
+            return False
+        if kind == 'clip':
+            _, index, start, t0_ns, values, frame_id = message
+            if self.t0_ns is None:
+                self.t0_ns = int(t0_ns)
+                self.shared[T0_NS] = self.t0_ns
+            for cid in values:
+                if cid not in self.pubs:
+                    self._create(cid)
+            self.buffer.append(_Clip(int(index), int(start), values, frame_id))
+        return True
+
+    def _create(self, cid: str) -> None:
+        from mcis_ros.core.motion.urdf import joint_state_names
+        JointState, _ = self._types
+        names = joint_state_names(f'{cid}/')
+        pub = self.node.create_publisher(JointState, self._topics.character(cid, 'joint_states'),
+                                         self._qos, event_callbacks=self._quiet)
+        self.pubs[cid] = [pub, None, names, None]
+
+    def _retire(self) -> None:
+        """Destroy the publishers of characters in no clip from the playing one on."""
+        keep = {c for clip in self.buffer for c in clip.values}
+        for cid in [c for c in self.pubs if c not in keep]:
+            self.node.destroy_publisher(self.pubs.pop(cid)[0])
+
+    # ------------------------------------------------------------------ schedule
+    def due_ns(self, frame: int) -> int:
+        return self.t0_ns + int(round(frame * self.period_ns))
+
+    def stream(self, now_ns: int) -> None:
+        """Publish the frame that is due (``now_ns`` >= its due time); count underruns."""
+        f = self.next_frame
+        due = self.due_ns(f)
+        while self.buffer and self.buffer[0].start + self.buffer[0].length <= f:
+            self.buffer.popleft()
+        clip = self.buffer[0] if self.buffer and self.buffer[0].start <= f else None
+        if clip is None:
+            self.shared[UNDERRUNS] += 1
+            self.t0_ns += int(round(self.period_ns))  # the stream waits
+            self.shared[T0_NS] = self.t0_ns
+            return
+        self.wake_us.append((now_ns - due) // 1000)
+        if now_ns - due > 0.5 * self.period_ns:
+            self.shared[LATE_FRAMES] += 1
+        start = time.monotonic_ns()
+        i = f - clip.start
+        for cid, values in clip.values.items():
+            entry = self.pubs.get(cid)
+            if entry is not None:
+                entry[0].publish(self._message(entry, values[i], due, clip.frame_id))
+        self.publish_us.append((time.monotonic_ns() - start) // 1000)
+        self.next_frame = f + 1
+        self.shared[NEXT_FRAME] = self.next_frame
+        self.shared[FRAMES] += 1
+        if clip.index != self.playing:
+            # After the frame: the bookkeeping of a new clip never delays its first frame.
+            self.playing = clip.index
+            self._retire()
+            real = sorted(clip.values)
+            if real != self.tracked:
+                self.tracked = real
+                _, String = self._types
+                self.tracked_pub.publish(String(data=' '.join(real)))
+        if self.next_frame % int(self.fps) == 0:
+            self.shared[WAKE_P99_US] = _p99(self.wake_us)
+            self.shared[PUBLISH_P99_US] = _p99(self.publish_us)
+
+    def _message(self, entry, values: np.ndarray, stamp_ns: int, frame_id: str):
+        """Return one frame: pre-serialized CDR bytes, or a plain message on the fallback."""
+        from mcis_ros.ros import conversions as conv
+        from mcis_ros.ros.serialized import JointStateBytes  # noqa: I100 - lazy, child only
+        if not self.fallback and (entry[1] is None or entry[1].frame_id != frame_id):
+            try:
+                entry[1] = JointStateBytes(entry[2], frame_id)
+            except ValueError as exc:
+                self.node.get_logger().warn(f'serialized fast path off ({exc}); plain messages')
+                self.fallback = True
+        if self.fallback:
+            if entry[3] is None:
+                entry[3] = conv.joint_state(entry[2], np.zeros(len(entry[2])), 0, frame_id)
+            return conv.update_joint_state(entry[3], values, stamp_ns, frame_id)
+        return entry[1].serialize(values, stamp_ns)
+
+    def close(self) -> None:
+        for entry in self.pubs.values():
+            self.node.destroy_publisher(entry[0])
+        self.pubs.clear()
+
+
+def _p99(values) -> int:
+    return int(np.percentile(np.fromiter(values, np.int64), 99)) if values else 0
+
+
+def _set_fifo(priority: int) -> Optional[str]:
+    """Put the calling thread on SCHED_FIFO; return the refusal, or None."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:  # not Linux, or no CAP_SYS_NICE / rtprio limit
+        return str(exc)
+    return None
+
+
+def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -> None:
+    """Child main loop (see the module docstring)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when we stop
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    try:
+        context = rclpy.Context()
+        rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node(name, namespace=namespace, context=context,
+                                 start_parameter_services=False, use_global_arguments=False)
+        streamer = _Streamer(node, shared, fps)
+    except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
+        conn.send(('error', f'{type(exc).__name__}: {exc}'))
+        return
+    # After rclpy.init: the middleware's own threads keep normal scheduling; publishing is
+    # synchronous in this thread.
+    refusal = _set_fifo(priority) if priority > 0 else None
+    shared[FIFO] = priority if priority > 0 and refusal is None else 0
+    conn.send(('ok', {'pid': os.getpid(), 'fifo_refused': refusal}))
+    try:
+        running = True
+        while running:
+            shared[HEARTBEAT_NS] = time.monotonic_ns()
+            if streamer.t0_ns is None:
+                wait_s = 0.05
+            else:
+                wait_s = (streamer.due_ns(streamer.next_frame) - time.time_ns()) / 1e9
+            if wait_s > _RECEIVE_BEFORE_S:
+                if conn.poll(min(wait_s - _RECEIVE_BEFORE_S, 0.05)):
+                    running = streamer.take(conn.recv())
+                continue
+            if wait_s > 0:
+                time.sleep(wait_s)
+            streamer.stream(time.time_ns())
+    except (EOFError, OSError):
+        pass  # the node went away
+    finally:
+        try:
+            streamer.close()
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+        except Exception:  # noqa: B902 - the process ends anyway
+            pass
+
+
+class StreamProcess:
+    """Handle of the stream child (see the module docstring)."""
+
+    def __init__(self, namespace: str, name: str, fps: float, priority: int = 0,
+                 start_timeout_s: float = 60.0):
+        ctx = mp.get_context('spawn')
+        self.shared = ctx.RawArray('q', N_SLOTS)
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, name='mcis-stream',
+                                args=(child, self.shared, namespace, name, float(fps),
+                                      int(priority)), daemon=True)
+        self.proc.start()
+        child.close()
+        if not self.conn.poll(start_timeout_s):
+            self.close()
+            raise StreamProcessError('the stream process did not start')
+        status, value = self.conn.recv()
+        if status != 'ok':
+            self.close()
+            raise StreamProcessError(f'the stream process failed to start: {value}')
+        self.pid = value['pid']
+        self.fifo_refused: Optional[str] = value['fifo_refused']
+
+    def queue(self, index: int, start: int, t0_ns: int, values: Dict[str, np.ndarray],
+              frame_id: str) -> None:
+        """Hand a clip (real characters' joint values, frames from ``start``) to the stream."""
+        if not self.proc.is_alive():
+            raise StreamProcessError('the stream process has stopped')
+        try:
+            self.conn.send(('clip', int(index), int(start), int(t0_ns), dict(values),
+                            str(frame_id)))
+        except (OSError, BrokenPipeError) as exc:
+            raise StreamProcessError(f'the stream process stopped ({exc})') from exc
+
+    @property
+    def alive(self) -> bool:
+        """Return whether the child runs."""
+        return self.proc.is_alive()
+
+    @property
+    def next_frame(self) -> int:
+        """Return the next frame the stream will publish."""
+        return int(self.shared[NEXT_FRAME])
+
+    @property
+    def t0_ns(self) -> Optional[int]:
+        """Return the wall time of frame 0 (moved on by underruns), or None before it is set."""
+        return int(self.shared[T0_NS]) or None
+
+    def counters(self) -> Dict[str, object]:
+        """Return the stream's counters and timing (p99 over its last 3000 frames)."""
+        s = self.shared
+        return {'underruns': int(s[UNDERRUNS]), 'late_frames': int(s[LATE_FRAMES]),
+                'frames_streamed': int(s[FRAMES]),
+                'publish_delay_ms_p99': round(s[WAKE_P99_US] / 1000.0, 3),
+                'stream_publish_ms_p99': round(s[PUBLISH_P99_US] / 1000.0, 3),
+                'stream_fifo_priority': int(s[FIFO]), 'stream_alive': self.alive}
+
+    def close(self) -> None:
+        """Stop the child (politely, then for good)."""
+        if self.proc.is_alive():
+            try:
+                self.conn.send(('stop',))
+            except (OSError, BrokenPipeError):
+                pass
+            self.proc.join(timeout=5.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(timeout=3.0)
+        self.conn.close()

@@ -1,0 +1,81 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The stream process: frames on the wall-clock schedule, publishers follow the clips."""
+
+import time
+
+from mcis_ros.core.motion.urdf import joint_state_names
+from mcis_ros.ros import qos, topics
+from mcis_ros.ros.stream import StreamProcess
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+FPS = 30.0
+FRAMES = 6
+
+
+def _clip(ids, start, rng):
+    return {c: rng.normal(size=(FRAMES, 69)) for c in ids}
+
+
+def test_frames_stamps_values_tracked_and_retired_publishers(probe):
+    rng = np.random.default_rng(0)
+    states = {c: probe.collect(JointState, topics.character(c, 'joint_states'),
+                               qos.stream(depth=100)) for c in ('a', 'b')}
+    tracked = probe.collect(String, topics.TRACKED, qos.latched())
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_under_test', FPS)
+    try:
+        assert stream.t0_ns is None and stream.next_frame == 0
+        first, second = _clip(('a', 'b'), 0, rng), _clip(('a',), FRAMES, rng)
+        topic_b = probe.node.resolve_topic_name(topics.character('b', 'joint_states'))
+        # Frame 0 due in 3 s: time for discovery, so that no frame is lost before matching.
+        t0 = time.time_ns() + int(3e9)
+        stream.queue(0, 0, t0, first, 'world')
+        assert probe.spin_until(lambda: probe.node.count_publishers(topic_b) == 1, 20.0)
+        stream.queue(1, FRAMES, 0, second, 'world')  # t0 of later clips is ignored
+        assert probe.spin_until(lambda: stream.counters()['underruns'] >= 3, 20.0)
+        probe.spin_for(0.5)
+        counters = stream.counters()
+        assert stream.t0_ns == t0 + counters['underruns'] * int(round(1e9 / FPS))
+        next_frame = stream.next_frame
+    finally:
+        stream.close()
+    assert not stream.alive
+    assert next_frame == 2 * FRAMES and counters['frames_streamed'] == 2 * FRAMES
+    # Every frame of the real characters, stamped with its due time, values as given.
+    a, b = states['a'], states['b']
+    assert len(a) == 2 * FRAMES and len(b) == FRAMES
+    names = joint_state_names('a/')
+    for f, msg in enumerate(a):
+        stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+        assert stamp == t0 + int(round(f * 1e9 / FPS))
+        assert list(msg.name) == names and msg.header.frame_id == 'world'
+        values = first['a'][f] if f < FRAMES else second['a'][f - FRAMES]
+        np.testing.assert_array_equal(np.array(msg.position), values)
+    np.testing.assert_array_equal(np.array(b[-1].position), first['b'][-1])
+    # b's publisher went with the clip that no longer has b, and the tracked list followed.
+    assert [m.data for m in tracked][-2:] == ['a b', 'a']
+
+
+def test_bad_priority_is_refused_or_applied(probe):
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_priority_test', FPS, priority=10)
+    try:
+        fifo = stream.counters()['stream_fifo_priority']
+        # Applied (root, CAP_SYS_NICE or an rtprio limit) or refused with the reason kept.
+        assert (fifo == 10 and stream.fifo_refused is None) or \
+            (fifo == 0 and stream.fifo_refused)
+    finally:
+        stream.close()
