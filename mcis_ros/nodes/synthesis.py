@@ -26,6 +26,7 @@ services and take effect from the next generated clip.
 
 from collections import deque
 from dataclasses import dataclass
+import sys
 import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
@@ -452,6 +453,11 @@ class SynthesisNode(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the synthesis node until shut down."""
+    # The executor threads (the clustering plan, the decisions) must get the interpreter lock
+    # within a millisecond or so while other threads of the node run Python: with the default
+    # switch interval (5 ms) the plan missed cluster_timeout_s in 2 of 3 runs of
+    # test/ros/test_loop.py, with 1 ms in none of 3.
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     node = None
     try:
