@@ -86,7 +86,7 @@ def register(sub) -> None:
     lv.add_argument('--model', default=None, help='model stem (default: shipped)')
     lv.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
                     help='parameter override, as mcis scene --param')
-    _priority_args(lv, 0)
+    _priority_args(lv, None, 0)
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
     pl = bsub.add_parser(
@@ -132,20 +132,21 @@ def register(sub) -> None:
     al.add_argument('--long-seconds', type=positive_int, default=600,
                     help='length of the 64-character run (default 600; 0 skips it)')
     al.add_argument('--repeats', type=positive_int, default=3)
-    _priority_args(al, 50)
+    _priority_args(al, None, 50)
     al.set_defaults(func=_bench_all)
 
 
-def _priority_args(parser, default: int) -> None:
+def _priority_args(parser, stream: Optional[int], probe: int) -> None:
     """Add --stream-priority and --rt-probe-priority (SCHED_FIFO, 0: normal scheduling)."""
-    parser.add_argument('--stream-priority', type=priority, default=default,
+    parser.add_argument('--stream-priority', type=priority, default=stream,
                         help='synthesis:stream_priority of the runs (SCHED_FIFO priority of '
-                             f'the stream process; default {default}; refused without '
-                             'CAP_SYS_NICE or an rtprio limit, then normal scheduling)')
-    parser.add_argument('--rt-probe-priority', type=priority, default=default,
+                             'the stream process; default: as configured, 50; refused '
+                             'without CAP_SYS_NICE or an rtprio limit, then normal '
+                             'scheduling)')
+    parser.add_argument('--rt-probe-priority', type=priority, default=probe,
                         help='also time the joint states in a second probe on SCHED_FIFO at '
                              f'this priority, as a real-time controller runs (default '
-                             f'{default}; 0: no second probe)')
+                             f'{probe}; 0: no second probe)')
 
 
 def priority(text: str) -> int:
@@ -515,9 +516,10 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     }
 
 
-def _with_stream_priority(params: List[str], value: int) -> List[str]:
-    """Return ``params`` with synthesis:stream_priority (a --param given wins)."""
-    if value and not any(p.split('=')[0].endswith('stream_priority') for p in params):
+def _with_stream_priority(params: List[str], value: Optional[int]) -> List[str]:
+    """Return ``params`` with synthesis:stream_priority unless None (a --param given wins)."""
+    if value is not None and \
+            not any(p.split('=')[0].endswith('stream_priority') for p in params):
         return list(params) + [f'synthesis:stream_priority={value}']
     return list(params)
 
@@ -767,8 +769,9 @@ Sequential / batched time, same run:
 
 {args.live_seconds} s streamed per N (the first seconds are not measured);
 realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up). Stream
-process on `SCHED_FIFO` priority {args.stream_priority} (`synthesis:stream_priority`; 0:
-normal scheduling; `stream_fifo_priority` in the JSON says what the node got).
+process on `SCHED_FIFO` priority {'as configured (50)' if args.stream_priority is None else args.stream_priority}
+(`synthesis:stream_priority`; 0: normal scheduling; `stream_fifo_priority` in the JSON says
+what the node got).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
                     'clip_compute_ms_p99', 'joint_state_latency_rt_ms_p99',

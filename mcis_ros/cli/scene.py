@@ -41,6 +41,7 @@ section). The runner:
 """
 
 import argparse
+import faulthandler
 import importlib
 import json
 import os
@@ -62,6 +63,7 @@ CLEAN_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
 BACKOFF_S = (0.5, 8.0)                      # first and longest wait before a restart
 STABLE_S = 20.0                             # a child up this long resets its back-off
 SERVICE_TIMEOUT_S = 15.0
+RUNNER_TEARDOWN_S = 30.0  # the runner's own middleware teardown, at most
 STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
 SYNTHESIS_STATUS = 'mcis: synthesis'
 COUNTERS = ('underruns', 'late_frames', 'clips', 'cluster_fallbacks', 'undecided', 'ignored',
@@ -562,10 +564,16 @@ class SceneRunner:
             self.stop_event.set()
             self._stop_children()
             events.join(timeout=SERVICE_TIMEOUT_S + 1.0)
+            # The spinner ends before the node is destroyed, so that no entity is destroyed
+            # under a wait in another thread. A teardown that still hangs (seen once: the
+            # middleware under a call holding the interpreter lock) ends the process after
+            # RUNNER_TEARDOWN_S with every thread's stack on stderr, not hours later.
+            faulthandler.dump_traceback_later(RUNNER_TEARDOWN_S, exit=True)
             executor.shutdown(timeout_sec=2.0)
+            spinner.join(timeout=5.0)
             node.destroy_node()
             context.try_shutdown()
-            spinner.join(timeout=5.0)
+            faulthandler.cancel_dump_traceback_later()
             if recorder is not None:
                 recorder.close()
             for s, h in handlers.items():

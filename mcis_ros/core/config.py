@@ -354,9 +354,10 @@ class LiveConfig:
     generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
                                       'the streams and the other nodes get the CPU first (no '
                                       'gain measured on the 2-core VM, docs/performance.md)')
-    stream_priority: int = doc(0, 'SCHED_FIFO priority of the stream process (1-99; 0: normal '
-                                  'scheduling); needs CAP_SYS_NICE or an rtprio limit, a '
-                                  'refusal is logged and the stream runs normally')
+    stream_priority: int = doc(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
+                                   'normal scheduling); needs CAP_SYS_NICE or an rtprio '
+                                   'limit (as ros2_control, which asks for 50 too), a refusal '
+                                   'is logged once and the stream runs normally')
 
     def __post_init__(self):
         _check(isinstance(self.characters, int) and self.characters >= 1, 'characters',

@@ -14,6 +14,7 @@
 
 """Spinning an executor so that a node survives entities destroyed while it waits."""
 
+import faulthandler
 import os
 import sys
 import threading
@@ -51,24 +52,41 @@ def spin(executor: Executor, node, max_invalid: int = 1000) -> int:
 
 
 TEARDOWN_TIMEOUT_S = 8.0
+BACKSTOP_S = 4.0  # after the timeout, for a hang that holds the interpreter lock
 
 
-def teardown_guard(name: str, timeout_s: float = TEARDOWN_TIMEOUT_S) -> threading.Timer:
+class TeardownGuard:
+    """The watchdogs of :func:`teardown_guard`; ``cancel()`` when the teardown is done."""
+
+    def __init__(self, name: str, timeout_s: float):
+        def expire() -> None:
+            print(f'{name}: teardown did not finish within {timeout_s:g} s (middleware); '
+                  'exiting', file=sys.stderr, flush=True)
+            os._exit(0)
+
+        self.timer = threading.Timer(timeout_s, expire)
+        self.timer.daemon = True
+        self.timer.start()
+        # The timer is a Python thread: it cannot run while a C call holds the interpreter
+        # lock. faulthandler's watchdog is a native thread: it writes every thread's stack
+        # to stderr (what was hanging) and ends the process with status 1.
+        faulthandler.dump_traceback_later(timeout_s + BACKSTOP_S, exit=True)
+
+    def cancel(self) -> None:
+        """Stop both watchdogs."""
+        self.timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
+
+
+def teardown_guard(name: str, timeout_s: float = TEARDOWN_TIMEOUT_S) -> TeardownGuard:
     """
-    Start a watchdog for a node's teardown (destroy_node, rclpy.shutdown); return it.
+    Start the watchdogs of a node's teardown (destroy_node, rclpy.shutdown); return them.
 
     If the teardown has not finished after ``timeout_s`` the process says so on stderr and
-    exits (code 0: the node was asked to stop and its work is done). Seen twice in full
-    test runs here, cause not found: a node that was asked to stop outlived the runner's
-    SIGINT and SIGTERM timeouts and was killed. Cancel the returned timer when the teardown
-    is done.
+    exits (code 0: the node was asked to stop and its work is done). Seen in full test runs
+    here, cause not found: a node that was asked to stop outlived the runner's SIGINT and
+    SIGTERM timeouts and was killed. Where the hang holds the interpreter lock (a middleware
+    call that does not release it), a native watchdog ``BACKSTOP_S`` later dumps every
+    thread's stack and exits with status 1. Cancel the guard when the teardown is done.
     """
-    def expire() -> None:
-        print(f'{name}: teardown did not finish within {timeout_s:g} s (middleware); '
-              'exiting', file=sys.stderr, flush=True)
-        os._exit(0)
-
-    timer = threading.Timer(timeout_s, expire)
-    timer.daemon = True
-    timer.start()
-    return timer
+    return TeardownGuard(name, timeout_s)

@@ -106,3 +106,18 @@ def test_teardown_guard_ends_a_hung_teardown_and_cancels_cleanly():
     ok = subprocess.run([sys.executable, '-c', code.format('g.cancel()')], capture_output=True,
                         text=True, timeout=30)
     assert ok.returncode == 0 and 'done' in ok.stdout and not ok.stderr
+
+
+def test_teardown_guard_backstop_ends_a_hang_that_holds_the_interpreter_lock():
+    # A catastrophic regular expression runs in C without releasing the lock: the Python
+    # timer cannot fire; the native watchdog dumps the stacks and ends the process.
+    code = ('import re; from mcis_ros.ros.spin import teardown_guard; '
+            'g = teardown_guard("demo", 0.3); re.match(r"(a+)+$", "a" * 64 + "b"); '
+            'print("done")')
+    t0 = time.monotonic()
+    hung = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60)
+    elapsed = time.monotonic() - t0
+    assert hung.returncode == 1 and 'done' not in hung.stdout, hung
+    assert 'most recent call first' in hung.stderr, hung.stderr
+    assert 0.3 + 4.0 <= elapsed < 30.0, elapsed
