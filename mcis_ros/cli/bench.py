@@ -718,6 +718,7 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
         return f'{(a - b) / b * 100:+.1f} %' if b else 'n/a'
 
     spacing = (long_row or live_rows[-1])['sample_spacing']
+    fifo = 'as configured (50)' if args.stream_priority is None else args.stream_priority
     quality = [{'metric': k, f'live (batched, {steps} steps, {spacing})': q_live[k],
                 'live std over seeds': q_live[f'{k}_std'],
                 "reference (sequential, 50 steps, the model's spacing)": q_ref[k],
@@ -769,7 +770,7 @@ Sequential / batched time, same run:
 
 {args.live_seconds} s streamed per N (the first seconds are not measured);
 realtime_factor = seconds of motion streamed per wall second (1.0 = keeping up). Stream
-process on `SCHED_FIFO` priority {'as configured (50)' if args.stream_priority is None else args.stream_priority}
+process on `SCHED_FIFO` priority {fifo}
 (`synthesis:stream_priority`; 0: normal scheduling; `stream_fifo_priority` in the JSON says
 what the node got).
 

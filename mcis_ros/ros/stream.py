@@ -140,6 +140,14 @@ class _Streamer:
         if now_ns - due > 0.5 * self.period_ns:
             self.shared[LATE_FRAMES] += 1
         start = time.monotonic_ns()
+        new_clip = clip.index != self.playing
+        if new_clip:
+            self.playing = clip.index
+            real = sorted(clip.values)
+            if real != self.tracked:  # the tracked list changes with the clip's first frame
+                self.tracked = real
+                _, String = self._types
+                self.tracked_pub.publish(String(data=' '.join(real)))
         i = f - clip.start
         for cid, values in clip.values.items():
             entry = self.pubs.get(cid)
@@ -149,15 +157,8 @@ class _Streamer:
         self.next_frame = f + 1
         self.shared[NEXT_FRAME] = self.next_frame
         self.shared[FRAMES] += 1
-        if clip.index != self.playing:
-            # After the frame: the bookkeeping of a new clip never delays its first frame.
-            self.playing = clip.index
-            self._retire()
-            real = sorted(clip.values)
-            if real != self.tracked:
-                self.tracked = real
-                _, String = self._types
-                self.tracked_pub.publish(String(data=' '.join(real)))
+        if new_clip:
+            self._retire()  # after the frame: destroying publishers never delays it
         if self.next_frame % int(self.fps) == 0:
             self.shared[WAKE_P99_US] = _p99(self.wake_us)
             self.shared[PUBLISH_P99_US] = _p99(self.publish_us)

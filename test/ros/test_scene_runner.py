@@ -168,8 +168,10 @@ def test_join_and_leave_show_in_the_tracked_list(scene):
     assert tracked[0][1] == ['c0', 'c1', 'c2', 'c3', 'c4']
     joined = next(t for t, ids in tracked if 'c5' in ids)
     left = next(t for t, ids in tracked if 'c5' in ids and 'c1' not in ids)
-    assert 3.0 <= joined <= 3.0 + 3.0, tracked   # from the next clip on (1 s clips)
-    assert 5.0 <= left <= 5.0 + 3.0, tracked
+    # From the next generated clip on (1 s clips, two generated ahead: at most 3 s later,
+    # plus the delivery of the list itself, published with that clip's first frame).
+    assert 3.0 <= joined <= 3.0 + 3.0 + 0.1, tracked
+    assert 5.0 <= left <= 5.0 + 3.0 + 0.1, tracked
     assert tracked[-1][1] == ['c0', 'c2', 'c3', 'c4', 'c5']
     events = {(e['kind'], e['at_s']): e for e in scene['summary']['events']}
     assert events[('join', 3.0)]['accepted'] and events[('join', 3.0)]['id'] == 'c5'
