@@ -97,6 +97,8 @@
     publish_virtual: true
     # nice increment of the generation process (0-19) so that the streams and the other nodes get the CPU first (no gain measured on the 2-core VM, docs/performance.md)
     generation_niceness: 0
+    # Linux scheduling policy of the generation process: 'other' (normal), 'batch' or 'idle' (preempted at once by any other task that wakes; unprivileged; a small gain for subscribers measured, docs/performance.md)
+    generation_policy: 'other'
     # SCHED_FIFO priority of the stream process (1-99; 0: normal scheduling); needs CAP_SYS_NICE or an rtprio limit (as ros2_control, which asks for 50 too), a refusal is logged once and the stream runs normally
     stream_priority: 50
 

@@ -354,6 +354,11 @@ class LiveConfig:
     generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
                                       'the streams and the other nodes get the CPU first (no '
                                       'gain measured on the 2-core VM, docs/performance.md)')
+    generation_policy: str = doc('other', 'Linux scheduling policy of the generation process: '
+                                          "'other' (normal), 'batch' or 'idle' (preempted "
+                                          'at once by any other task that wakes; unprivileged; '
+                                          'a small gain for subscribers measured, '
+                                          'docs/performance.md)')
     stream_priority: int = doc(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
                                    'normal scheduling); needs CAP_SYS_NICE or an rtprio '
                                    'limit (as ros2_control, which asks for 50 too), a refusal '
@@ -381,8 +386,13 @@ class LiveConfig:
                'must be an integer >= 1')
         _check(isinstance(self.generation_niceness, int) and 0 <= self.generation_niceness <= 19,
                'generation_niceness', 'must be an integer in [0, 19]')
+        _check(self.generation_policy in GENERATION_POLICIES, 'generation_policy',
+               f'must be one of {", ".join(GENERATION_POLICIES)}')
         _check(isinstance(self.stream_priority, int) and 0 <= self.stream_priority <= 99,
                'stream_priority', 'must be an integer in [0, 99]')
+
+
+GENERATION_POLICIES = ('other', 'batch', 'idle')
 
 
 @dataclass(frozen=True)

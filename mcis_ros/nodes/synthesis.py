@@ -124,7 +124,7 @@ class SynthesisNode(Node):
         super().__init__('synthesis', **kwargs)
         self.params = ConfigParameters(self, LiveConfig(), read_only=(
             'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
-            'stream_priority', 'sample_spacing'))
+            'generation_policy', 'stream_priority', 'sample_spacing'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -134,6 +134,7 @@ class SynthesisNode(Node):
             self.scene = SceneProcess(model, self.scene_params.config, live.seed,
                                       live.sample_steps, live.threads,
                                       niceness=live.generation_niceness,
+                                      policy=live.generation_policy,
                                       spacing=None if live.sample_spacing == 'model'
                                       else live.sample_spacing)
         except SceneProcessError as exc:
@@ -142,6 +143,9 @@ class SynthesisNode(Node):
             self.scene.close()
             raise ValueError(f'fps {live.fps} differs from the model frame rate '
                              f'{self.scene.clip_cfg["fps"]}')
+        if self.scene.policy_refused:
+            self.get_logger().warn(f'generation_policy {self.scene.policy_refused}; the '
+                                   'generation process runs with normal scheduling')
         # The joint-state stream: a process of its own, so that a due frame never waits for
         # this process's interpreter lock (mcis_ros/ros/stream.py).
         try:

@@ -48,3 +48,19 @@ def test_generation_runs_niced_and_continues_each_character(shipped_bundle):
 def test_priority_settings_out_of_range_are_refused_by_name(field, value):
     with pytest.raises(ConfigError, match=field):
         LiveConfig(**{field: value})
+
+
+def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):
+    scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
+                         threads=1, policy='idle')
+    try:
+        assert scene.policy_refused is None
+        assert os.sched_getscheduler(scene.pid) == os.SCHED_IDLE
+        assert sorted(scene.reset(2)['values'])  # and it generates
+    finally:
+        scene.close()
+
+
+def test_unknown_generation_policy_is_refused_by_name():
+    with pytest.raises(ConfigError, match='generation_policy'):
+        LiveConfig(generation_policy='fifo')

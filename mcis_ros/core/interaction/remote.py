@@ -69,7 +69,8 @@ def _counts(scene) -> Tuple[int, int, int]:
 
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
-           threads: int, niceness: int = 0, spacing: Optional[str] = None) -> None:
+           threads: int, niceness: int = 0, spacing: Optional[str] = None,
+           policy: str = 'other') -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
@@ -77,6 +78,15 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         # Generation is throughput work with a second of slack; the streams of the parent
         # and the other nodes must get a core within a millisecond when they wake.
         os.nice(niceness)
+    refused = None
+    if policy != 'other':
+        # Before torch starts its threads, so that they inherit it. SCHED_IDLE: any task of
+        # another policy that wakes preempts the model at once (unprivileged on Linux).
+        try:
+            os.sched_setscheduler(0, {'batch': os.SCHED_BATCH, 'idle': os.SCHED_IDLE}[policy],
+                                  os.sched_param(0))
+        except (AttributeError, OSError) as exc:  # not Linux
+            refused = f'{policy}: {exc}'
     import torch
     from mcis_ros.core import paths
     from mcis_ros.core.interaction.scene import InteractionScene
@@ -88,7 +98,8 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         sampler = PairClipSampler(bundle, steps=steps, spacing=spacing)
         scene = InteractionScene(sampler, from_dict(SceneConfig, scene_cfg), seed=seed,
                                  record=False)
-        conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid()}))
+        conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid(),
+                          'policy_refused': refused}))
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
@@ -134,12 +145,12 @@ class SceneProcess:
 
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
-                 spacing: Optional[str] = None):
+                 spacing: Optional[str] = None, policy: str = 'other'):
         ctx = mp.get_context('spawn')
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, name='mcis-scene',
                                 args=(child, model, to_dict(scene_cfg), seed, steps, threads,
-                                      niceness, spacing),
+                                      niceness, spacing, policy),
                                 daemon=True)
         self.proc.start()
         child.close()
@@ -153,6 +164,7 @@ class SceneProcess:
             raise SceneProcessError(f'the scene process failed to start: {value}')
         self.clip_cfg = value['clip']
         self.pid = value['pid']
+        self.policy_refused: Optional[str] = value['policy_refused']
 
     def _call(self, method: str, *args) -> Any:
         if not self.proc.is_alive():
