@@ -308,7 +308,7 @@ class SynthesisNode(Node):
         start, length = int(result['start_frame']), len(next(iter(values.values())))
         self._sync_publishers(virtual, self.skeletons)
         start_ns = self._frame_time_ns(start)
-        self.stream.queue(result['clip_index'], start, self.t0_ns,
+        self.stream.queue(result['clip_index'], start, length, self.t0_ns,
                           {c: v for c, v in values.items() if not virtual[c]}, live.frame_id)
         self.queued.append(_Queued(start, length, frozenset(values)))
         # Paced: a burst of every character's ~35 KB clip at once overflows Fast DDS's

@@ -54,10 +54,11 @@ class StreamProcessError(RuntimeError):
 class _Clip:
     __slots__ = ('index', 'start', 'length', 'values', 'frame_id')
 
-    def __init__(self, index: int, start: int, values: Dict[str, np.ndarray], frame_id: str):
+    def __init__(self, index: int, start: int, length: int, values: Dict[str, np.ndarray],
+                 frame_id: str):
         self.index = index
         self.start = start
-        self.length = len(next(iter(values.values()))) if values else 0
+        self.length = length  # a clip of only virtual characters still takes its frames
         self.values = values
         self.frame_id = frame_id
 
@@ -96,14 +97,14 @@ class _Streamer:
         if kind == 'stop':
             return False
         if kind == 'clip':
-            _, index, start, t0_ns, values, frame_id = message
+            _, index, start, length, t0_ns, values, frame_id = message
             if self.t0_ns is None:
                 self.t0_ns = int(t0_ns)
                 self.shared[T0_NS] = self.t0_ns
             for cid in values:
                 if cid not in self.pubs:
                     self._create(cid)
-            self.buffer.append(_Clip(int(index), int(start), values, frame_id))
+            self.buffer.append(_Clip(int(index), int(start), int(length), values, frame_id))
         return True
 
     def _create(self, cid: str) -> None:
@@ -267,14 +268,14 @@ class StreamProcess:
         self.pid = value['pid']
         self.fifo_refused: Optional[str] = value['fifo_refused']
 
-    def queue(self, index: int, start: int, t0_ns: int, values: Dict[str, np.ndarray],
-              frame_id: str) -> None:
-        """Hand a clip (real characters' joint values, frames from ``start``) to the stream."""
+    def queue(self, index: int, start: int, length: int, t0_ns: int,
+              values: Dict[str, np.ndarray], frame_id: str) -> None:
+        """Hand a clip (``length`` frames from ``start``; real characters' values) over."""
         if not self.proc.is_alive():
             raise StreamProcessError('the stream process has stopped')
         try:
-            self.conn.send(('clip', int(index), int(start), int(t0_ns), dict(values),
-                            str(frame_id)))
+            self.conn.send(('clip', int(index), int(start), int(length), int(t0_ns),
+                            dict(values), str(frame_id)))
         except (OSError, BrokenPipeError) as exc:
             raise StreamProcessError(f'the stream process stopped ({exc})') from exc
 

@@ -43,9 +43,11 @@ def test_frames_stamps_values_tracked_and_retired_publishers(probe):
         topic_b = probe.node.resolve_topic_name(topics.character('b', 'joint_states'))
         # Frame 0 due in 3 s: time for discovery, so that no frame is lost before matching.
         t0 = time.time_ns() + int(3e9)
-        stream.queue(0, 0, t0, first, 'world')
+        stream.queue(0, 0, FRAMES, t0, first, 'world')
         assert probe.spin_until(lambda: probe.node.count_publishers(topic_b) == 1, 20.0)
-        stream.queue(1, FRAMES, 0, second, 'world')  # t0 of later clips is ignored
+        stream.queue(1, FRAMES, FRAMES, 0, second, 'world')  # t0 of later clips is ignored
+        # A clip without real characters takes its frames (no underruns, nothing published).
+        stream.queue(2, 2 * FRAMES, FRAMES, 0, {}, 'world')
         assert probe.spin_until(lambda: stream.counters()['underruns'] >= 3, 20.0)
         probe.spin_for(0.5)
         counters = stream.counters()
@@ -54,7 +56,7 @@ def test_frames_stamps_values_tracked_and_retired_publishers(probe):
     finally:
         stream.close()
     assert not stream.alive
-    assert next_frame == 2 * FRAMES and counters['frames_streamed'] == 2 * FRAMES
+    assert next_frame == 3 * FRAMES and counters['frames_streamed'] == 3 * FRAMES
     # Every frame of the real characters, stamped with its due time, values as given.
     a, b = states['a'], states['b']
     assert len(a) == 2 * FRAMES and len(b) == FRAMES
@@ -66,8 +68,9 @@ def test_frames_stamps_values_tracked_and_retired_publishers(probe):
         values = first['a'][f] if f < FRAMES else second['a'][f - FRAMES]
         np.testing.assert_array_equal(np.array(msg.position), values)
     np.testing.assert_array_equal(np.array(b[-1].position), first['b'][-1])
-    # b's publisher went with the clip that no longer has b, and the tracked list followed.
-    assert [m.data for m in tracked][-2:] == ['a b', 'a']
+    # b's publisher went with the clip that no longer has b, the tracked list followed (and
+    # is empty for the clip without real characters).
+    assert [m.data for m in tracked][-3:] == ['a b', 'a', '']
 
 
 def test_bad_priority_is_refused_or_applied(probe):
