@@ -14,7 +14,6 @@
 
 """``mcis bench``: measured speed of the model, the scene and the live graph (JSON)."""
 
-import argparse
 import json
 from pathlib import Path
 import platform
@@ -23,7 +22,7 @@ import time
 from typing import Dict, List, Optional
 
 from mcis_ros.cli.common import (
-    CliError, display_path, non_negative_int, positive_int, print_json)
+    CliError, display_path, fifo_priority, non_negative_int, positive_int, print_json)
 from mcis_ros.core import paths
 from mcis_ros.core.config import SPACINGS
 import numpy as np
@@ -138,26 +137,15 @@ def register(sub) -> None:
 
 def _priority_args(parser, stream: Optional[int], probe: int) -> None:
     """Add --stream-priority and --rt-probe-priority (SCHED_FIFO, 0: normal scheduling)."""
-    parser.add_argument('--stream-priority', type=priority, default=stream,
+    parser.add_argument('--stream-priority', type=fifo_priority, default=stream,
                         help='synthesis:stream_priority of the runs (SCHED_FIFO priority of '
                              'the stream process; default: as configured, 50; refused '
                              'without CAP_SYS_NICE or an rtprio limit, then normal '
                              'scheduling)')
-    parser.add_argument('--rt-probe-priority', type=priority, default=probe,
+    parser.add_argument('--rt-probe-priority', type=fifo_priority, default=probe,
                         help='also time the joint states in a second probe on SCHED_FIFO at '
                              f'this priority, as a real-time controller runs (default '
                              f'{probe}; 0: no second probe)')
-
-
-def priority(text: str) -> int:
-    """Parse a SCHED_FIFO priority, 0 to 99 (an argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 99:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a priority in [0, 99]')
-    return value
 
 
 def _emit(out: Dict[str, object], pretty: bool) -> None:
@@ -461,8 +449,11 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     start, end = runner.marks.get('start', {}), runner.marks.get('end', {})
 
     def delta(key):
+        """Return the growth of a synthesis counter over the window; None if not seen twice."""
+        if key not in start or key not in end:
+            return None  # a diagnostics message missed at one end: unknown, not 0
         try:
-            return int(end.get(key, 0)) - int(start.get(key, 0))
+            return int(end[key]) - int(start[key])
         except ValueError:
             return None
 

@@ -63,6 +63,14 @@ def non_negative_int(value: str) -> int:
     return v
 
 
+def fifo_priority(value: str) -> int:
+    """Argparse type: a SCHED_FIFO priority, 0 (normal scheduling) to 99."""
+    v = non_negative_int(value)
+    if v > 99:
+        raise argparse.ArgumentTypeError(f'must be <= 99, got {v}')
+    return v
+
+
 def positive_float(value: str) -> float:
     """Argparse type: a finite number > 0."""
     try:

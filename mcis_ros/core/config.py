@@ -24,6 +24,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Tuple, Type, TypeVar
 
+from mcis_ros.core.processes import POLICIES
+
 T = TypeVar('T')
 
 
@@ -392,7 +394,7 @@ class LiveConfig:
                'stream_priority', 'must be an integer in [0, 99]')
 
 
-GENERATION_POLICIES = ('other', 'batch', 'idle')
+GENERATION_POLICIES = ('other',) + tuple(POLICIES)  # 'other': the normal policy
 
 
 @dataclass(frozen=True)

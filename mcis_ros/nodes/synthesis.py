@@ -43,7 +43,7 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.serialized import TrajectoryBytes
+from mcis_ros.ros.serialized import CharacterMessages
 from mcis_ros.ros.spin import spin, teardown_guard
 from mcis_ros.ros.stream import StreamProcess, StreamProcessError
 import numpy as np
@@ -88,29 +88,9 @@ class _Publishers:
             event_callbacks=quiet)
         self.description.publish(conv.string(urdf))
         # Pre-serialized messages refreshed in place (mcis_ros/ros/serialized.py): rclpy's
-        # field-by-field conversion of 30 points of 69 joints takes 5 times as long. Plain
-        # messages where the fast path is refused.
-        self._trajectory_bytes: Dict[int, TrajectoryBytes] = {}
-        self._fallback = False
-
-    def joint_trajectory(self, values: np.ndarray, start_ns: int, fps: float, frame_id: str):
-        """Return the JointTrajectory of a clip: CDR bytes, or a message on the fallback."""
-        ser = self._trajectory_bytes.get(len(values))
-        if not self._fallback and (ser is None or ser.frame_id != frame_id or ser.fps != fps):
-            ser = self._fast(TrajectoryBytes, self.names, len(values), fps, frame_id)
-            self._trajectory_bytes[len(values)] = ser
-        if self._fallback:
-            return conv.joint_trajectory(self.names, values, start_ns, fps, frame_id)
-        return ser.serialize(values, start_ns)
-
-    def _fast(self, cls, *args):
-        try:
-            return cls(*args)
-        except ValueError as exc:
-            self.node.get_logger().warn(f'serialized fast path off ({exc}); plain messages',
-                                        once=True)
-            self._fallback = True
-            return None
+        # field-by-field conversion of 30 points of 69 joints takes 5 times as long.
+        self.messages = CharacterMessages(self.names, lambda reason: node.get_logger().warn(
+            f'serialized fast path off ({reason}); plain messages', once=True))
 
     def destroy(self) -> None:
         for pub in (self.trajectory, self.description):
@@ -320,7 +300,7 @@ class SynthesisNode(Node):
             with self.pubs_lock:
                 pubs = self.pubs.get(cid)
                 if pubs is not None and (not virtual[cid] or live.publish_virtual):
-                    pubs.trajectory.publish(pubs.joint_trajectory(
+                    pubs.trajectory.publish(pubs.messages.joint_trajectory(
                         v, start_ns, live.fps, live.frame_id))
         self.stats['clips'] += 1
 
@@ -348,10 +328,13 @@ class SynthesisNode(Node):
 
     def _retire_publishers(self) -> None:
         """Destroy the publishers of characters in no clip from the one now playing on."""
-        frame = self.stream.next_frame
+        frame, played = self.stream.next_frame, False
         while len(self.queued) > 1 and self.queued[1].start <= frame:
             self.queued.popleft()
-        keep = set().union(*(q.ids for q in self.queued)) if self.queued else set()
+            played = True
+        if not played:
+            return  # the playing clip is the same as at the last call: nobody left since
+        keep = set().union(*(q.ids for q in self.queued))
         with self.pubs_lock:
             for cid in [c for c in self.pubs if c not in keep]:
                 self.pubs.pop(cid).destroy()

@@ -28,7 +28,6 @@ controller would run; where that is refused it says so and exits with status 3.
 """
 
 import argparse
-import os
 import signal
 import struct
 import sys
@@ -36,6 +35,7 @@ import threading
 import time
 from typing import List, Optional
 
+from mcis_ros.core.processes import set_fifo
 import numpy as np
 
 
@@ -64,12 +64,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     if not ids:
         p.error('--ids names no character')
 
-    if args.priority:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
-        except (AttributeError, OSError) as exc:
-            print(f'probe: SCHED_FIFO {args.priority} refused ({exc})', file=sys.stderr)
-            return 3
+    refused = set_fifo(args.priority) if args.priority else None
+    if refused:
+        print(f'probe: SCHED_FIFO {args.priority} refused ({refused})', file=sys.stderr)
+        return 3
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions

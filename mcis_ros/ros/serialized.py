@@ -29,7 +29,7 @@ anything else (ValueError) and the callers then use plain messages.
 """
 
 import struct
-from typing import List, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 from mcis_ros.ros import conversions as conv
 import numpy as np
@@ -118,3 +118,49 @@ class TrajectoryBytes:
                              f'got {values.shape}')
         vel = conv.trajectory_velocities(values, self.fps)
         return self._patched.fill(np.stack([values, vel], axis=1), start_ns)
+
+
+class CharacterMessages:
+    """
+    One character's JointState / JointTrajectory: pre-serialized, plain where refused.
+
+    Keeps one template per frame id (and point count, frame rate) and rebuilds it when they
+    change. Where a template is refused (a CDR layout it cannot patch) it calls
+    ``on_fallback(reason)`` once and returns plain messages from then on.
+    """
+
+    def __init__(self, names: List[str], on_fallback: Callable[[str], None] = lambda _: None):
+        self.names = list(names)
+        self.on_fallback = on_fallback
+        self.fallback = False
+        self._state: Optional[JointStateBytes] = None
+        self._plain_state = None
+        self._trajectories: Dict[int, TrajectoryBytes] = {}
+
+    def _build(self, cls, *args):
+        try:
+            return cls(self.names, *args)
+        except ValueError as exc:
+            self.fallback = True
+            self.on_fallback(str(exc))
+            return None
+
+    def joint_state(self, values: np.ndarray, stamp_ns: int, frame_id: str):
+        """Return one frame as CDR bytes (or a JointState on the fallback)."""
+        if not self.fallback and (self._state is None or self._state.frame_id != frame_id):
+            self._state = self._build(JointStateBytes, frame_id)
+        if self.fallback:
+            if self._plain_state is None:
+                self._plain_state = conv.joint_state(self.names, values, stamp_ns, frame_id)
+            return conv.update_joint_state(self._plain_state, values, stamp_ns, frame_id)
+        return self._state.serialize(values, stamp_ns)
+
+    def joint_trajectory(self, values: np.ndarray, start_ns: int, fps: float, frame_id: str):
+        """Return a clip as CDR bytes (or a JointTrajectory on the fallback)."""
+        ser = self._trajectories.get(len(values))
+        if not self.fallback and (ser is None or ser.frame_id != frame_id or ser.fps != fps):
+            ser = self._trajectories[len(values)] = self._build(
+                TrajectoryBytes, len(values), fps, frame_id)
+        if self.fallback:
+            return conv.joint_trajectory(self.names, values, start_ns, fps, frame_id)
+        return ser.serialize(values, start_ns)

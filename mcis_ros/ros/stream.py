@@ -32,14 +32,24 @@ numpy arrays from the node that started the child: nothing from outside is ever 
 from collections import deque
 import multiprocessing as mp
 import os
+import signal
 import time
 from typing import Deque, Dict, List, Optional
 
+from mcis_ros.core.motion.urdf import joint_state_names
+from mcis_ros.core.processes import set_fifo, start_child, stop_child
+from mcis_ros.ros import qos, topics
+from mcis_ros.ros.serialized import CharacterMessages
 import numpy as np
+import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 # Slots of the shared int64 array (written by the child, read by the node).
-NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, \
-    HEARTBEAT_NS, FIFO, N_SLOTS = range(10)
+NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, FIFO, \
+    N_SLOTS = range(9)
 
 # The child reads the pipe (a clip is about 1 MB at 64 characters) only while a frame is at
 # least this far from due, so that a transfer never delays a frame; the rest of the wait is a
@@ -67,26 +77,18 @@ class _Streamer:
     """The child's state: the clip buffer, the publishers, the schedule and its counters."""
 
     def __init__(self, node, shared, fps: float):
-        from mcis_ros.ros import qos, topics
-        from rclpy.event_handler import PublisherEventCallbacks
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
         self.node = node
         self.shared = shared
         self.fps = fps
         self.period_ns = 1e9 / fps
         self.buffer: Deque[_Clip] = deque()
-        self.pubs: Dict[str, list] = {}  # id -> [publisher, JointStateBytes, names, message]
+        self.pubs: Dict[str, tuple] = {}  # id -> (publisher, CharacterMessages)
         self.playing = -1
         self.tracked: Optional[List[str]] = None
         self.t0_ns: Optional[int] = None
         self.next_frame = 0
         self.wake_us: Deque[int] = deque(maxlen=3000)
         self.publish_us: Deque[int] = deque(maxlen=3000)
-        self.fallback = False
-        self._types = (JointState, String)
-        self._topics = topics
-        self._qos = qos.stream()
         self._quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
 
@@ -108,12 +110,13 @@ class _Streamer:
         return True
 
     def _create(self, cid: str) -> None:
-        from mcis_ros.core.motion.urdf import joint_state_names
-        JointState, _ = self._types
-        names = joint_state_names(f'{cid}/')
-        pub = self.node.create_publisher(JointState, self._topics.character(cid, 'joint_states'),
-                                         self._qos, event_callbacks=self._quiet)
-        self.pubs[cid] = [pub, None, names, None]
+        pub = self.node.create_publisher(JointState, topics.character(cid, 'joint_states'),
+                                         qos.stream(), event_callbacks=self._quiet)
+        self.pubs[cid] = (pub, CharacterMessages(joint_state_names(f'{cid}/'), self._fallback))
+
+    def _fallback(self, reason: str) -> None:
+        self.node.get_logger().warn(f'serialized fast path off ({reason}); plain messages',
+                                    once=True)
 
     def _retire(self) -> None:
         """Destroy the publishers of characters in no clip from the playing one on."""
@@ -147,13 +150,12 @@ class _Streamer:
             real = sorted(clip.values)
             if real != self.tracked:  # the tracked list changes with the clip's first frame
                 self.tracked = real
-                _, String = self._types
                 self.tracked_pub.publish(String(data=' '.join(real)))
         i = f - clip.start
         for cid, values in clip.values.items():
             entry = self.pubs.get(cid)
             if entry is not None:
-                entry[0].publish(self._message(entry, values[i], due, clip.frame_id))
+                entry[0].publish(entry[1].joint_state(values[i], due, clip.frame_id))
         self.publish_us.append((time.monotonic_ns() - start) // 1000)
         self.next_frame = f + 1
         self.shared[NEXT_FRAME] = self.next_frame
@@ -163,22 +165,6 @@ class _Streamer:
         if self.next_frame % int(self.fps) == 0:
             self.shared[WAKE_P99_US] = _p99(self.wake_us)
             self.shared[PUBLISH_P99_US] = _p99(self.publish_us)
-
-    def _message(self, entry, values: np.ndarray, stamp_ns: int, frame_id: str):
-        """Return one frame: pre-serialized CDR bytes, or a plain message on the fallback."""
-        from mcis_ros.ros import conversions as conv
-        from mcis_ros.ros.serialized import JointStateBytes  # noqa: I100 - lazy, child only
-        if not self.fallback and (entry[1] is None or entry[1].frame_id != frame_id):
-            try:
-                entry[1] = JointStateBytes(entry[2], frame_id)
-            except ValueError as exc:
-                self.node.get_logger().warn(f'serialized fast path off ({exc}); plain messages')
-                self.fallback = True
-        if self.fallback:
-            if entry[3] is None:
-                entry[3] = conv.joint_state(entry[2], np.zeros(len(entry[2])), 0, frame_id)
-            return conv.update_joint_state(entry[3], values, stamp_ns, frame_id)
-        return entry[1].serialize(values, stamp_ns)
 
     def close(self) -> None:
         for entry in self.pubs.values():
@@ -190,21 +176,9 @@ def _p99(values) -> int:
     return int(np.percentile(np.fromiter(values, np.int64), 99)) if values else 0
 
 
-def _set_fifo(priority: int) -> Optional[str]:
-    """Put the calling thread on SCHED_FIFO; return the refusal, or None."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:  # not Linux, or no CAP_SYS_NICE / rtprio limit
-        return str(exc)
-    return None
-
-
 def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -> None:
     """Child main loop (see the module docstring)."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when we stop
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
     try:
         context = rclpy.Context()
         rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -216,13 +190,12 @@ def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -
         return
     # After rclpy.init: the middleware's own threads keep normal scheduling; publishing is
     # synchronous in this thread.
-    refusal = _set_fifo(priority) if priority > 0 else None
+    refusal = set_fifo(priority) if priority > 0 else None
     shared[FIFO] = priority if priority > 0 and refusal is None else 0
     conn.send(('ok', {'pid': os.getpid(), 'fifo_refused': refusal}))
     try:
         running = True
         while running:
-            shared[HEARTBEAT_NS] = time.monotonic_ns()
             if streamer.t0_ns is None:
                 wait_s = 0.05
             else:
@@ -250,21 +223,10 @@ class StreamProcess:
 
     def __init__(self, namespace: str, name: str, fps: float, priority: int = 0,
                  start_timeout_s: float = 60.0):
-        ctx = mp.get_context('spawn')
-        self.shared = ctx.RawArray('q', N_SLOTS)
-        self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, name='mcis-stream',
-                                args=(child, self.shared, namespace, name, float(fps),
-                                      int(priority)), daemon=True)
-        self.proc.start()
-        child.close()
-        if not self.conn.poll(start_timeout_s):
-            self.close()
-            raise StreamProcessError('the stream process did not start')
-        status, value = self.conn.recv()
-        if status != 'ok':
-            self.close()
-            raise StreamProcessError(f'the stream process failed to start: {value}')
+        self.shared = mp.get_context('spawn').RawArray('q', N_SLOTS)
+        self.proc, self.conn, value = start_child(
+            _serve, (self.shared, namespace, name, float(fps), int(priority)), 'stream',
+            start_timeout_s, StreamProcessError)
         self.pid = value['pid']
         self.fifo_refused: Optional[str] = value['fifo_refused']
 
@@ -305,13 +267,4 @@ class StreamProcess:
 
     def close(self) -> None:
         """Stop the child (politely, then for good)."""
-        if self.proc.is_alive():
-            try:
-                self.conn.send(('stop',))
-            except (OSError, BrokenPipeError):
-                pass
-            self.proc.join(timeout=5.0)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join(timeout=3.0)
-        self.conn.close()
+        stop_child(self.proc, self.conn)

@@ -16,7 +16,7 @@
 
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.ros import conversions as conv
-from mcis_ros.ros.serialized import JointStateBytes, TrajectoryBytes
+from mcis_ros.ros.serialized import CharacterMessages, JointStateBytes, TrajectoryBytes
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
@@ -65,3 +65,24 @@ def test_wrong_shapes_are_refused_by_name():
         JointStateBytes(NAMES, 'world').serialize(np.zeros(5), 0)
     with pytest.raises(ValueError, match=r'expected \(30, '):
         TrajectoryBytes(NAMES, 30, 30.0, 'world').serialize(np.zeros((29, len(NAMES))), 0)
+
+
+def test_character_messages_follow_the_frame_id_and_fall_back_to_plain_messages():
+    rng = np.random.default_rng(3)
+    values, clip = rng.normal(size=len(NAMES)), rng.normal(size=(30, len(NAMES)))
+    reasons = []
+    msgs = CharacterMessages(NAMES, reasons.append)
+    for frame_id in ('world', 'map'):  # a new frame id: a new template
+        got = deserialize_message(msgs.joint_state(values, 5, frame_id), JointState)
+        assert got == conv.joint_state(NAMES, values, 5, frame_id)
+        got = deserialize_message(msgs.joint_trajectory(clip, 7, 30.0, frame_id),
+                                  JointTrajectory)
+        assert got == conv.joint_trajectory(NAMES, clip, 7, 30.0, frame_id)
+    # No joints: no float64 block to find, the template is refused (a real refusal), and the
+    # messages are the plain ones from then on, reported once.
+    empty = CharacterMessages([], reasons.append)
+    state = empty.joint_state(np.zeros(0), 5, 'world')
+    assert isinstance(state, JointState) and state == conv.joint_state([], np.zeros(0), 5, 'world')
+    assert empty.joint_trajectory(np.zeros((30, 0)), 7, 30.0, 'world') == \
+        conv.joint_trajectory([], np.zeros((30, 0)), 7, 30.0, 'world')
+    assert len(reasons) == 1 and 'not found once' in reasons[0]

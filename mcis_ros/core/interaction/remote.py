@@ -27,7 +27,6 @@ started itself (multiprocessing pickles them): nothing from outside is ever unpi
 """
 
 import dataclasses
-import multiprocessing as mp
 import os
 import time
 from typing import Any, Dict, Optional, Sequence, Tuple
@@ -35,6 +34,7 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.scene import SceneError
+from mcis_ros.core.processes import set_policy, start_child, stop_child
 import numpy as np
 
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
@@ -78,15 +78,9 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         # Generation is throughput work with a second of slack; the streams of the parent
         # and the other nodes must get a core within a millisecond when they wake.
         os.nice(niceness)
-    refused = None
-    if policy != 'other':
-        # Before torch starts its threads, so that they inherit it. SCHED_IDLE: any task of
-        # another policy that wakes preempts the model at once (unprivileged on Linux).
-        try:
-            os.sched_setscheduler(0, {'batch': os.SCHED_BATCH, 'idle': os.SCHED_IDLE}[policy],
-                                  os.sched_param(0))
-        except (AttributeError, OSError) as exc:  # not Linux
-            refused = f'{policy}: {exc}'
+    # Before torch starts its threads, so that they inherit it. SCHED_IDLE: any task of
+    # another policy that wakes preempts the model at once (unprivileged on Linux).
+    refused = set_policy(policy) if policy != 'other' else None
     import torch
     from mcis_ros.core import paths
     from mcis_ros.core.interaction.scene import InteractionScene
@@ -146,22 +140,10 @@ class SceneProcess:
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
                  spacing: Optional[str] = None, policy: str = 'other'):
-        ctx = mp.get_context('spawn')
-        self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, name='mcis-scene',
-                                args=(child, model, to_dict(scene_cfg), seed, steps, threads,
-                                      niceness, spacing, policy),
-                                daemon=True)
-        self.proc.start()
-        child.close()
+        self.proc, self.conn, value = start_child(
+            _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing, policy),
+            'scene', start_timeout_s, SceneProcessError)
         self.cfg = scene_cfg
-        if not self.conn.poll(start_timeout_s):
-            self.close()
-            raise SceneProcessError('the scene process did not start')
-        status, value = self.conn.recv()
-        if status != 'ok':
-            self.close()
-            raise SceneProcessError(f'the scene process failed to start: {value}')
         self.clip_cfg = value['clip']
         self.pid = value['pid']
         self.policy_refused: Optional[str] = value['policy_refused']
@@ -219,14 +201,4 @@ class SceneProcess:
 
     def close(self) -> None:
         """Stop the child (politely, then for good)."""
-        if self.proc.is_alive():
-            try:
-                self.conn.send(('stop', ()))
-                self.conn.poll(2.0)
-            except (OSError, BrokenPipeError):
-                pass
-            self.proc.join(timeout=3.0)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join(timeout=3.0)
-        self.conn.close()
+        stop_child(self.proc, self.conn)
