@@ -357,16 +357,23 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             el = time.monotonic() - runner.t0
             cpu = rss = 0.0
             pids = []
+            by_node: Dict[str, float] = {}
+            # the synthesis node's children by the pids in its diagnostics
+            status = runner.statuses.get(scene_cli.SYNTHESIS_STATUS) or {}
+            roles = {int(status.get(k, 0) or 0): role for k, role in
+                     (('generation_pid', 'synthesis/generation'),
+                      ('stream_pid', 'synthesis/stream'))}
             for name, child in runner.children.items():
                 if not child.running:
                     continue
-                # A node and the processes it started (the synthesis node's scene process).
+                # A node and the processes it started (the synthesis node's scene and stream
+                # processes).
                 try:
                     top = psutil.Process(child.proc.pid)
-                    pids += [top.pid] + [p.pid for p in top.children(recursive=True)]
+                    pids += [(name, p.pid) for p in [top] + top.children(recursive=True)]
                 except psutil.Error:
                     continue
-            for pid in pids:
+            for name, pid in pids:
                 if pid not in procs:
                     try:
                         procs[pid] = psutil.Process(pid)
@@ -375,11 +382,14 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                         pass
                     continue
                 try:
-                    cpu += procs[pid].cpu_percent(None)
+                    share = procs[pid].cpu_percent(None)
                     rss += procs[pid].memory_info().rss / 2 ** 20
                 except psutil.Error:
-                    pass
-            runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss})
+                    continue
+                cpu += share
+                role = roles.get(pid, name)
+                by_node[role] = by_node.get(role, 0.0) + share
+            runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss, 'by_node': by_node})
 
     with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
         overrides_file = scene_cli.write_overrides(overrides, ns.namespace, Path(tmp))
@@ -494,6 +504,10 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'stream_publish_ms_p99': float(end.get('stream_publish_ms_p99', 'nan')),
         'stream_fifo_priority': int(end.get('stream_fifo_priority', 0) or 0),
         'cpu_percent': round(float(np.median([x['cpu'] for x in inside] or [0.0])), 1),
+        # per node; the synthesis node's generation (scene) and stream processes on their own
+        'cpu_percent_by_node': {
+            name: round(float(np.median([x['by_node'].get(name, 0.0) for x in inside])), 1)
+            for name in sorted({n for x in inside for n in x['by_node']})},
         'rss_mb': round(float(np.median(rss)), 1),
         'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
         'cluster_fallbacks': delta('cluster_fallbacks'), 'undecided': delta('undecided'),
@@ -741,10 +755,13 @@ absolute milliseconds.
 ## Stream messages (`mcis bench messages`): joint values to serialized bytes, µs
 
 {_table([message_row], ['joint_state_plain_us', 'joint_state_preserialized_us',
-                        'trajectory_plain_us', 'trajectory_preserialized_us'])}
+                        'trajectory_plain_us', 'trajectory_preserialized_us',
+                        'markers64_plain_us', 'markers64_cdr_us'])}
 
 Plain: build the message and let rclpy serialize it; pre-serialized: what the synthesis node
-publishes (`mcis_ros/ros/serialized.py`).
+publishes (`mcis_ros/ros/serialized.py`). `markers64`: one visualizer update of 64 characters
+(bones, joints, labels, partner lines, 16 cluster outlines), plain MarkerArray vs. the CDR
+bytes the visualizer writes with numpy (`MarkerBuilder.serialize`, `mcis_ros/ros/cdr.py`).
 
 ## Scene steps (`mcis bench scene`): the synthesis worker's work per 1 s clip
 
@@ -834,6 +851,24 @@ def message_timing(repeats: int) -> Dict[str, object]:
             conv.joint_trajectory(names, clip, 123, 30.0, 'world')),
         'trajectory_preserialized_us': lambda: fast_clip.serialize(clip, 123),
     }
+    # One marker update of 64 characters in 16 clusters, labels, partner lines and outlines
+    # on (the visualizer's defaults): plain MarkerArray vs. the CDR writer.
+    from mcis_ros.core.config import VisualizerConfig
+    from mcis_ros.ros import markers
+    ids = [f'c{i}' for i in range(64)]
+    view = markers.SceneView(ids, rng.normal(size=(64, 22, 3)), [False] * 64,
+                             {c: i for i, c in enumerate(ids)},
+                             {ids[i]: ids[i ^ 1] for i in range(64)},
+                             {k: ids[4 * k:4 * k + 4] for k in range(16)})
+    cfg = VisualizerConfig()
+    plain_builder, fast_builder = markers.MarkerBuilder(1.0), markers.MarkerBuilder(1.0)
+    for _ in range(2):
+        fast_builder.serialize(view, cfg, 123)
+    if fast_builder.fallback:
+        raise CliError(f'marker CDR writer refused: {fast_builder.fallback}')
+    cases['markers64_plain_us'] = lambda: serialize_message(
+        plain_builder.build(view, cfg, 123))
+    cases['markers64_cdr_us'] = lambda: fast_builder.serialize(view, cfg, 123)
     out: Dict[str, object] = {}
     for key, fn in cases.items():
         n = repeats if 'joint_state' in key else max(1, repeats // 20)

@@ -227,7 +227,7 @@ class PlannerNode(Node):
         for topic in sorted(wanted - set(self.subs)):
             self.subs[topic] = self.create_subscription(
                 JointTrajectory, topic, functools.partial(self._on_trajectory, topic),
-                qos.events(2))
+                qos.events(2), event_callbacks=qos.quiet_subscription())
 
     # ------------------------------------------------------------------ decisions
     def _clip_of(self, members: Sequence[str]) -> Optional[List[_Track]]:

@@ -51,7 +51,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -76,10 +75,7 @@ class _Publishers:
         self.node = node
         self.virtual = virtual
         self.names = joint_state_names(f'{cid}/')
-        # No QoS-event handlers: rclpy's default ones (two per publisher) are waitables that
-        # every executor iteration walks in Python, two publishers per character. A subscriber
-        # with incompatible QoS still gets rclpy's warning on its own side.
-        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        quiet = qos.quiet_publisher()  # no QoS-event handlers (mcis_ros/ros/qos.py)
         self.trajectory = node.create_publisher(
             JointTrajectory, topics.character(cid, 'trajectory', virtual), qos.events(2),
             event_callbacks=quiet)
@@ -409,7 +405,10 @@ class SynthesisNode(Node):
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
-                      sample_steps=self.steps_now)
+                      sample_steps=self.steps_now,
+                      # the node's child processes, for whoever pins, renices or profiles them
+                      generation_pid=getattr(self.scene, 'pid', None) or 0,
+                      stream_pid=getattr(self.stream, 'pid', None) or 0)
         healthy = self.worker.is_alive() and stream['stream_alive']
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy and not stream['underruns']

@@ -42,8 +42,7 @@ from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.spin import spin, teardown_guard
 import numpy as np
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -67,21 +66,34 @@ class _Character:
         self.offsets: Optional[np.ndarray] = None          # (22, 3) from the URDF
         self.values: Optional[np.ndarray] = None           # (69,) latest joint values
         self.tracks: Deque[markers.Track] = deque(maxlen=3)
+        # The motion subscription, and the description's until one has been parsed (the
+        # description is latched and never changes for an id; a subscription fewer per
+        # character is less for every executor iteration to walk).
         self.subs = []
-        specs = [(String, 'robot_description', node._on_description, qos.latched())]
+        self.description_sub = None
+        quiet = qos.quiet_subscription()
         self.from_tracks = virtual or node.source == 'trajectory'
         if self.from_tracks:
-            specs.append((JointTrajectory, 'trajectory', node._on_trajectory, qos.events(2)))
+            motion = (JointTrajectory, 'trajectory', node._on_trajectory, qos.events(2))
         else:
-            specs.append((JointState, 'joint_states', node._on_joint_state, qos.stream()))
+            motion = (JointState, 'joint_states', node._on_joint_state, qos.stream())
         try:
-            for msg_type, leaf, callback, profile in specs:
+            for msg_type, leaf, callback, profile in [
+                    (String, 'robot_description', node._on_description, qos.latched()), motion]:
                 self.subs.append(node.create_subscription(
-                    msg_type, topics.character(cid, leaf, virtual),
-                    partial(callback, self), profile, callback_group=node.inputs))
+                    msg_type, topics.character(cid, leaf, virtual), partial(callback, self),
+                    profile, event_callbacks=quiet))
+            self.description_sub = self.subs[0]
         except Exception:  # noqa: B902 - leave nothing behind, then report
             self.destroy()
             raise
+
+    def release_description(self) -> None:
+        """Unsubscribe from the description (it has been parsed)."""
+        if self.description_sub is not None:
+            self.subs.remove(self.description_sub)
+            self.node.destroy_subscription(self.description_sub)
+            self.description_sub = None
 
     def pose(self, now_ns: int) -> Optional[np.ndarray]:
         """Return the joint values to draw now, or None (nothing yet, or not started)."""
@@ -94,6 +106,7 @@ class _Character:
         for sub in self.subs:
             self.node.destroy_subscription(sub)
         self.subs = []
+        self.description_sub = None
 
 
 class VisualizerNode(Node):
@@ -105,8 +118,6 @@ class VisualizerNode(Node):
                                        read_only=('source',))
         self.source = self.params.config.source
         self.lock = threading.RLock()
-        self.inputs = MutuallyExclusiveCallbackGroup()
-        self.draw_group = MutuallyExclusiveCallbackGroup()
         self.chars: Dict[str, _Character] = {}
         self.slots: Dict[str, int] = {}
         self.tracked: List[str] = []
@@ -120,13 +131,10 @@ class VisualizerNode(Node):
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(String, topics.TRACKED, self._on_tracked, qos.latched(),
-                                 callback_group=self.inputs)
-        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched(),
-                                 callback_group=self.inputs)
-        self.timer = self.create_timer(1.0 / cfg.rate_hz, self._publish,
-                                       callback_group=self.draw_group)
-        self.create_timer(1.0, self._diagnostics, callback_group=self.draw_group)
+        self.create_subscription(String, topics.TRACKED, self._on_tracked, qos.latched())
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
+        self.timer = self.create_timer(1.0 / cfg.rate_hz, self._publish)
+        self.create_timer(1.0, self._diagnostics)
 
     @staticmethod
     def _lifetime(cfg: VisualizerConfig) -> float:
@@ -193,6 +201,8 @@ class VisualizerNode(Node):
             return
         with self.lock:
             ch.offsets = offsets
+            if self.chars.get(ch.cid) is ch:
+                ch.release_description()
 
     def _on_joint_state(self, ch: _Character, msg: JointState) -> None:
         try:
@@ -248,7 +258,11 @@ class VisualizerNode(Node):
         keep = np.flatnonzero(good).tolist()
         view = markers.SceneView([ids[i] for i in keep], joints[keep],
                                  [virtual[i] for i in keep], slots, partners, clusters)
-        msg = self.builder.build(view, self.params.config, now_ns)
+        # CDR bytes written with numpy (a MarkerArray where the builder fell back)
+        msg = self.builder.serialize(view, self.params.config, now_ns)
+        if self.builder.fallback:
+            self.get_logger().warn(f'serialized markers off ({self.builder.fallback}); plain '
+                                   'markers', once=True)
         self.build_ms.append((time.perf_counter() - t0) * 1000.0)
         self.drawn = len(keep)
         self.marker_pub.publish(msg)
@@ -278,6 +292,7 @@ class VisualizerNode(Node):
         values = dict(self.stats, characters=real, virtual=virtual, drawn=self.drawn,
                       waiting_for_description=waiting, subscriptions=subs,
                       marker_rate_hz=round(self._rate_hz(), 2),
+                      markers_serialized=self.builder.fallback is None,
                       build_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       build_ms_p99=round(float(np.percentile(ms, 99)), 2))
         status = DiagnosticStatus(
@@ -317,7 +332,9 @@ def main(args: Optional[List[str]] = None) -> int:
     node = executor = None
     try:
         node = VisualizerNode()
-        executor = MultiThreadedExecutor(num_threads=2)
+        # One thread: a second one only contends for the interpreter lock, and every
+        # executor iteration walks the per-character subscriptions in Python once more.
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):

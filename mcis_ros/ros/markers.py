@@ -24,7 +24,8 @@ them (:func:`joint_positions_batch`) and one REP-103 conversion for all points.
 
 from dataclasses import dataclass, field
 import math
-from typing import Dict, List, Mapping, Optional, Sequence, Set, Tuple
+import struct
+from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Set, Tuple
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
@@ -33,8 +34,10 @@ from mcis_ros.core.motion.frames import to_rep103
 from mcis_ros.core.motion.skeleton import NUM_JOINTS, PARENTS
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 from mcis_ros.ros import conversions as conv
+from mcis_ros.ros.cdr import CdrWriter, fields as cdr_fields
 from mcis_ros.viz import marker_layout as layout
 import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory
@@ -135,10 +138,6 @@ def _points(xyz: np.ndarray) -> List[Point]:
     return [Point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).tolist()]
 
 
-def _rgba(rgb: Sequence[float], a: float) -> ColorRGBA:
-    return ColorRGBA(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=float(a))
-
-
 def colour_indices(view: SceneView) -> Dict[str, int]:
     """Return each drawn character's colour index: the lowest slot of its group."""
     out = {}
@@ -151,6 +150,111 @@ def colour_indices(view: SceneView) -> Dict[str, int]:
     return out
 
 
+@dataclass
+class _Geometry:
+    """The numbers of one MarkerArray, computed before any message object (REP-103)."""
+
+    ids: List[str]
+    virtual: List[bool]
+    pts: np.ndarray                       # (K, 22, 3) joints
+    labels: np.ndarray                    # (K, 3) label positions
+    partner_pairs: List[Tuple[int, int]]  # drawn partners (index pairs, lower slot first)
+    segments: np.ndarray                  # (2 P, 3) partner line ends
+    circles: List[Tuple[int, Sequence[str], np.ndarray]]  # (cluster id, members, (S + 1, 3))
+
+
+def _geometry(view: SceneView, cfg: VisualizerConfig) -> _Geometry:
+    n = len(view.ids)
+    keep = [i for i in range(n) if not (view.virtual[i] and cfg.virtual == 'hide')]
+    ids = [view.ids[i] for i in keep]
+    joints = np.asarray(view.joints_m, dtype=np.float64).reshape(n, NUM_JOINTS, 3)[keep]
+    pts = to_rep103(joints)                                       # (K, 22, 3) REP-103
+    labels = pts[:, layout.HEAD] + np.array([0.0, 0.0, layout.LABEL_LIFT_M])
+    index = {c: k for k, c in enumerate(ids)}
+    pairs = []
+    for cid in ids:
+        partner = view.partners.get(cid)
+        if partner in index and view.slots[cid] < view.slots[partner]:
+            pairs.append((index[cid], index[partner]))
+    ends = [x for pair in pairs for x in pair]
+    segments = pts[ends, layout.PELVIS_JOINT] if ends else np.zeros((0, 3))
+    angles = np.linspace(0.0, 2.0 * math.pi, layout.CLUSTER_SEGMENTS + 1)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)       # (S + 1, 2), closed
+    circles = []
+    for cluster_id, members in sorted(view.clusters.items()):
+        present = [index[c] for c in members if c in index]
+        if not present:
+            continue
+        xy = pts[present, layout.PELVIS_JOINT, :2]                   # (m, 2) REP-103
+        centre = xy.mean(axis=0)
+        radius = max(float(np.max(np.linalg.norm(xy - centre, axis=-1)))
+                     + layout.CLUSTER_MARGIN_M, layout.CLUSTER_MIN_RADIUS_M)
+        circle = np.concatenate([centre + radius * ring,
+                                 np.full((len(ring), 1), layout.FLOOR_LIFT_M)], axis=-1)
+        circles.append((int(cluster_id), members, circle))
+    return _Geometry(ids, [bool(view.virtual[i]) for i in keep], pts, labels, pairs,
+                     segments, circles)
+
+
+class _Spec(NamedTuple):
+    """One marker as the builder sets it; every other field keeps Marker's default."""
+
+    action: int
+    ns: str
+    mid: int
+    mtype: int = 0
+    scale: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rgba: Tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    position: Optional[Tuple[float, float, float]] = None
+    points: Optional[np.ndarray] = None            # (M, 3) float64
+    colors: Optional[np.ndarray] = None            # (M, 4) RGBA
+    text: str = ''
+
+
+_DEFAULT = Marker()
+_VARYING = ('header', 'pose', 'lifetime', 'points', 'colors')  # written on every update
+_NO_POINTS, _NO_COLOURS = np.zeros((0, 3)), np.zeros((0, 4))
+_CACHE_MAX = 50_000
+
+
+def _plan() -> List[Tuple[str, object]]:
+    """Return Marker's fields as runs: ('var', name) or ('const', [(name, type), ...])."""
+    out: List[Tuple[str, object]] = []
+    for name, type_name in cdr_fields(Marker):
+        if name in _VARYING:
+            out.append(('var', name))
+        elif out and out[-1][0] == 'const':
+            out[-1][1].append((name, type_name))
+        else:
+            out.append(('const', [(name, type_name)]))
+    return out
+
+
+_PLAN = _plan()
+
+
+def _rest_pose(w: CdrWriter) -> None:
+    w.pack('7d', 8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _write_const(w: CdrWriter, entries, s: '_Spec') -> None:
+    """Write the fields of a spec that do not change between updates (one run of them)."""
+    for name, type_name in entries:
+        if name == 'ns':
+            w.string(s.ns)
+        elif name in ('id', 'type', 'action'):
+            w.pack('i', 4, {'id': s.mid, 'type': s.mtype if s.action == Marker.ADD else 0,
+                            'action': s.action}[name])
+        elif name == 'scale':
+            w.pack('3d', 8, *s.scale)
+        elif name == 'color':
+            w.pack('4f', 4, *s.rgba)
+        elif name == 'text':
+            w.string(s.text)
+        else:
+            w.value(type_name, getattr(_DEFAULT, name))
+
+
 class MarkerBuilder:
     """
     Build the visualizer's MarkerArrays, deleting what an earlier array drew and is gone.
@@ -159,6 +263,13 @@ class MarkerBuilder:
     RViz drops markers of an earlier run; after that a marker that is not drawn any more
     (a character left, a cluster dissolved, labels switched off) gets a DELETE. Markers
     carry ``lifetime_s`` (0: forever), so that RViz also drops them when the node is gone.
+
+    :meth:`build` returns a MarkerArray; :meth:`serialize` the same array as CDR bytes,
+    written with numpy (``mcis_ros.ros.cdr``) instead of some 200 Marker and 5000 Point
+    objects that rclpy then converts one by one (``mcis bench messages``: about a tenth of
+    the time at 64 characters). The bytes are checked against rclpy's own serialization
+    (deserialized, field by field) until an array with points and per-point colours has
+    passed; where a check fails the builder says why in ``fallback`` and stays plain.
     """
 
     def __init__(self, lifetime_s: float = 0.0):
@@ -166,128 +277,151 @@ class MarkerBuilder:
         self.lifetime_s = float(lifetime_s)
         self._drawn: Set[Key] = set()
         self._started = False
-
-    def _marker(self, ns: str, mid: int, mtype: int, stamp, scale: Tuple[float, ...],
-                rgba: ColorRGBA) -> Marker:
-        m = Marker()
-        m.header.frame_id = self.frame_id
-        m.header.stamp = stamp
-        m.ns = ns
-        m.id = int(mid)
-        m.type = mtype
-        m.action = Marker.ADD
-        m.pose.orientation.w = 1.0
-        m.scale.x, m.scale.y, m.scale.z = (float(s) for s in scale)
-        m.color = rgba
-        if self.lifetime_s > 0:
-            ns_ = int(round(self.lifetime_s * 1e9))
-            m.lifetime = Duration(sec=ns_ // 1_000_000_000, nanosec=ns_ % 1_000_000_000)
-        return m
+        self._checked = False
+        self._cache: dict = {}
+        self.fallback: Optional[str] = None  # why serialize() stays plain, once it must
 
     def build(self, view: SceneView, cfg: VisualizerConfig, stamp_ns: int) -> MarkerArray:
         """Return the MarkerArray of ``view`` (deletions first, then what is drawn)."""
-        stamp = conv.time_msg(stamp_ns)
         self.frame_id = cfg.frame_id
-        n = len(view.ids)
-        keep = [i for i in range(n) if not (view.virtual[i] and cfg.virtual == 'hide')]
-        ids = [view.ids[i] for i in keep]
-        virtual = [bool(view.virtual[i]) for i in keep]
-        joints = np.asarray(view.joints_m, dtype=np.float64).reshape(n, NUM_JOINTS, 3)[keep]
-        pts = to_rep103(joints)                                   # (K, 22, 3) REP-103
+        return self._plain(self._update(view, cfg), stamp_ns)
+
+    def serialize(self, view: SceneView, cfg: VisualizerConfig, stamp_ns: int):
+        """Return :meth:`build`'s array as CDR bytes (a MarkerArray on the fallback)."""
+        self.frame_id = cfg.frame_id
+        specs = self._update(view, cfg)
+        if self.fallback is not None:
+            return self._plain(specs, stamp_ns)
+        data = self._cdr(specs, stamp_ns)
+        if not self._checked:
+            plain = self._plain(specs, stamp_ns)
+            try:
+                same = deserialize_message(data, MarkerArray) == deserialize_message(
+                    serialize_message(plain), MarkerArray)  # float32 colours as sent
+            except Exception as exc:  # noqa: B902 - any failure to read back is a refusal
+                same, why = False, f'{type(exc).__name__}: {exc}'
+            else:
+                why = 'the CDR writer disagrees with rclpy on a MarkerArray'
+            if not same:
+                self.fallback = why
+                return plain
+            self._checked = any(s.points is not None for s in specs) and \
+                any(s.colors is not None for s in specs)
+        return data
+
+    # ------------------------------------------------------------------ what is drawn
+    def _update(self, view: SceneView, cfg: VisualizerConfig) -> List[_Spec]:
+        """Return the specs of this update (deletions first) and remember what is drawn."""
+        drawn = self._specs(_geometry(view, cfg), view, cfg)
+        keys = {(s.ns, s.mid) for s in drawn}
+        head: List[_Spec] = []
+        if not self._started:
+            head.append(_Spec(Marker.DELETEALL, '', 0))
+            self._started = True
+        head += [_Spec(Marker.DELETE, ns, mid) for ns, mid in sorted(self._drawn - keys)]
+        self._drawn = keys
+        return head + drawn
+
+    def _specs(self, g: _Geometry, view: SceneView, cfg: VisualizerConfig) -> List[_Spec]:
         colour_of = colour_indices(view)
-        ghost = [v and cfg.virtual == 'ghost' for v in virtual]
-        ghost_rgba = _rgba(layout.GHOST_RGB, layout.GHOST_ALPHA)
-        rgba = [ghost_rgba if g else _rgba(layout.group_rgb(colour_of[c]), 1.0)
-                for c, g in zip(ids, ghost)]
-        markers: List[Marker] = []
-        # One Point per joint, shared by the joints marker and the bone ends (a LINE_LIST may
-        # hold the same Point twice): 22 Point objects per character instead of 64.
-        joint_list = _points(pts.reshape(-1, 3))                  # K * 22
-        bone_joints = layout.BONE_POINT_JOINTS.tolist()
-        nj = layout.NUM_JOINT_POINTS
-        for k, cid in enumerate(ids):
-            slot = view.slots[cid]
-            ns_bones, ns_joints = layout.character_namespaces(virtual[k])
+        rgba = [(*layout.GHOST_RGB, layout.GHOST_ALPHA) if v and cfg.virtual == 'ghost'
+                else (*layout.group_rgb(colour_of[c]), 1.0) for c, v in zip(g.ids, g.virtual)]
+        rgba = [tuple(float(x) for x in c) for c in rgba]
+        out: List[_Spec] = []
+        bone_joints = layout.BONE_POINT_JOINTS
+        d = float(layout.JOINT_DIAMETER_M)
+        for k, cid in enumerate(g.ids):
+            slot = int(view.slots[cid])
+            ns_bones, ns_joints = layout.character_namespaces(g.virtual[k])
             tag = layout.make_tag(cid, view.partners.get(cid))
-            bones = self._marker(ns_bones, slot, Marker.LINE_LIST, stamp,
-                                 (layout.BONE_WIDTH_M, 0.0, 0.0), rgba[k])
-            own = joint_list[k * nj:(k + 1) * nj]
-            bones.points = [own[j] for j in bone_joints]
-            bones.text = tag
-            d = layout.JOINT_DIAMETER_M
-            sph = self._marker(ns_joints, slot, Marker.SPHERE_LIST, stamp, (d, d, d), rgba[k])
-            sph.points = own
-            sph.text = tag
-            markers += [bones, sph]
+            out.append(_Spec(Marker.ADD, ns_bones, slot, Marker.LINE_LIST,
+                             (float(layout.BONE_WIDTH_M), 0.0, 0.0), rgba[k],
+                             points=g.pts[k, bone_joints], text=tag))
+            out.append(_Spec(Marker.ADD, ns_joints, slot, Marker.SPHERE_LIST, (d, d, d),
+                             rgba[k], points=g.pts[k], text=tag))
             if cfg.labels:
-                label = self._marker(layout.NS_LABELS, slot, Marker.TEXT_VIEW_FACING, stamp,
-                                     (0.0, 0.0, layout.LABEL_HEIGHT_M), rgba[k])
-                head = pts[k, layout.HEAD]
-                label.pose.position = Point(x=float(head[0]), y=float(head[1]),
-                                            z=float(head[2] + layout.LABEL_LIFT_M))
-                label.text = cid
-                markers.append(label)
-        index = {c: k for k, c in enumerate(ids)}
-        if cfg.partner_lines:
-            line = self._partner_lines(ids, index, view, pts, rgba, stamp)
-            if line is not None:
-                markers.append(line)
+                out.append(_Spec(Marker.ADD, layout.NS_LABELS, slot, Marker.TEXT_VIEW_FACING,
+                                 (0.0, 0.0, float(layout.LABEL_HEIGHT_M)), rgba[k],
+                                 position=tuple(float(x) for x in g.labels[k]), text=cid))
+        if cfg.partner_lines and g.partner_pairs:
+            colours = np.array([rgba[i] for pair in g.partner_pairs for i in pair])
+            out.append(_Spec(Marker.ADD, layout.NS_PARTNERS, layout.PARTNERS_ID,
+                             Marker.LINE_LIST, (float(layout.PARTNER_WIDTH_M), 0.0, 0.0),
+                             (1.0, 1.0, 1.0, 0.8), points=g.segments, colors=colours))
         if cfg.cluster_outlines:
-            markers += self._cluster_outlines(index, view, pts, stamp)
-        return self._with_deletions(markers, stamp)
-
-    def _partner_lines(self, ids, index, view, pts, rgba, stamp) -> Optional[Marker]:
-        seg, colours = [], []
-        for cid in ids:
-            partner = view.partners.get(cid)
-            if partner in index and view.slots[cid] < view.slots[partner]:
-                a, b = index[cid], index[partner]
-                seg += [pts[a, layout.PELVIS_JOINT], pts[b, layout.PELVIS_JOINT]]
-                colours += [rgba[a], rgba[b]]
-        if not seg:
-            return None
-        m = self._marker(layout.NS_PARTNERS, layout.PARTNERS_ID, Marker.LINE_LIST, stamp,
-                         (layout.PARTNER_WIDTH_M, 0.0, 0.0), _rgba((1.0, 1.0, 1.0), 0.8))
-        m.points = _points(np.array(seg))
-        m.colors = colours
-        return m
-
-    def _cluster_outlines(self, index, view, pts, stamp) -> List[Marker]:
-        out = []
-        angles = np.linspace(0.0, 2.0 * math.pi, layout.CLUSTER_SEGMENTS + 1)
-        ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)   # (S + 1, 2), closed
-        for cluster_id, members in sorted(view.clusters.items()):
-            present = [index[c] for c in members if c in index]
-            if not present:
-                continue
-            xy = pts[present, layout.PELVIS_JOINT, :2]                       # (m, 2) REP-103
-            centre = xy.mean(axis=0)
-            radius = max(float(np.max(np.linalg.norm(xy - centre, axis=-1)))
-                         + layout.CLUSTER_MARGIN_M, layout.CLUSTER_MIN_RADIUS_M)
-            circle = np.concatenate([centre + radius * ring,
-                                     np.full((len(ring), 1), layout.FLOOR_LIFT_M)], axis=-1)
-            m = self._marker(layout.NS_CLUSTERS, int(cluster_id), Marker.LINE_STRIP, stamp,
-                             (layout.CLUSTER_WIDTH_M, 0.0, 0.0),
-                             _rgba(layout.CLUSTER_RGBA[:3], layout.CLUSTER_RGBA[3]))
-            m.points = _points(circle)
-            m.text = ' '.join(members)
-            out.append(m)
+            cluster_rgba = tuple(float(x) for x in layout.CLUSTER_RGBA)
+            for cluster_id, members, circle in g.circles:
+                out.append(_Spec(Marker.ADD, layout.NS_CLUSTERS, cluster_id, Marker.LINE_STRIP,
+                                 (float(layout.CLUSTER_WIDTH_M), 0.0, 0.0), cluster_rgba,
+                                 points=circle, text=' '.join(members)))
         return out
 
-    def _with_deletions(self, markers: List[Marker], stamp) -> MarkerArray:
-        drawn = {(m.ns, m.id) for m in markers}
-        head: List[Marker] = []
-        if not self._started:
-            head.append(self.delete_all_marker(stamp))
-            self._started = True
-        for ns, mid in sorted(self._drawn - drawn):
+    # ------------------------------------------------------------------ messages
+    def _lifetime(self) -> Tuple[int, int]:
+        if self.lifetime_s <= 0:
+            return 0, 0
+        ns_ = int(round(self.lifetime_s * 1e9))
+        return ns_ // 1_000_000_000, ns_ % 1_000_000_000
+
+    def _plain(self, specs: Sequence[_Spec], stamp_ns: int) -> MarkerArray:
+        stamp = conv.time_msg(stamp_ns)
+        sec, nsec = self._lifetime()
+        out = []
+        for s in specs:
             m = Marker()
             m.header.frame_id = self.frame_id
             m.header.stamp = stamp
-            m.ns, m.id, m.action = ns, int(mid), Marker.DELETE
-            head.append(m)
-        self._drawn = drawn
-        return MarkerArray(markers=head + markers)
+            m.ns, m.id, m.action = s.ns, int(s.mid), s.action
+            if s.action == Marker.ADD:
+                m.type = s.mtype
+                m.pose.orientation.w = 1.0
+                m.scale.x, m.scale.y, m.scale.z = s.scale
+                m.color = ColorRGBA(r=s.rgba[0], g=s.rgba[1], b=s.rgba[2], a=s.rgba[3])
+                if sec or nsec:
+                    m.lifetime = Duration(sec=sec, nanosec=nsec)
+                if s.position is not None:
+                    m.pose.position = Point(x=s.position[0], y=s.position[1],
+                                            z=s.position[2])
+                if s.points is not None:
+                    m.points = _points(s.points)
+                if s.colors is not None:
+                    m.colors = [ColorRGBA(r=c[0], g=c[1], b=c[2], a=c[3])
+                                for c in np.asarray(s.colors, np.float64).tolist()]
+                m.text = s.text
+            out.append(m)
+        return MarkerArray(markers=out)
+
+    def _cdr(self, specs: Sequence[_Spec], stamp_ns: int) -> bytes:
+        w = CdrWriter()
+        w.uint32(len(specs))
+        sec, nsec = divmod(int(stamp_ns), conv.NS_PER_S)
+        life = self._lifetime()
+        name = self.frame_id.encode('utf-8') + b'\x00'
+        frame = struct.pack('<I', len(name)) + name
+        if len(self._cache) > _CACHE_MAX:  # texts and colours of groups that came and went
+            self._cache.clear()
+        for s in specs:
+            add = s.action == Marker.ADD
+            const = (s.action, s.ns, s.mid, s.mtype, s.scale, s.rgba, s.text)
+            for index, (kind, entries) in enumerate(_PLAN):
+                if kind == 'const':
+                    w.chunk((index, const), self._cache,
+                            lambda sub, entries=entries, s=s: _write_const(sub, entries, s))
+                elif entries == 'header':  # std_msgs/Header: stamp (int32, uint32), frame_id
+                    w.pack('iI', 4, sec, nsec)
+                    w.buf += frame   # a string right after 4-aligned ints: no padding
+                elif entries == 'pose':    # position, orientation (x, y, z, w)
+                    if s.position is None:
+                        w.chunk('pose', self._cache, _rest_pose)
+                    else:
+                        w.pack('7d', 8, *s.position, 0.0, 0.0, 0.0, 1.0)
+                elif entries == 'lifetime':
+                    w.pack('iI', 4, *(life if add else (0, 0)))
+                elif entries == 'points':
+                    w.structs(s.points if s.points is not None else _NO_POINTS, '<f8', 8)
+                else:  # colors
+                    w.structs(s.colors if s.colors is not None else _NO_COLOURS, '<f4', 4)
+        return w.data()
 
     def delete_all_marker(self, stamp=None) -> Marker:
         """Return a DELETEALL marker (ns ``''``: every namespace of the display)."""

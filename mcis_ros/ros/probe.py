@@ -19,15 +19,17 @@ A joint-state latency probe: a process of its own that subscribes like an avatar
 (raw; the stream QoS with a deep queue) to ``characters/<id>/joint_states`` of each id and
 records, per message, ``(header.stamp, middleware receive time, callback time)`` in ns since
 the epoch (the receive time is rmw's ``received_timestamp`` from the message info). It stops
-on SIGINT/SIGTERM or after ``--max-seconds`` and writes an (M, 3) int64 array. ``mcis bench
-live`` runs it next to the graph: the synthesis node stamps each frame with its due time, so
-the columns give the delivery latency (receive - stamp) and what a subscriber's callback
-sees (callback - stamp). ``--priority N`` runs the whole probe on ``SCHED_FIFO`` priority N
-(set before the middleware starts, so its receive threads have it too), as a real-time
-controller would run; where that is refused it says so and exits with status 3.
+on SIGINT/SIGTERM, when the process that started it is gone, or after ``--max-seconds`` and
+writes an (M, 3) int64 array. ``mcis bench live`` runs it next to the graph: the synthesis
+node stamps each frame with its due time, so the columns give the delivery latency
+(receive - stamp) and what a subscriber's callback sees (callback - stamp). ``--priority N``
+runs the whole probe on ``SCHED_FIFO`` priority N (set before the middleware starts, so its
+receive threads have it too), as a real-time controller would run; where that is refused it
+says so and exits with status 3.
 """
 
 import argparse
+import os
 import signal
 import struct
 import sys
@@ -97,8 +99,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     deadline = time.monotonic() + args.max_seconds
+    parent = os.getppid()  # a probe whose benchmark was killed must not load the next one
     try:
-        while not stop.is_set() and time.monotonic() < deadline:
+        while not stop.is_set() and time.monotonic() < deadline and os.getppid() == parent:
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass

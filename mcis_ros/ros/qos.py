@@ -15,6 +15,7 @@
 
 """QoS profiles of the mcis_ros graph (one place; see docs/ros_interfaces.md)."""
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
@@ -38,6 +39,22 @@ def events(depth: int = 10) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+# QoS-event handlers. rclpy gives every publisher and subscription default handlers (an
+# incompatible-QoS warning and more); each is a waitable that every executor iteration walks
+# in Python. The per-character entities (two or three per character in several nodes) go
+# without: at 64 characters the visualizer's 128 subscriptions with their default handlers
+# were most of its executor time. A peer with incompatible QoS still gets rclpy's warning on
+# its own side, and the graph's entities all use the profiles above.
+def quiet_publisher() -> PublisherEventCallbacks:
+    """Return the event callbacks of a per-character publisher: none, not the defaults."""
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_subscription() -> SubscriptionEventCallbacks:
+    """Return the event callbacks of a per-character subscription: none, not the defaults."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 # Transport of the graph's processes. Each clip is a burst of one ~35 KB JointTrajectory per

@@ -45,6 +45,7 @@ from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import default_offsets_m, NUM_JOINTS, Skeleton
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import conversions as conv
+from mcis_ros.ros import qos
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -302,7 +303,7 @@ class GraphRecorder:
             self.types[topic] = type_name
             self._subs[topic] = self.node.create_subscription(
                 cls, topic, self._callback(topic, type_name), subscription_qos(profiles),
-                raw=True)
+                raw=True, event_callbacks=qos.quiet_subscription())
 
     def _callback(self, topic: str, type_name: str):
         def store(data: bytes) -> None:

@@ -42,7 +42,6 @@ from mcis_ros.ros import qos, topics
 from mcis_ros.ros.serialized import CharacterMessages
 import numpy as np
 import rclpy
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -89,7 +88,7 @@ class _Streamer:
         self.next_frame = 0
         self.wake_us: Deque[int] = deque(maxlen=3000)
         self.publish_us: Deque[int] = deque(maxlen=3000)
-        self._quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._quiet = qos.quiet_publisher()
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
 
     # ------------------------------------------------------------------ inputs

@@ -26,8 +26,9 @@ from mcis_ros.ros.markers import (joint_positions_batch, joint_state_values, Mar
 from mcis_ros.viz import marker_layout as layout
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 SKELETON = Skeleton(default_offsets_m())
 PELVIS_HEIGHT_M = 0.95
@@ -176,6 +177,59 @@ def test_markers_that_go_away_are_deleted():
                        ('virtual_joints', 3), ('partners', 0)}
     cleared = builder.clear(0)
     assert [mk.action for mk in cleared.markers] == [Marker.DELETEALL]
+
+
+def _read(out) -> MarkerArray:
+    """Return what a subscriber reads of serialize()'s output (bytes or an array)."""
+    data = out if isinstance(out, bytes) else serialize_message(out)
+    return deserialize_message(data, MarkerArray)
+
+
+def _moved(view: SceneView, dx: float) -> SceneView:
+    return SceneView(view.ids, view.joints_m + dx, view.virtual, view.slots, view.partners,
+                     view.clusters)
+
+
+@pytest.mark.parametrize('options', [{}, {'labels': False, 'virtual_mode': 'hide'},
+                                     {'partner_lines': False, 'cluster_outlines': False}])
+def test_serialized_bytes_read_as_the_plain_array(options):
+    fast, plain = MarkerBuilder(lifetime_s=1.5), MarkerBuilder(lifetime_s=1.5)
+    view, cfg = _scene(**options)
+    for tick, drop in enumerate([(), (), ('c1',), ('c1',), (), ()]):
+        # moving characters, new stamps, a lifetime that changes, one leaving and returning
+        fast.lifetime_s = plain.lifetime_s = 1.5 + 0.25 * tick
+        moved = _moved(_scene(drop=drop, **options)[0], 0.1 * tick)
+        out = fast.serialize(moved, cfg, 1_000_000_007 * tick)
+        ref = plain.build(moved, cfg, 1_000_000_007 * tick)
+        assert isinstance(out, bytes), fast.fallback
+        assert _read(out) == _read(ref), tick
+    assert [m.action for m in _read(fast.serialize(view, cfg, 0)).markers].count(
+        Marker.DELETE) == 0
+    assert fast.fallback is None
+
+
+def test_serialized_empty_scene_and_deletions():
+    fast = MarkerBuilder()
+    empty = SceneView([], np.zeros((0, 22, 3)), [], {})
+    assert [m.action for m in _read(fast.serialize(empty, VisualizerConfig(), 0)).markers] \
+        == [Marker.DELETEALL]
+    view, cfg = _scene()
+    fast.serialize(view, cfg, 0)
+    gone = _read(fast.serialize(_scene(drop=('c1',))[0], cfg, 0))
+    deleted = {(m.ns, m.id) for m in gone.markers if m.action == Marker.DELETE}
+    assert deleted == {('bones', 1), ('joints', 1), ('labels', 1)}
+
+
+def test_cdr_writer_generic_fields_match_rclpy():
+    from geometry_msgs.msg import Point, Polygon
+    from mcis_ros.ros.cdr import CdrWriter
+    from std_msgs.msg import Header
+    for msg in (Header(frame_id='odd'), Polygon(points=[]), JointState(
+            name=['a', 'bc'], position=[1.0, 2.5], effort=[3.0]),
+            Marker(ns='n', text='t', points=[Point(x=1.0)], mesh_resource='m')):
+        w = CdrWriter()
+        w.message(msg)
+        assert deserialize_message(w.data(), type(msg)) == msg, msg
 
 
 def test_empty_scene_builds_no_markers():

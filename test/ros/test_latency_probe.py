@@ -66,3 +66,19 @@ def test_stamp_of_short_or_big_endian_buffers():
     assert stamp_ns(b'\x00\x01\x00') is None
     big = b'\x00\x00\x00\x00' + (5).to_bytes(4, 'big') + (7).to_bytes(4, 'big')
     assert stamp_ns(big) == 5 * 10 ** 9 + 7
+
+
+def test_probe_ends_when_its_parent_is_gone(tmp_path):
+    # A benchmark killed without its cleanup must not leave a probe loading the next run:
+    # the parent (a shell here) ends after a few seconds, then the probe writes its file.
+    out = tmp_path / 'latency.npy'
+    started = time.monotonic()
+    shell = subprocess.run(
+        ['sh', '-c', f'"{sys.executable}" -m mcis_ros.ros.probe --namespace mcis_orphan '
+         f'--ids c0 --out "{out}" --max-seconds 120 & sleep 6'], timeout=60)
+    assert shell.returncode == 0
+    while not out.is_file() and time.monotonic() - started < 60.0:
+        time.sleep(0.2)
+    assert out.is_file(), 'the probe outlived its parent'
+    assert time.monotonic() - started < 60.0
+    assert np.load(out).shape == (0, 3)

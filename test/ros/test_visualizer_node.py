@@ -170,11 +170,16 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
     assert probe.spin_until(lambda: int(diag('bad_messages')) >= 3, TIMEOUT_S), diags
     assert 'c1' in _drawn(arrays[-1])                  # the bad joint state was ignored
 
+    # A parsed description is unsubscribed (latched, fixed per id); the motion stays.
+    descriptions = [topics.character('c1', 'robot_description'),
+                    topics.character('v0', 'robot_description', True)]
+    assert probe.spin_until(lambda: all(probe.node.count_subscribers(f'/mcis/{t}') == 0
+                                        for t in descriptions), TIMEOUT_S)
+    assert probe.spin_until(lambda: diag('subscriptions') == '4', TIMEOUT_S), diags
+
     # c1 leaves (and v0 with its group): DELETEs, then their subscriptions are gone.
-    c1_topics = [topics.character('c1', 'joint_states'),
-                 topics.character('c1', 'robot_description')]
-    v0_topics = [topics.character('v0', 'trajectory', True),
-                 topics.character('v0', 'robot_description', True)]
+    c1_topics = [topics.character('c1', 'joint_states')]
+    v0_topics = [topics.character('v0', 'trajectory', True)]
     for t in c1_topics + v0_topics:
         assert probe.node.count_subscribers(f'/mcis/{t}') == 1, t
     seen = len(arrays)
@@ -199,5 +204,5 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
                                         for t in c1_topics + v0_topics), TIMEOUT_S)
     assert feed.motion['c1'].get_subscription_count() == 0
     assert feed.motion['c0'].get_subscription_count() == 1
-    assert probe.spin_until(lambda: diag('subscriptions') == '4', TIMEOUT_S), diags
+    assert probe.spin_until(lambda: diag('subscriptions') == '2', TIMEOUT_S), diags
     assert node.stop() == 0

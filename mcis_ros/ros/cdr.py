@@ -1,0 +1,137 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A little-endian plain-CDR writer, for messages whose big arrays come from numpy.
+
+rclpy converts a message field by field into C structures before it serializes it; for a
+MarkerArray of some 200 markers and 5000 points that is most of the visualizer's time. This
+writer appends the CDR encoding (the encapsulation header ``00 01 00 00``, then each field
+aligned to its size relative to the payload) straight into one buffer: point arrays as one
+``tobytes()`` each. Fields the caller does not write itself are written generically from a
+message instance, by the type's own field list (``get_fields_and_field_types``), so the same
+code follows the message definitions of the installed distribution. What a caller writes by
+hand must be checked against rclpy once (``mcis_ros.ros.markers`` does, field by field).
+"""
+
+import functools
+import importlib
+import struct
+from typing import Callable, List, Tuple
+
+import numpy as np
+
+ENCAPSULATION = b'\x00\x01\x00\x00'  # little-endian plain CDR
+
+_PRIMITIVES = {
+    'boolean': ('?', 1), 'octet': ('B', 1), 'char': ('B', 1), 'byte': ('B', 1),
+    'uint8': ('B', 1), 'int8': ('b', 1), 'uint16': ('H', 2), 'int16': ('h', 2),
+    'uint32': ('I', 4), 'int32': ('i', 4), 'uint64': ('Q', 8), 'int64': ('q', 8),
+    'float': ('f', 4), 'double': ('d', 8)}
+
+
+def message_class(type_name: str):
+    """Return the Python class of ``pkg/Name``."""
+    package, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+@functools.lru_cache(maxsize=None)
+def fields(cls) -> List[Tuple[str, str]]:
+    """Return ``[(name, type)]`` of a message class, in wire order."""
+    return list(cls.get_fields_and_field_types().items())
+
+
+class CdrWriter:
+    """Appends CDR-encoded values to one buffer; :meth:`data` returns the message bytes."""
+
+    def __init__(self):
+        self.buf = bytearray(ENCAPSULATION)
+
+    def align(self, size: int) -> None:
+        pad = -(len(self.buf) - 4) % size
+        if pad:
+            self.buf += bytes(pad)
+
+    def pack(self, fmt: str, size: int, *values) -> None:
+        """Append ``values`` as ``struct`` format ``fmt``, aligned to ``size`` bytes."""
+        self.align(size)
+        self.buf += struct.pack('<' + fmt, *values)
+
+    def uint32(self, value: int) -> None:
+        self.pack('I', 4, value)
+
+    def string(self, text: str) -> None:
+        data = text.encode('utf-8') + b'\x00'
+        self.uint32(len(data))
+        self.buf += data
+
+    def structs(self, array: np.ndarray, dtype: str, size: int) -> None:
+        """Append a sequence of fixed-size records, one row of an (M, k) array each."""
+        array = np.ascontiguousarray(array, dtype=dtype)
+        self.uint32(len(array))
+        if array.size:
+            self.align(size)
+            self.buf += array.tobytes()
+
+    def value(self, type_name: str, value) -> None:
+        """Append one field's value of ROS type ``type_name`` (generic, field by field)."""
+        if type_name in _PRIMITIVES:
+            fmt, size = _PRIMITIVES[type_name]
+            self.pack(fmt, size, value)
+        elif type_name.startswith('sequence<'):
+            inner = type_name[len('sequence<'):-1].split(',')[0].strip()
+            self.uint32(len(value))
+            self._elements(inner, value)
+        elif type_name.endswith(']'):
+            self._elements(type_name[:type_name.index('[')], value)
+        elif type_name.startswith('string'):
+            self.string(value)
+        elif '/' in type_name:
+            self.message(value)
+        else:
+            raise ValueError(f'CDR writer: unsupported type {type_name!r}')
+
+    def _elements(self, inner: str, values) -> None:
+        if inner in _PRIMITIVES:
+            if len(values):
+                fmt, size = _PRIMITIVES[inner]
+                self.pack(f'{len(values)}{fmt}', size, *values)
+        else:
+            for v in values:
+                self.value(inner, v)
+
+    def chunk(self, key, cache: dict, write: Callable[['CdrWriter'], None]) -> None:
+        """
+        Append what ``write(writer)`` appends, through ``cache``.
+
+        For constant fields: their bytes depend only on the values and on the offset mod 8
+        (the largest alignment), so they are written once per key and offset.
+        """
+        at = (len(self.buf) - 4) % 8
+        data = cache.get((key, at))
+        if data is None:
+            sub = CdrWriter()
+            sub.buf += bytes(at)
+            write(sub)
+            data = cache[(key, at)] = bytes(sub.buf[4 + at:])
+        self.buf += data
+
+    def message(self, msg) -> None:
+        """Append every field of ``msg`` by its type's field list."""
+        for name, type_name in fields(type(msg)):
+            self.value(type_name, getattr(msg, name))
+
+    def data(self) -> bytes:
+        return bytes(self.buf)
