@@ -300,6 +300,7 @@ def _bench_train(args) -> int:
 def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, model=None,
                params: Optional[List[str]] = None, rt_priority: int = 0) -> Dict[str, object]:
     """Run the graph via the scene runner and return the ``mcis bench live`` record."""
+    import contextlib
     import os
     import signal
     import subprocess
@@ -426,7 +427,9 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                  '--max-seconds', str(duration_s + 600), '--priority', str(priority)],
                 env=env))
         try:
-            summary = runner.run()
+            # the runner's progress lines go to stderr: stdout carries only the JSON record
+            with contextlib.redirect_stdout(sys.stderr):
+                summary = runner.run()
         finally:
             for _, proc in probes.values():
                 if proc.poll() is None:
@@ -737,6 +740,9 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
                      'stream_wake_ms_p99', 'stream_publish_ms_p99', 'clip_compute_ms_p99',
                      'cpu_percent', 'rss_mb_first', 'rss_mb_last', 'steps_min',
                      'steps_median'])
+    by_node = [dict(characters=r['characters'], **r.get('cpu_percent_by_node', {}))
+               for r in live_rows + ([long_row] if long_row else [])]
+    by_node_cols = ['characters'] + sorted({k for r in by_node for k in r} - {'characters'})
     md = f"""# Performance
 
 Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
@@ -802,6 +808,11 @@ character's frame took.
 their duration). `undecided`: cluster decisions the planner did not deliver in time within
 the measured window (such a cluster keeps its pairing for that clip). The visualizer draws
 markers at up to `rate_hz` within its `cpu_budget`.
+
+CPU per process (`cpu_percent_by_node`, median % of one core over the measured window; the
+synthesis node's generation and stream processes on their own; last row: the {args.long_seconds} s run):
+
+{_table(by_node, by_node_cols)}
 
 ![per-character cost](img/performance_cost.png)
 
