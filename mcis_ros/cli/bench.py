@@ -810,7 +810,8 @@ the measured window (such a cluster keeps its pairing for that clip). The visual
 markers at up to `rate_hz` within its `cpu_budget`.
 
 CPU per process (`cpu_percent_by_node`, median % of one core over the measured window; the
-synthesis node's generation and stream processes on their own; last row: the {args.long_seconds} s run):
+synthesis node's generation and stream processes on their own; last row: the
+{args.long_seconds} s run):
 
 {_table(by_node, by_node_cols)}
 
