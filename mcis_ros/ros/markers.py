@@ -214,7 +214,9 @@ class _Spec(NamedTuple):
 _DEFAULT = Marker()
 _VARYING = ('header', 'pose', 'lifetime', 'points', 'colors')  # written on every update
 _NO_POINTS, _NO_COLOURS = np.zeros((0, 3)), np.zeros((0, 4))
-_CACHE_MAX = 50_000
+# constant runs kept: one update of 64 characters uses about 800 (4 per marker); partner tags
+# and group colours change with every re-grouping, so the cache is emptied past this
+_CACHE_MAX = 8_000
 
 
 def _plan() -> List[Tuple[str, object]]:

@@ -205,4 +205,6 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
     assert feed.motion['c1'].get_subscription_count() == 0
     assert feed.motion['c0'].get_subscription_count() == 1
     assert probe.spin_until(lambda: diag('subscriptions') == '2', TIMEOUT_S), diags
+    # what arrived over DDS above was the node's CDR bytes, not a fallback to plain markers
+    assert diag('markers_serialized') == 'True', diags
     assert node.stop() == 0
