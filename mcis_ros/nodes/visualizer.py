@@ -316,19 +316,19 @@ class VisualizerNode(Node):
         return super().destroy_node()
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
-
-
 def main(args: Optional[List[str]] = None) -> int:
     """
     Run the visualizer node until SIGINT or SIGTERM.
 
-    The node handles both signals itself (as KeyboardInterrupt) so that the context is still
-    valid when it leaves: its last message deletes every marker it drew.
+    The node handles both signals itself, as a flag the spin loop checks between callbacks
+    (its one thread also runs the callbacks, so an exception raised by a handler would land
+    inside one), so that the context is still valid when it leaves: its last message
+    deletes every marker it drew.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
     node = executor = None
     try:
         node = VisualizerNode()
@@ -336,7 +336,7 @@ def main(args: Optional[List[str]] = None) -> int:
         # executor iteration walks the per-character subscriptions in Python once more.
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spin(executor, node)
+        spin(executor, node, stop=stopping.is_set)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

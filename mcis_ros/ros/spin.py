@@ -18,6 +18,7 @@ import faulthandler
 import os
 import sys
 import threading
+from typing import Callable
 
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -25,9 +26,14 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 InvalidHandle = _rclpy.InvalidHandle
 
 
-def spin(executor: Executor, node, max_invalid: int = 1000) -> int:
+def spin(executor: Executor, node, max_invalid: int = 1000,
+         stop: Callable[[], bool] = lambda: False) -> int:
     """
-    Spin ``executor`` until its context shuts down; return how many waits were retried.
+    Spin ``executor`` until its context shuts down or ``stop()``; return the waits retried.
+
+    A node whose callbacks run on the spinning thread should end on a flag its signal
+    handler sets (``stop``) rather than on an exception raised wherever that thread is, in
+    the middle of a callback or of the executor's own bookkeeping.
 
     The nodes create and destroy per-character publishers and subscriptions as characters
     come and go. rclpy raises ``InvalidHandle`` ("destruction was requested") when an entity
@@ -36,7 +42,7 @@ def spin(executor: Executor, node, max_invalid: int = 1000) -> int:
     node. More than ``max_invalid`` such errors in a row are re-raised (a real fault).
     """
     retried = streak = 0
-    while executor.context.ok():
+    while executor.context.ok() and not stop():
         try:
             executor.spin_once(timeout_sec=0.5)
             streak = 0

@@ -38,6 +38,7 @@ import time
 from typing import Callable, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from mcis_ros.ros.spin import BACKSTOP_S, TEARDOWN_TIMEOUT_S
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -45,6 +46,10 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 NAMESPACE = '/mcis'
+# A node's teardown guard ends a hung teardown by itself (mcis_ros/ros/spin.py: exit 0 after
+# TEARDOWN_TIMEOUT_S, or a stack dump and exit 1 BACKSTOP_S later); wait past both, so that
+# a test sees what the guard did instead of killing the node first.
+STOP_TIMEOUT_S = TEARDOWN_TIMEOUT_S + BACKSTOP_S + 3.0
 RESERVED_DOMAINS = (0, 61, 62, 63)
 
 
@@ -100,7 +105,7 @@ class NodeProcess:
         """Wait for the process to end by itself; return its exit code."""
         return self.proc.wait(timeout=timeout)
 
-    def stop(self, timeout: float = 10.0) -> int:
+    def stop(self, timeout: float = STOP_TIMEOUT_S) -> int:
         """Send SIGINT (a clean shutdown), wait, and return the exit code (kill on timeout)."""
         if self.running:
             self.proc.send_signal(signal.SIGINT)

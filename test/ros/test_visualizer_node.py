@@ -19,6 +19,8 @@ Real characters c0, c1, c2 (c2's first robot_description is malformed) and a vir
 plan pairs c0 with c1 and c2 with v0 in one cluster. Then c1 and v0 leave.
 """
 
+import signal
+
 from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.motion.skeleton import default_offsets_m, Skeleton
 from mcis_ros.core.motion.urdf import character_urdf, joint_state_names, NUM_JOINT_STATES, \
@@ -208,3 +210,17 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
     # what arrived over DDS above was the node's CDR bytes, not a fallback to plain markers
     assert diag('markers_serialized') == 'True', diags
     assert node.stop() == 0
+    # its last message, sent on SIGINT while the context is still valid, deletes everything
+    assert probe.spin_until(lambda: [m.action for m in arrays[-1].markers] ==
+                            [Marker.DELETEALL], TIMEOUT_S), arrays[-1]
+
+
+def test_sigterm_clears_the_markers_and_exits_cleanly(start_node, probe):
+    node = start_node('visualizer', {'rate_hz': 10.0})
+    arrays = probe.collect(MarkerArray, topics.MARKERS, qos.stream())
+    assert probe.spin_until(lambda: len(arrays) >= 2, TIMEOUT_S), node.output()
+    seen = len(arrays)
+    node.proc.send_signal(signal.SIGTERM)
+    assert node.wait(TIMEOUT_S) == 0, node.output()
+    assert probe.spin_until(lambda: len(arrays) > seen and [
+        m.action for m in arrays[-1].markers] == [Marker.DELETEALL], TIMEOUT_S)
