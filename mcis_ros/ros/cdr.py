@@ -26,7 +26,6 @@ hand must be checked against rclpy once (``mcis_ros.ros.markers`` does, field by
 """
 
 import functools
-import importlib
 import struct
 from typing import Callable, List, Tuple
 
@@ -39,12 +38,6 @@ _PRIMITIVES = {
     'uint8': ('B', 1), 'int8': ('b', 1), 'uint16': ('H', 2), 'int16': ('h', 2),
     'uint32': ('I', 4), 'int32': ('i', 4), 'uint64': ('Q', 8), 'int64': ('q', 8),
     'float': ('f', 4), 'double': ('d', 8)}
-
-
-def message_class(type_name: str):
-    """Return the Python class of ``pkg/Name``."""
-    package, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 @functools.lru_cache(maxsize=None)
