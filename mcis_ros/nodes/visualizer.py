@@ -42,6 +42,7 @@ from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.spin import spin, teardown_guard
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -53,6 +54,7 @@ from visualization_msgs.msg import MarkerArray
 # Markers outlive a few missed ticks, never a stopped node (RViz drops them by themselves).
 LIFETIME_TICKS = 5
 MIN_LIFETIME_S = 1.0
+CLEAR_ACK_S = 1.0  # how long the last message (delete everything) may wait for subscribers
 
 
 class _Character:
@@ -307,6 +309,8 @@ class VisualizerNode(Node):
         """Delete every marker and release the per-character subscriptions."""
         try:
             self.marker_pub.publish(self.builder.clear(self.get_clock().now().nanoseconds))
+            # reliable: wait (briefly) until subscribers have it, or it dies with the writer
+            self.marker_pub.wait_for_all_acked(Duration(seconds=CLEAR_ACK_S))
         except Exception:  # noqa: B902 - best effort while shutting down
             pass
         with self.lock:
