@@ -407,8 +407,7 @@ class SynthesisNode(Node):
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
                       sample_steps=self.steps_now,
                       # the node's child processes, for whoever pins, renices or profiles them
-                      generation_pid=getattr(self.scene, 'pid', None) or 0,
-                      stream_pid=getattr(self.stream, 'pid', None) or 0)
+                      generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy and not stream['underruns']

@@ -119,7 +119,7 @@ class VisualizerNode(Node):
         self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config,
                                        read_only=('source',))
         self.source = self.params.config.source
-        self.lock = threading.RLock()
+        # Every callback runs on the executor's one thread (main): no state is shared.
         self.chars: Dict[str, _Character] = {}
         self.slots: Dict[str, int] = {}
         self.tracked: List[str] = []
@@ -143,10 +143,9 @@ class VisualizerNode(Node):
         return max(MIN_LIFETIME_S, LIFETIME_TICKS / cfg.rate_hz)
 
     def _on_config(self, cfg: VisualizerConfig) -> None:
-        with self.lock:
-            self.builder.lifetime_s = self._lifetime(cfg)
-            self.timer.timer_period_ns = int(round(1e9 / cfg.rate_hz))
-            self._sync()
+        self.builder.lifetime_s = self._lifetime(cfg)
+        self.timer.timer_period_ns = int(round(1e9 / cfg.rate_hz))
+        self._sync()
 
     def _bad(self, what: str, exc: Exception) -> None:
         self.stats['bad_messages'] += 1
@@ -154,9 +153,8 @@ class VisualizerNode(Node):
 
     # ------------------------------------------------------------------ membership
     def _on_tracked(self, msg: String) -> None:
-        with self.lock:
-            self.tracked = sorted(set(msg.data.split()))
-            self._sync()
+        self.tracked = sorted(set(msg.data.split()))
+        self._sync()
 
     def _on_clusters(self, msg: String) -> None:
         try:
@@ -164,9 +162,8 @@ class VisualizerNode(Node):
         except ValueError as exc:
             self._bad('clusters message', exc)
             return
-        with self.lock:
-            self.plan = plan
-            self._sync()
+        self.plan = plan
+        self._sync()
 
     def _wanted(self) -> Dict[str, bool]:
         """Return {id: virtual} of the characters to subscribe to."""
@@ -178,7 +175,7 @@ class VisualizerNode(Node):
         return wanted
 
     def _sync(self) -> None:
-        """Create and destroy per-character subscriptions by set difference (under the lock)."""
+        """Create and destroy per-character subscriptions by set difference."""
         wanted = self._wanted()
         current = set(self.chars)
         changed = {c for c in current & set(wanted) if self.chars[c].virtual != wanted[c]}
@@ -201,10 +198,9 @@ class VisualizerNode(Node):
         except ValueError as exc:
             self._bad(f'robot_description of {ch.cid}', exc)
             return
-        with self.lock:
-            ch.offsets = offsets
-            if self.chars.get(ch.cid) is ch:
-                ch.release_description()
+        ch.offsets = offsets
+        if self.chars.get(ch.cid) is ch:
+            ch.release_description()
 
     def _on_joint_state(self, ch: _Character, msg: JointState) -> None:
         try:
@@ -212,8 +208,7 @@ class VisualizerNode(Node):
         except ValueError as exc:
             self._bad(f'joint_states of {ch.cid}', exc)
             return
-        with self.lock:
-            ch.values = values
+        ch.values = values
 
     def _on_trajectory(self, ch: _Character, msg: JointTrajectory) -> None:
         try:
@@ -221,12 +216,11 @@ class VisualizerNode(Node):
         except ValueError as exc:
             self._bad(f'trajectory of {ch.cid}', exc)
             return
-        with self.lock:
-            ch.tracks.append(track)
+        ch.tracks.append(track)
 
     # ------------------------------------------------------------------ output
     def _snapshot(self, now_ns: int) -> Tuple:
-        """Return what can be drawn now (under the lock; the arrays are never mutated)."""
+        """Return what can be drawn now (the arrays are never mutated)."""
         ids, offsets, values, virtual = [], [], [], []
         for cid in sorted(self.chars, key=self.slots.get):
             ch = self.chars[cid]
@@ -250,8 +244,7 @@ class VisualizerNode(Node):
             self.stats['skipped'] += 1
             return
         t0 = time.perf_counter()
-        with self.lock:
-            ids, offsets, values, virtual, slots, partners, clusters = self._snapshot(now_ns)
+        ids, offsets, values, virtual, slots, partners, clusters = self._snapshot(now_ns)
         if ids:
             joints = markers.joint_positions_batch(np.stack(offsets), np.stack(values))
             good = np.all(np.isfinite(joints), axis=(1, 2))
@@ -274,9 +267,9 @@ class VisualizerNode(Node):
             # Rest long enough that this update's cost is at most cpu_budget of the interval.
             cost_ns = (time.perf_counter() - t0) * 1e9
             self.next_ns = now_ns + int(cost_ns / cfg.cpu_budget) - int(0.5e9 / cfg.rate_hz)
-            with self.lock:  # markers must outlive the (longer) interval between updates
-                self.builder.lifetime_s = max(self._lifetime(cfg),
-                                              LIFETIME_TICKS * (self.next_ns - now_ns) / 1e9)
+            # markers must outlive the (longer) interval between updates
+            self.builder.lifetime_s = max(self._lifetime(cfg),
+                                          LIFETIME_TICKS * (self.next_ns - now_ns) / 1e9)
         self.published_ns.append(now_ns)
 
     def _rate_hz(self) -> float:
@@ -286,11 +279,10 @@ class VisualizerNode(Node):
 
     def _diagnostics(self) -> None:
         ms = np.array(self.build_ms) if self.build_ms else np.zeros(1)
-        with self.lock:
-            real = sum(not c.virtual for c in self.chars.values())
-            virtual = len(self.chars) - real
-            waiting = sum(c.offsets is None for c in self.chars.values())
-            subs = sum(len(c.subs) for c in self.chars.values())
+        real = sum(not c.virtual for c in self.chars.values())
+        virtual = len(self.chars) - real
+        waiting = sum(c.offsets is None for c in self.chars.values())
+        subs = sum(len(c.subs) for c in self.chars.values())
         values = dict(self.stats, characters=real, virtual=virtual, drawn=self.drawn,
                       waiting_for_description=waiting, subscriptions=subs,
                       marker_rate_hz=round(self._rate_hz(), 2),
@@ -313,10 +305,9 @@ class VisualizerNode(Node):
             self.marker_pub.wait_for_all_acked(Duration(seconds=CLEAR_ACK_S))
         except Exception:  # noqa: B902 - best effort while shutting down
             pass
-        with self.lock:
-            for ch in self.chars.values():
-                ch.destroy()
-            self.chars.clear()
+        for ch in self.chars.values():
+            ch.destroy()
+        self.chars.clear()
         return super().destroy_node()
 
 

@@ -40,6 +40,12 @@ _PRIMITIVES = {
     'float': ('f', 4), 'double': ('d', 8)}
 
 
+def encoded_string(text: str) -> bytes:
+    """Return a CDR string (uint32 length with the NUL, the UTF-8 bytes, NUL), unaligned."""
+    data = text.encode('utf-8') + b'\x00'
+    return struct.pack('<I', len(data)) + data
+
+
 @functools.lru_cache(maxsize=None)
 def fields(cls) -> List[Tuple[str, str]]:
     """Return ``[(name, type)]`` of a message class, in wire order."""
@@ -66,9 +72,8 @@ class CdrWriter:
         self.pack('I', 4, value)
 
     def string(self, text: str) -> None:
-        data = text.encode('utf-8') + b'\x00'
-        self.uint32(len(data))
-        self.buf += data
+        self.align(4)
+        self.buf += encoded_string(text)
 
     def structs(self, array: np.ndarray, dtype: str, size: int) -> None:
         """Append a sequence of fixed-size records, one row of an (M, k) array each."""
@@ -105,9 +110,9 @@ class CdrWriter:
             for v in values:
                 self.value(inner, v)
 
-    def chunk(self, key, cache: dict, write: Callable[['CdrWriter'], None]) -> None:
+    def chunk(self, key, cache: dict, write: Callable[..., None], *args) -> None:
         """
-        Append what ``write(writer)`` appends, through ``cache``.
+        Append what ``write(writer, *args)`` appends, through ``cache``.
 
         For constant fields: their bytes depend only on the values and on the offset mod 8
         (the largest alignment), so they are written once per key and offset.
@@ -117,7 +122,7 @@ class CdrWriter:
         if data is None:
             sub = CdrWriter()
             sub.buf += bytes(at)
-            write(sub)
+            write(sub, *args)
             data = cache[(key, at)] = bytes(sub.buf[4 + at:])
         self.buf += data
 

@@ -24,7 +24,6 @@ them (:func:`joint_positions_batch`) and one REP-103 conversion for all points.
 
 from dataclasses import dataclass, field
 import math
-import struct
 from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Set, Tuple
 
 from builtin_interfaces.msg import Duration
@@ -34,7 +33,7 @@ from mcis_ros.core.motion.frames import to_rep103
 from mcis_ros.core.motion.skeleton import NUM_JOINTS, PARENTS
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 from mcis_ros.ros import conversions as conv
-from mcis_ros.ros.cdr import CdrWriter, fields as cdr_fields
+from mcis_ros.ros.cdr import CdrWriter, encoded_string, fields as cdr_fields
 from mcis_ros.viz import marker_layout as layout
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
@@ -398,8 +397,7 @@ class MarkerBuilder:
         w.uint32(len(specs))
         sec, nsec = divmod(int(stamp_ns), conv.NS_PER_S)
         life = self._lifetime()
-        name = self.frame_id.encode('utf-8') + b'\x00'
-        frame = struct.pack('<I', len(name)) + name
+        frame = encoded_string(self.frame_id)
         if len(self._cache) > _CACHE_MAX:  # texts and colours of groups that came and went
             self._cache.clear()
         for s in specs:
@@ -407,8 +405,7 @@ class MarkerBuilder:
             const = (s.action, s.ns, s.mid, s.mtype, s.scale, s.rgba, s.text)
             for index, (kind, entries) in enumerate(_PLAN):
                 if kind == 'const':
-                    w.chunk((index, const), self._cache,
-                            lambda sub, entries=entries, s=s: _write_const(sub, entries, s))
+                    w.chunk((index, const), self._cache, _write_const, entries, s)
                 elif entries == 'header':  # std_msgs/Header: stamp (int32, uint32), frame_id
                     w.pack('iI', 4, sec, nsec)
                     w.buf += frame   # a string right after 4-aligned ints: no padding

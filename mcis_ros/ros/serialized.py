@@ -32,12 +32,13 @@ import struct
 from typing import Callable, Dict, List, Optional, Sequence
 
 from mcis_ros.ros import conversions as conv
+from mcis_ros.ros.cdr import ENCAPSULATION
 import numpy as np
 from rclpy.serialization import serialize_message
 
 NS_PER_S = conv.NS_PER_S
-_CDR_LE = b'\x00\x01'  # encapsulation header of little-endian plain CDR
-_HEADER = 4            # encapsulation bytes before the CDR payload (alignment origin)
+_CDR_LE = ENCAPSULATION[:2]     # little-endian plain CDR
+_HEADER = len(ENCAPSULATION)    # encapsulation bytes before the CDR payload (alignment origin)
 
 
 def _sentinels(count: int, block: int) -> np.ndarray:
