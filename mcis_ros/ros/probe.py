@@ -50,6 +50,14 @@ def stamp_ns(data: bytes) -> Optional[int]:
     return sec * 1_000_000_000 + nsec
 
 
+def _save_atomically(path: str, rows: np.ndarray) -> None:
+    """Write ``rows`` to ``path`` whole: a reader never sees a half-written file."""
+    part = f'{path}.part'
+    with open(part, 'wb') as f:
+        np.save(f, rows)
+    os.replace(part, path)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Run the probe (see the module docstring)."""
     p = argparse.ArgumentParser(prog='python -m mcis_ros.ros.probe', description=__doc__)
@@ -106,7 +114,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ExternalShutdownException:
         pass
     finally:
-        np.save(args.out, np.array(rows, dtype=np.int64).reshape(-1, 3))
+        _save_atomically(args.out, np.array(rows, dtype=np.int64).reshape(-1, 3))
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
