@@ -64,8 +64,11 @@ def test_loop_clusters_decides_and_regroups(start_node, probe):
     planner = start_node('planner', {'policy': 'random', 'seed': 1})
     assert probe.spin_until(lambda: probe.has_node('clustering') and probe.has_node('planner'),
                             15.0), clustering.output() + planner.output()
+    # The replies get longer than the live defaults (0.15 s, 0.3 s) to come: this test is
+    # about the loop, and a CI machine running other work once took longer twice in 7 clips.
     synthesis = start_node('synthesis', {'model': model, 'characters': 6, 'threads': 1,
-                                         'seed': 2})
+                                         'seed': 2, 'cluster_timeout_s': 0.6,
+                                         'decision_timeout_s': 0.8})
 
     def clips():
         return int(synthesis_values(diags).get('clips', 0))
