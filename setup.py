@@ -48,7 +48,7 @@ setup(
     maintainer_email='maintainers@mcis-ros.invalid',
     description='Live multi-character interaction synthesis as a ROS 2 node graph.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest'], 'onnx': ['onnxruntime', 'onnx']},
     entry_points={
         'console_scripts': [
             'mcis = mcis_ros.cli.main:main',

@@ -18,13 +18,14 @@ import json
 from pathlib import Path
 import platform
 import statistics
+import sys
 import time
 from typing import Dict, List, Optional
 
 from mcis_ros.cli.common import (
     CliError, display_path, fifo_priority, non_negative_int, positive_int, print_json)
 from mcis_ros.core import paths
-from mcis_ros.core.config import SPACINGS
+from mcis_ros.core.config import MODEL_BACKENDS, SPACINGS
 import numpy as np
 
 STEPS_TABLE = (2, 4, 6, 8, 10, 16, 25, 50)
@@ -52,6 +53,7 @@ def register(sub) -> None:
     m.add_argument('--clips', type=positive_int, default=20, help='timed clips (default 20)')
     m.add_argument('--warmup', type=non_negative_int, default=3, help='untimed clips first')
     m.add_argument('--threads', type=positive_int, default=2, help='torch threads (default 2)')
+    _backend_arg(m)
     m.add_argument('--table', action='store_true',
                    help=f'steps/quality table over steps {", ".join(map(str, STEPS_TABLE))}')
     m.add_argument('--json', action='store_true', help='print JSON')
@@ -106,6 +108,19 @@ def register(sub) -> None:
     ms.add_argument('--repeats', type=positive_int, default=2000)
     ms.add_argument('--json', action='store_true')
     ms.set_defaults(func=_bench_messages)
+    be = bsub.add_parser(
+        'backends', help="the denoiser's forward: torch vs. ONNX Runtime, by batch and threads",
+        description='Time one denoiser forward (the live window, 40 frames per person) for '
+                    'batches of pairs on each installed backend and thread count, in the same '
+                    'run; median ms of --repeats timings; count its FLOPs '
+                    '(torch.utils.flop_counter) and report the rate achieved.')
+    be.add_argument('--pairs', type=positive_int, action='append', default=None,
+                    help='batch of pairs (repeatable; default 2 8 32 64 128)')
+    be.add_argument('--threads', type=positive_int, action='append', default=None,
+                    help='threads (repeatable; default 1 2)')
+    be.add_argument('--repeats', type=positive_int, default=5)
+    be.add_argument('--json', action='store_true')
+    be.set_defaults(func=_bench_backends)
     sc = bsub.add_parser(
         'scene', help='offline scene steps: ms per clip, batched vs. sequential',
         description='Time InteractionScene.step (the work of the live synthesis worker: '
@@ -117,6 +132,7 @@ def register(sub) -> None:
     sc.add_argument('--repeats', type=positive_int, default=3)
     sc.add_argument('--sequential-max', type=positive_int, default=64,
                     help='largest N also timed sequentially (default 64)')
+    _backend_arg(sc)
     sc.add_argument('--json', action='store_true')
     sc.set_defaults(func=_bench_scene)
     al = bsub.add_parser(
@@ -133,6 +149,21 @@ def register(sub) -> None:
     al.add_argument('--repeats', type=positive_int, default=3)
     _priority_args(al, None, 50)
     al.set_defaults(func=_bench_all)
+
+
+def _backend_arg(parser) -> None:
+    parser.add_argument('--backend', choices=MODEL_BACKENDS, default='torch',
+                        help="the denoiser's inference backend (default torch; onnxruntime "
+                             'needs pip install mcis_ros[onnx]; auto: ONNX Runtime if there)')
+
+
+def _backend(name: str) -> str:
+    """Return the concrete backend for ``name``; a missing package is a CLI error."""
+    from mcis_ros.core.model.onnx_backend import BackendError, resolve_backend
+    try:
+        return resolve_backend(name)
+    except BackendError as exc:
+        raise CliError(str(exc)) from exc
 
 
 def _priority_args(parser, stream: Optional[int], probe: int) -> None:
@@ -179,14 +210,15 @@ def machine() -> Dict[str, object]:
 
 
 def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
-                    seed: int = 0, spacing: Optional[str] = None) -> List[float]:
+                    seed: int = 0, spacing: Optional[str] = None,
+                    backend: str = 'torch') -> List[float]:
     """Return the wall ms of each timed next-clip call for one pair (live protocol)."""
     import torch
     from mcis_ros.core.config import GuidanceConfig
     from mcis_ros.core.interaction.guidance import InteractionGuidance
     from mcis_ros.core.motion.representation import heading_frame
     from mcis_ros.core.sampler.clips import PairClipSampler
-    sampler = PairClipSampler(bundle, steps=steps, spacing=spacing)
+    sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, backend=backend)
     k = sampler.clip.prefix_frames
     guide = InteractionGuidance(GuidanceConfig(), bundle.normalizer, k)
 
@@ -216,9 +248,10 @@ def _load(stem):
         raise CliError(str(exc)) from exc
 
 
-def model_timing(bundle, steps, clips, warmup, spacing=None) -> Dict[str, object]:
+def model_timing(bundle, steps, clips, warmup, spacing=None,
+                 backend='torch') -> Dict[str, object]:
     """Return the ``mcis bench model`` record for one step count."""
-    times = time_pair_clips(bundle, steps, clips, warmup, spacing=spacing)
+    times = time_pair_clips(bundle, steps, clips, warmup, spacing=spacing, backend=backend)
     clip = bundle.clip_cfg
     ms = statistics.median(times)
     return {'clip_frames': clip.clip_frames, 'prefix_frames': clip.prefix_frames,
@@ -227,7 +260,7 @@ def model_timing(bundle, steps, clips, warmup, spacing=None) -> Dict[str, object
             'ms_per_pair_clip': round(ms, 3),
             'ms_per_pair_clip_p90': round(float(np.percentile(times, 90)), 3),
             'realtime_factor_pair': round((clip.clip_frames / clip.fps) / (ms / 1000.0), 2),
-            'clips_timed': len(times)}
+            'clips_timed': len(times), 'backend': backend}
 
 
 def _bench_model(args) -> int:
@@ -235,7 +268,8 @@ def _bench_model(args) -> int:
     torch.set_num_threads(args.threads)
     bundle, stem = _load(args.model)
     if not args.table:
-        out = model_timing(bundle, args.steps, args.clips, args.warmup, args.spacing)
+        out = model_timing(bundle, args.steps, args.clips, args.warmup, args.spacing,
+                           _backend(args.backend))
         out.update(model=stem, machine=machine())
         _emit(out, args.json)
         return 0
@@ -549,14 +583,15 @@ SIZES = (4, 8, 16, 32, 64, 128, 256)
 
 
 def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
-                 guidance: bool = True) -> Dict[str, object]:
+                 guidance: bool = True, backend: str = 'torch') -> Dict[str, object]:
     """Return the median ms per clip (and per character) of scene steps + batched IK."""
     from mcis_ros.cli.generate import build_scene
     from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
     from mcis_ros.core.motion.urdf import pose_to_joint_positions
     per_clip = []
     for r in range(repeats):
-        scene = build_scene(steps=steps, generation=generation, guidance=guidance, seed=r)
+        scene = build_scene(steps=steps, generation=generation, guidance=guidance, seed=r,
+                            backend=backend)
         scene.reset(n)
         scene.step()
         for _ in range(clips):
@@ -572,7 +607,8 @@ def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
     return {'characters': n, 'generation': generation, 'steps': scene.sampler.steps,
             'ms_per_clip': round(ms, 1), 'ms_per_character_clip': round(ms / n, 3),
             'capacity_realtime_factor': round(clip_s / (ms / 1000.0), 2),
-            'groups': len(scene.groups), 'repeats': repeats, 'clips': clips}
+            'groups': len(scene.groups), 'repeats': repeats, 'clips': clips,
+            'backend': scene.sampler.backend}
 
 
 def _bench_scene(args) -> int:
@@ -583,7 +619,8 @@ def _bench_scene(args) -> int:
         for generation in ('batched', 'sequential'):
             if generation == 'sequential' and n > args.sequential_max:
                 continue
-            rows.append(scene_timing(n, generation, args.clips, args.repeats))
+            rows.append(scene_timing(n, generation, args.clips, args.repeats,
+                                     backend=_backend(args.backend)))
             print(json.dumps(rows[-1]), flush=True)
     if args.json:
         print_json({'rows': rows, 'machine': machine()})
@@ -666,6 +703,7 @@ def _bench_all(args) -> int:
     print(json.dumps(model_row), flush=True)
     message_row = message_timing(2000)
     print(json.dumps(message_row), flush=True)
+    backend_rows = backend_timing(bundle, repeats=args.repeats)
     scene_rows = []
     for n in SIZES:
         for generation in ('batched', 'sequential'):
@@ -698,7 +736,8 @@ def _bench_all(args) -> int:
     img.mkdir(parents=True, exist_ok=True)
     _plot_costs(scene_rows, live_rows, img / 'performance_cost.png')
     _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
-                       profile, time.time() - t_start, stem, live_cfg_steps, message_row)
+                       profile, time.time() - t_start, stem, live_cfg_steps, message_row,
+                       backend_rows)
     print(f'wrote {args.out}')
     return 0
 
@@ -712,7 +751,8 @@ def _table(rows, cols) -> str:
 
 
 def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
-                       profile, seconds, stem, steps, message_row) -> None:
+                       profile, seconds, stem, steps, message_row, backends) -> None:
+    from mcis_ros.core.config import LiveConfig
     m = machine()
     ratio = []
     for n in SIZES:
@@ -769,9 +809,24 @@ publishes (`mcis_ros/ros/serialized.py`). `markers64`: one visualizer update of 
 (bones, joints, labels, partner lines, 16 cluster outlines), plain MarkerArray vs. the CDR
 bytes the visualizer writes with numpy (`MarkerBuilder.serialize`, `mcis_ros/ros/cdr.py`).
 
+## The denoiser's forward (`mcis bench backends`): torch vs. ONNX Runtime
+
+One forward of the live window (40 frames per person) for a batch of pairs, ms, both
+backends interleaved in the same run ({backends['repeats']} timings each);
+{backends['gflop_per_pair_forward']} GFLOP per pair (torch's FLOP counter), so
+`gflop_per_s` is the rate the forward achieves, against `matmul_gflop_per_s`, a 1024 x 1024
+fp32 matmul on the same threads. The generation process of the live graph runs one thread
+(`synthesis:threads`) with `model_backend` {LiveConfig().model_backend!r} (backends here:
+{', '.join(backends['backends'])}).
+
+{_table(backends['rows'], ['pairs', 'threads', 'torch_ms', 'onnxruntime_ms',
+                           'torch_over_onnxruntime', 'torch_gflop_per_s',
+                           'onnxruntime_gflop_per_s', 'matmul_gflop_per_s'])}
+
 ## Scene steps (`mcis bench scene`): the synthesis worker's work per 1 s clip
 
-Generation of every group plus the batched IK that turns the clip into joint values.
+Generation of every group plus the batched IK that turns the clip into joint values
+(torch backend, 2 threads; the live graph's own clip times are in its table below).
 
 {_table(scene_rows, ['characters', 'generation', 'steps', 'ms_per_clip',
                      'ms_per_character_clip', 'capacity_realtime_factor'])}
@@ -897,6 +952,90 @@ def message_timing(repeats: int) -> Dict[str, object]:
 def _bench_messages(args) -> int:
     out = message_timing(args.repeats)
     out['machine'] = machine()
+    _emit(out, args.json)
+    return 0
+
+
+BACKEND_PAIRS = (2, 8, 32, 64, 128)
+
+
+def forward_flops(model, pairs: int = 1, frames: int = 40) -> int:
+    """Return the FLOPs torch counts in one denoiser forward of ``pairs`` pairs."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+    x = torch.zeros(pairs, frames, 2, model.cfg.feature_dim)
+    mask = torch.zeros(pairs, frames, 2)
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        model(x, torch.full((pairs,), 500), None, mask)
+    return int(counter.get_total_flops())
+
+
+def matmul_rate(repeats: int = 5, n: int = 1024) -> float:
+    """Return the GFLOP/s of an n x n fp32 matmul on torch's current threads (the roof)."""
+    import torch
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(5):
+            torch.mm(a, b)
+        times.append((time.perf_counter() - t0) / 5)
+    return round(2 * n ** 3 / statistics.median(times) / 1e9, 1)
+
+
+def backend_timing(bundle, pairs=BACKEND_PAIRS, threads=(1, 2), repeats: int = 5,
+                   frames: int = 40) -> Dict[str, object]:
+    """Return ``mcis bench backends``: forward ms per backend, threads and batch."""
+    import torch
+    from mcis_ros.core.model.onnx_backend import inference_model, onnxruntime_available
+    backends = ['torch'] + (['onnxruntime'] if onnxruntime_available() else [])
+    flops = forward_flops(bundle.model, 1, frames)
+    rows = []
+    before = torch.get_num_threads()
+    try:
+        for n_threads in threads:
+            torch.set_num_threads(n_threads)
+            models = {b: inference_model(bundle.model, b, n_threads) for b in backends}
+            roof = matmul_rate(repeats)
+            for b in pairs:
+                g = torch.Generator().manual_seed(b)
+                x = torch.randn(b, frames, 2, bundle.model.cfg.feature_dim, generator=g)
+                t = torch.full((b,), 500)
+                mask = torch.zeros(b, frames, 2)
+                mask[:, :frames // 4] = 1.0
+                calls = max(3, 200 // b)
+                row = {'pairs': b, 'threads': n_threads, 'matmul_gflop_per_s': roof}
+                with torch.no_grad():
+                    times = {name: [] for name in backends}
+                    for name, model in models.items():
+                        model(x, t, None, mask)  # warm-up
+                    for _ in range(repeats):  # interleaved, so drift hits both alike
+                        for name, model in models.items():
+                            t0 = time.perf_counter()
+                            for _ in range(calls):
+                                model(x, t, None, mask)
+                            times[name].append((time.perf_counter() - t0) * 1e3 / calls)
+                for name in backends:
+                    ms = statistics.median(times[name])
+                    row[f'{name}_ms'] = round(ms, 2)
+                    row[f'{name}_gflop_per_s'] = round(flops * b / ms / 1e6, 1)
+                if 'onnxruntime' in backends:
+                    row['torch_over_onnxruntime'] = round(row['torch_ms'] /
+                                                          row['onnxruntime_ms'], 2)
+                rows.append(row)
+                print(json.dumps(row), file=sys.stderr, flush=True)  # progress
+    finally:
+        torch.set_num_threads(before)
+    return {'gflop_per_pair_forward': round(flops / 1e9, 4), 'frames': frames,
+            'backends': backends, 'repeats': repeats, 'rows': rows}
+
+
+def _bench_backends(args) -> int:
+    bundle, stem = _load(None)
+    out = backend_timing(bundle, tuple(args.pairs or BACKEND_PAIRS),
+                         tuple(args.threads or (1, 2)), args.repeats)
+    out.update(model=stem, machine=machine())
     _emit(out, args.json)
     return 0
 

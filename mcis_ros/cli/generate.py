@@ -56,10 +56,11 @@ def register(sub) -> None:
 
 
 def build_scene(model=None, steps=None, generation=None, guidance=True, mode='space', seed=0,
-                threads=0, spacing=None):
+                threads=0, spacing=None, backend='torch'):
     """Return an InteractionScene set up as ``mcis generate`` does (shared with eval/bench)."""
     from mcis_ros.core.interaction.scene import InteractionScene
     from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
+    from mcis_ros.core.model.onnx_backend import BackendError
     from mcis_ros.core.sampler.clips import PairClipSampler
     try:
         bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
@@ -73,7 +74,11 @@ def build_scene(model=None, steps=None, generation=None, guidance=True, mode='sp
             cfg = dataclasses.replace(cfg, guidance=GuidanceConfig(enabled=False))
     except ConfigError as exc:
         raise CliError(str(exc)) from exc
-    sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads)
+    try:
+        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads,
+                                  backend=backend)
+    except (BackendError, ValueError) as exc:
+        raise CliError(str(exc)) from exc
     return InteractionScene(sampler, cfg, seed=seed,
                             layout='origin' if mode == 'intergen' else 'grid')
 

@@ -352,6 +352,12 @@ class LiveConfig:
     frame_id: str = doc('world', 'fixed frame of all published poses')
     threads: int = doc(1, 'torch threads of the generation process (1 leaves a core to the '
                           'streams and the other nodes)')
+    model_backend: str = doc('auto', "the denoiser's inference backend: 'auto' (ONNX "
+                                     "Runtime where installed, else torch), 'torch' or "
+                                     "'onnxruntime' (pip install mcis_ros[onnx]); the same "
+                                     'clips within float rounding, ONNX Runtime 1.2x faster '
+                                     'on the one thread of the generation process '
+                                     '(docs/performance.md)')
     publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
     generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
                                       'the streams and the other nodes get the CPU first (no '
@@ -386,6 +392,8 @@ class LiveConfig:
                'must be a non-empty string')
         _check(isinstance(self.threads, int) and self.threads >= 1, 'threads',
                'must be an integer >= 1')
+        _check(self.model_backend in MODEL_BACKENDS, 'model_backend',
+               f'must be one of {", ".join(MODEL_BACKENDS)}')
         _check(isinstance(self.generation_niceness, int) and 0 <= self.generation_niceness <= 19,
                'generation_niceness', 'must be an integer in [0, 19]')
         _check(self.generation_policy in GENERATION_POLICIES, 'generation_policy',
@@ -395,6 +403,7 @@ class LiveConfig:
 
 
 GENERATION_POLICIES = ('other',) + tuple(POLICIES)  # 'other': the normal policy
+MODEL_BACKENDS = ('auto', 'torch', 'onnxruntime')  # mcis_ros.core.model.onnx_backend
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,7 @@ class SynthesisNode(Node):
         super().__init__('synthesis', **kwargs)
         self.params = ConfigParameters(self, LiveConfig(), read_only=(
             'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
-            'generation_policy', 'stream_priority', 'sample_spacing'))
+            'generation_policy', 'stream_priority', 'sample_spacing', 'model_backend'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -111,6 +111,7 @@ class SynthesisNode(Node):
                                       live.sample_steps, live.threads,
                                       niceness=live.generation_niceness,
                                       policy=live.generation_policy,
+                                      backend=live.model_backend,
                                       spacing=None if live.sample_spacing == 'model'
                                       else live.sample_spacing)
         except SceneProcessError as exc:
@@ -119,6 +120,8 @@ class SynthesisNode(Node):
             self.scene.close()
             raise ValueError(f'fps {live.fps} differs from the model frame rate '
                              f'{self.scene.clip_cfg["fps"]}')
+        self.get_logger().info(f'denoiser on {self.scene.backend} '
+                               f'(model_backend {live.model_backend})')
         if self.scene.policy_refused:
             self.get_logger().warn(f'generation_policy {self.scene.policy_refused}; the '
                                    'generation process runs with normal scheduling')
@@ -405,7 +408,7 @@ class SynthesisNode(Node):
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
-                      sample_steps=self.steps_now,
+                      sample_steps=self.steps_now, model_backend=self.scene.backend,
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']

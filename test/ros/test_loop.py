@@ -27,6 +27,7 @@ import time
 
 from mcis_ros.core import paths
 from mcis_ros.core.interaction.balance import RebalancePlan
+from mcis_ros.core.model.onnx_backend import onnxruntime_available
 from mcis_ros.ros import qos, topics
 import pytest
 from std_msgs.msg import String
@@ -90,6 +91,8 @@ def test_loop_clusters_decides_and_regroups(start_node, probe):
     assert grew('cluster_fallbacks') <= 1, report
     assert grew('undecided') <= 2, report
     assert grew('ignored') == 0 and grew('bad_messages') == 0, report
+    # model_backend 'auto' (the default): ONNX Runtime where installed
+    assert after['model_backend'] == ('onnxruntime' if onnxruntime_available() else 'torch')
 
     by_clip = {}
     for m in plans:

@@ -70,7 +70,7 @@ def _counts(scene) -> Tuple[int, int, int]:
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
            threads: int, niceness: int = 0, spacing: Optional[str] = None,
-           policy: str = 'other') -> None:
+           policy: str = 'other', backend: str = 'torch') -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
@@ -89,11 +89,11 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     try:
         torch.set_num_threads(threads)
         bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
-        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing)
+        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, backend=backend)
         scene = InteractionScene(sampler, from_dict(SceneConfig, scene_cfg), seed=seed,
                                  record=False)
         conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid(),
-                          'policy_refused': refused}))
+                          'policy_refused': refused, 'backend': sampler.backend}))
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
@@ -139,14 +139,16 @@ class SceneProcess:
 
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
-                 spacing: Optional[str] = None, policy: str = 'other'):
+                 spacing: Optional[str] = None, policy: str = 'other', backend: str = 'torch'):
         self.proc, self.conn, value = start_child(
-            _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing, policy),
+            _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing, policy,
+                     backend),
             'scene', start_timeout_s, SceneProcessError)
         self.cfg = scene_cfg
         self.clip_cfg = value['clip']
         self.pid = value['pid']
         self.policy_refused: Optional[str] = value['policy_refused']
+        self.backend: str = value['backend']  # the denoiser's, 'torch' or 'onnxruntime'
 
     def _call(self, method: str, *args) -> Any:
         if not self.proc.is_alive():

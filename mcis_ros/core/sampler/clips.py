@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Callable, Optional
 
 from mcis_ros.core.model.checkpoint import ModelBundle
+from mcis_ros.core.model.onnx_backend import backend_name, inference_model
 from mcis_ros.core.motion.representation import (
     canonical_frame, CanonicalFrame, feature_positions, heading_frame, transform_features)
 from mcis_ros.core.sampler.ddim import sample
@@ -53,7 +54,8 @@ class PairClipSampler:
     """Generate clips for batches of pairs with a trained model bundle."""
 
     def __init__(self, bundle: ModelBundle, steps: Optional[int] = None,
-                 spacing: Optional[str] = None, eta: Optional[float] = None, threads: int = 0):
+                 spacing: Optional[str] = None, eta: Optional[float] = None, threads: int = 0,
+                 backend: str = 'torch'):
         self.bundle = bundle
         dcfg = bundle.diffusion_cfg
         self.steps = int(steps or dcfg.sample_steps)
@@ -63,6 +65,14 @@ class PairClipSampler:
         self.clip = bundle.clip_cfg
         if threads:
             torch.set_num_threads(threads)
+        # The denoiser the sampler calls: the torch module, or its ONNX Runtime twin
+        # (mcis_ros.core.model.onnx_backend; 'auto' takes ONNX Runtime where installed).
+        self.model = inference_model(bundle.model, backend, threads or None)
+
+    @property
+    def backend(self) -> str:
+        """Return the inference backend in use, 'torch' or 'onnxruntime'."""
+        return backend_name(self.model)
 
     @property
     def window(self) -> int:
@@ -84,7 +94,7 @@ class PairClipSampler:
                           self.clip.prefix_frames, self.bundle)
         gfn = None if guidance is None else (lambda x0, i, t: guidance(x0, i, t, ctx))
         with torch.inference_mode():
-            x0 = sample(self.bundle.model, self.schedule, shape, self.steps, self.spacing,
+            x0 = sample(self.model, self.schedule, shape, self.steps, self.spacing,
                         self.eta, None, obs_t, mask_t, gfn, generator)
         feats_c = nz.denormalize(x0).double().numpy()  # (B, T, 2, F) canonical
         # Back to world: persons share their pair's frame.

@@ -1,0 +1,202 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The denoiser on ONNX Runtime, an optional inference backend (``pip install .[onnx]``).
+
+:class:`OnnxDenoiser` is called as the torch :class:`InterDenoiser` is (``model(x_t, t,
+cond, mask)``, tensors in and out) and gives the same x0 within float rounding. The network's
+transformer runs in ONNX Runtime; the timestep and condition modulations (one small matmul,
+cached per timestep) stay in torch. The graph is exported from the loaded weights in memory
+when the backend is built, so nothing but the safetensors file is ever read, and it is
+checked against the torch forward before it is used.
+
+Backends: ``'torch'``; ``'onnxruntime'`` (fails with a clear error when the package is not
+installed); ``'auto'``: ONNX Runtime where it is installed, else torch.
+"""
+
+import io
+from typing import Optional, Union
+import warnings
+
+from mcis_ros.core.config import MODEL_BACKENDS as BACKENDS
+from mcis_ros.core.model.denoiser import InterDenoiser
+import numpy as np
+import torch
+from torch import nn
+
+OPSET = 17
+CHECK_TOLERANCE = 1e-3  # max |x0 difference| to the torch forward (normalised units)
+_EXPORT_BATCH = 2
+_EXPORT_FRAMES = 16
+
+
+class BackendError(RuntimeError):
+    """The requested inference backend cannot run here."""
+
+
+def onnxruntime_available() -> bool:
+    """Return whether ONNX Runtime and the ONNX exporter's package can be imported."""
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_backend(name: str) -> str:
+    """Return the concrete backend for ``name`` ('auto' becomes what is installed)."""
+    if name not in BACKENDS:
+        raise ValueError(f'backend must be one of {", ".join(BACKENDS)}, got {name!r}')
+    if name == 'auto':
+        return 'onnxruntime' if onnxruntime_available() else 'torch'
+    if name == 'onnxruntime' and not onnxruntime_available():
+        raise BackendError("backend 'onnxruntime' needs the onnxruntime and onnx packages "
+                           "(pip install 'mcis_ros[onnx]'), or use backend 'torch'")
+    return name
+
+
+class _Transformer(nn.Module):
+    """The denoiser after its modulations: (x_t, mods, mask) -> x0, for export."""
+
+    def __init__(self, model: InterDenoiser):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x_t: torch.Tensor, mods: torch.Tensor,
+                mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+        m = self.model
+        b, tf, _, f = x_t.shape
+        mods = mods.expand(b, -1, -1, -1).repeat(2, 1, 1, 1)
+        h = m.motion_embed(x_t.permute(2, 0, 1, 3).reshape(2 * b, tf, f))
+        if mask is not None:
+            h = h + mask.permute(2, 0, 1).reshape(2 * b, tf)[..., None] * m.obs_embed
+        h = m.sequence_pos_encoder(h)
+        for i, block in enumerate(m.blocks):
+            h = block(h, torch.cat([h[b:], h[:b]], dim=0), mods[:, i])
+        return m.out(h).view(2, b, tf, f).permute(1, 2, 0, 3)
+
+
+class OnnxDenoiser:
+    """An :class:`InterDenoiser`'s inference on ONNX Runtime; call it as the model."""
+
+    backend = 'onnxruntime'
+
+    def __init__(self, model: InterDenoiser, threads: Optional[int] = None):
+        resolve_backend('onnxruntime')
+        import onnxruntime as ort
+        self.model = model.eval()
+        self.cfg = model.cfg
+        self._masked = model.obs_embed is not None
+        graph = self._export()
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads or torch.get_num_threads())
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        # Idle pool threads sleep instead of spinning: on two cores a spinning pool takes the
+        # core the streams and the other nodes need.
+        opts.add_session_config_entry('session.intra_op.allow_spinning', '0')
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = ort.InferenceSession(graph, opts, providers=['CPUExecutionProvider'])
+        self.max_difference = self._check()
+
+    def _export(self) -> bytes:
+        """Return the transformer's ONNX graph, exported from the loaded weights."""
+        f = self.cfg.feature_dim
+        x = torch.zeros(_EXPORT_BATCH, _EXPORT_FRAMES, 2, f)
+        mods = self._modulations(torch.zeros(_EXPORT_BATCH, dtype=torch.long), None)
+        args = (x, mods) + ((torch.zeros(_EXPORT_BATCH, _EXPORT_FRAMES, 2),)
+                            if self._masked else ())
+        names = ['x_t', 'mods'] + (['mask'] if self._masked else [])
+        axes = {'x_t': {0: 'batch', 1: 'frames'}, 'mods': {0: 'mod_batch'},
+                'x0': {0: 'batch', 1: 'frames'}}
+        if self._masked:
+            axes['mask'] = {0: 'batch', 1: 'frames'}
+        buf = io.BytesIO()
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter('ignore')  # the exporter's deprecation and tracer notes
+            # The wrapper in eval mode: the exporter restores the module's mode afterwards,
+            # and a fresh module's train mode would switch the denoiser's dropout on.
+            torch.onnx.export(_Transformer(self.model).eval(), args, buf, dynamo=False,
+                              opset_version=OPSET, input_names=names, output_names=['x0'],
+                              dynamic_axes=axes)
+        return buf.getvalue()
+
+    def _check(self) -> float:
+        """Compare with the torch forward on a seeded batch; raise if they differ."""
+        g = torch.Generator().manual_seed(0)
+        b, tf = 3, min(40, self.cfg.max_frames)
+        x = torch.randn(b, tf, 2, self.cfg.feature_dim, generator=g)
+        t = torch.tensor([999, 500, 1])
+        mask = (torch.arange(tf) < tf // 4)[None, :, None].expand(b, tf, 2).float()
+        cond = (torch.randn(b, self.cfg.cond_dim, generator=g) if self.cfg.cond_dim
+                else None)
+        with torch.no_grad():
+            want = self.model(x, t, cond, mask)
+        diff = float((self(x, t, cond, mask) - want).abs().max())
+        if not diff <= CHECK_TOLERANCE:
+            raise BackendError(f'the ONNX Runtime denoiser differs from torch by {diff:.3g} '
+                               f'(> {CHECK_TOLERANCE}); use backend torch')
+        return diff
+
+    def _modulations(self, t: torch.Tensor, cond: Optional[torch.Tensor]) -> torch.Tensor:
+        m = self.model
+        with torch.no_grad():
+            mods = m._cached_modulations(t) if cond is None else None
+            if mods is None:
+                emb = m.embed_timestep(t)
+                if m.text_embed is not None:
+                    emb = emb + m.text_embed(cond if cond is not None
+                                             else emb.new_zeros(t.shape[0], self.cfg.cond_dim))
+                elif cond is not None:
+                    raise ValueError('this model has no condition input (cond_dim = 0)')
+                mods = m.modulations(emb)
+        return mods
+
+    def __call__(self, x_t: torch.Tensor, t: torch.Tensor, cond: Optional[torch.Tensor] = None,
+                 mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Return the predicted x0 (B, T, 2, F), as :meth:`InterDenoiser.forward`."""
+        b, tf, p, f = x_t.shape
+        if p != 2 or f != self.cfg.feature_dim:
+            raise ValueError(f'x_t must be (B, T, 2, {self.cfg.feature_dim}), got '
+                             f'{tuple(x_t.shape)}')
+        if tf > self.cfg.max_frames:
+            raise ValueError(f'{tf} frames exceed max_frames={self.cfg.max_frames}')
+        feeds = {'x_t': _array(x_t), 'mods': _array(self._modulations(t, cond))}
+        if self._masked:
+            if mask is None:
+                m = np.zeros((b, tf, 2), np.float32)
+            else:
+                m = _array(mask.float() if mask.dim() == 3 else
+                           mask.float()[..., None].expand(b, tf, 2))
+            feeds['mask'] = m
+        return torch.from_numpy(self.session.run(None, feeds)[0])
+
+
+def _array(t: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().to(torch.float32).numpy())
+
+
+def inference_model(model: InterDenoiser, backend: str = 'torch',
+                    threads: Optional[int] = None) -> Union[InterDenoiser, OnnxDenoiser]:
+    """Return ``model`` on ``backend`` (see the module text); torch returns it unchanged."""
+    if resolve_backend(backend) == 'torch':
+        return model
+    return OnnxDenoiser(model, threads)
+
+
+def backend_name(model) -> str:
+    """Return 'onnxruntime' for an :class:`OnnxDenoiser`, else 'torch'."""
+    return getattr(model, 'backend', 'torch')
