@@ -52,9 +52,9 @@ OVERRIDES = {
     'model': (('synthesis', 'model', str),),
 }
 BOOLEANS = {'true': True, 'false': False}
-# The graph's DDS transport, as mcis_ros.ros.qos.TRANSPORT_ENV (a test keeps them equal): the
-# per-clip trajectory bursts need Fast DDS's LARGE_DATA buffers. A value set by the user wins.
-TRANSPORT_ENV = {'FASTDDS_BUILTIN_TRANSPORTS': 'LARGE_DATA'}
+# The graph's DDS transport settings, as mcis_ros.ros.qos.TRANSPORT_ENV (a test keeps them
+# equal): none today, Fast DDS's defaults (see there). A value set by the user wins.
+TRANSPORT_ENV = {}
 
 
 def _text(context, name):

@@ -57,13 +57,14 @@ def quiet_subscription() -> SubscriptionEventCallbacks:
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
-# Transport of the graph's processes. Each clip is a burst of one ~35 KB JointTrajectory per
-# character (2.2 MB at 64 characters) to the planner and the visualizer; with Fast DDS's
-# default transports (512 KB shared-memory segment) a burst under load loses samples that the
-# reliable protocol repairs only on its next heartbeat, seconds later: the planner then misses
-# its clips (measured: 400 of 960 cluster decisions missed at 64 characters in 60 s).
-# LARGE_DATA (UDP for discovery only, then SHM/TCP with larger buffers) delivers them all.
-TRANSPORT_ENV = {'FASTDDS_BUILTIN_TRANSPORTS': 'LARGE_DATA'}
+# Transport settings the graph's processes get where the user set none: none today, Fast DDS's
+# default transports (shared memory on the host, UDP beyond). The per-clip trajectory bursts
+# (one ~35 KB JointTrajectory per character) fit its 512 KB shared-memory segment because the
+# synthesis node paces them (TRAJECTORY_BURST). LARGE_DATA (TCP + shared memory) was the
+# setting before: its TCP transport deadlocked in Fast DDS 3.2's participant teardown
+# (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once, holding
+# the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
+TRANSPORT_ENV: dict = {}
 
 
 def transport_environment(env: dict) -> dict:
