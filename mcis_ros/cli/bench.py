@@ -338,7 +338,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     import os
     import signal
     import subprocess
-    import sys
     import tempfile
     import threading
 
@@ -490,6 +489,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             return got
 
         probed = rows('normal')
+        if probed is None:
+            probed = np.zeros((0, 3), np.int64)
         probed_rt = rows('rt')
     if not summary['ok'] and summary.get('error'):
         raise CliError(f'live run failed: {summary["error"]}')
@@ -508,9 +509,13 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     frames = delta('next_frame')
     rtf = (frames / fps) / (t_end - t_start) if frames is not None and t_end > t_start else None
     inside = [x for x in runner.samples if window[0] <= x['t'] <= window[1]]
-    lat_runner = np.array(runner.latencies) if runner.latencies else np.zeros(1)
-    callback_ms = (probed[:, 2] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
-    delivery_ms = (probed[:, 1] - probed[:, 0]) / 1e6 if len(probed) else np.zeros(1)
+    lat_runner = np.array(runner.latencies)
+    callback_ms = (probed[:, 2] - probed[:, 0]) / 1e6
+    delivery_ms = (probed[:, 1] - probed[:, 0]) / 1e6
+    if not len(probed):
+        # A latency of no messages is unknown, not 0 ms: say so, and report null.
+        print('mcis bench live: the latency probe received no joint state in the measured '
+              'window; its latencies are null', file=sys.stderr, flush=True)
     if probed_rt is not None and len(probed_rt):
         rt_ms = (probed_rt[:, 2] - probed_rt[:, 0]) / 1e6
         rt = {'joint_state_latency_rt_ms_p50': _pct(rt_ms, 50),
@@ -566,8 +571,9 @@ def _with_stream_priority(params: List[str], value: Optional[int]) -> List[str]:
     return list(params)
 
 
-def _pct(values: np.ndarray, q: float) -> float:
-    return round(float(np.percentile(values, q)), 3)
+def _pct(values: np.ndarray, q: float) -> Optional[float]:
+    """Return the q-th percentile rounded to µs, or None for no values (unknown, not 0)."""
+    return round(float(np.percentile(values, q)), 3) if len(values) else None
 
 
 def _bench_live(args) -> int:
