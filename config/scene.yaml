@@ -93,7 +93,7 @@
     frame_id: 'world'
     # torch threads of the generation process (1 leaves a core to the streams and the other nodes)
     threads: 1
-    # the denoiser's inference backend: 'auto' (ONNX Runtime where installed, else torch), 'torch' or 'onnxruntime' (pip install mcis_ros[onnx]); the same clips within float rounding, ONNX Runtime 1.2x faster on the one thread of the generation process (docs/performance.md)
+    # the denoiser's inference backend: 'auto' (ONNX Runtime where installed, else torch), 'torch' or 'onnxruntime' (pip install mcis_ros[onnx]); the same clips within float rounding, ONNX Runtime 1.1-1.5x faster on the one thread of the generation process (docs/performance.md)
     model_backend: 'auto'
     # publish the clips of virtual characters (for the planner)
     publish_virtual: true

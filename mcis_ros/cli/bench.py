@@ -620,13 +620,14 @@ def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
 def _bench_scene(args) -> int:
     import torch
     torch.set_num_threads(2)
+    backend = _backend(args.backend)
     rows = []
     for n in args.characters or SIZES:
         for generation in ('batched', 'sequential'):
             if generation == 'sequential' and n > args.sequential_max:
                 continue
             rows.append(scene_timing(n, generation, args.clips, args.repeats,
-                                     backend=_backend(args.backend)))
+                                     backend=backend))
             print(json.dumps(rows[-1]), flush=True)
     if args.json:
         print_json({'rows': rows, 'machine': machine()})

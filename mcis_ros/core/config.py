@@ -355,8 +355,8 @@ class LiveConfig:
     model_backend: str = doc('auto', "the denoiser's inference backend: 'auto' (ONNX "
                                      "Runtime where installed, else torch), 'torch' or "
                                      "'onnxruntime' (pip install mcis_ros[onnx]); the same "
-                                     'clips within float rounding, ONNX Runtime 1.2x faster '
-                                     'on the one thread of the generation process '
+                                     'clips within float rounding, ONNX Runtime 1.1-1.5x '
+                                     'faster on the one thread of the generation process '
                                      '(docs/performance.md)')
     publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
     generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '

@@ -289,8 +289,15 @@ class InterDenoiser(nn.Module):
         ``t``: (B,) integer timesteps in the training scale. ``cond``: (B, cond_dim) or None
         (the null condition, a zero vector, as InterGen's). ``mask``: (B, T) or (B, T, 2)
         observed-frame mask (1 = given; those frames of x_t are expected clean), or None.
+        The three steps are public so that an inference backend can run the transformer
+        alone (``mcis_ros.core.model.onnx_backend``).
         """
-        b, tf, p, f = x_t.shape
+        self.check_inputs(x_t, t)
+        return self.transformer(x_t, self.conditioning(t, cond), mask)
+
+    def check_inputs(self, x_t: torch.Tensor, t: torch.Tensor) -> None:
+        """Raise ValueError unless x_t is (B, T <= max_frames, 2, F) and t is in range."""
+        _, tf, p, f = x_t.shape
         if p != 2 or f != self.cfg.feature_dim:
             raise ValueError(f'x_t must be (B, T, 2, {self.cfg.feature_dim}), got '
                              f'{tuple(x_t.shape)}')
@@ -298,16 +305,25 @@ class InterDenoiser(nn.Module):
             raise ValueError(f'{tf} frames exceed max_frames={self.cfg.max_frames}')
         if int(t.max()) >= self.sequence_pos_encoder.pe.shape[0] or int(t.min()) < 0:
             raise ValueError(f'timesteps must be in [0, {self.sequence_pos_encoder.pe.shape[0]})')
+
+    def conditioning(self, t: torch.Tensor, cond: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Return the AdaLN modulations, (1 or B, L, 4, 2D), of timesteps t and ``cond``."""
         mods = None if cond is not None else self._cached_modulations(t)
         if mods is None:
             emb = self.embed_timestep(t)  # (B, D)
             if self.text_embed is not None:
                 if cond is None:
-                    cond = x_t.new_zeros(b, self.cfg.cond_dim)
+                    cond = emb.new_zeros(t.shape[0], self.cfg.cond_dim)
                 emb = emb + self.text_embed(cond)
             elif cond is not None:
                 raise ValueError('this model has no condition input (cond_dim = 0)')
             mods = self.modulations(emb)  # (B, L, 4, 2D)
+        return mods
+
+    def transformer(self, x_t: torch.Tensor, mods: torch.Tensor,
+                    mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Return x0 (B, T, 2, F) from x_t and :meth:`conditioning`'s modulations."""
+        b, tf, _, f = x_t.shape
         mods = mods.expand(b, -1, -1, -1).repeat(2, 1, 1, 1)  # both persons: (2B, L, 4, 2D)
         # Persons stacked on the batch axis: rows [0, B) are A, [B, 2B) are B.
         h = self.motion_embed(x_t.permute(2, 0, 1, 3).reshape(2 * b, tf, f))  # (2B, T, D)

@@ -69,7 +69,7 @@ def resolve_backend(name: str) -> str:
 
 
 class _Transformer(nn.Module):
-    """The denoiser after its modulations: (x_t, mods, mask) -> x0, for export."""
+    """The denoiser after its modulations, (x_t, mods, mask) -> x0: what is exported."""
 
     def __init__(self, model: InterDenoiser):
         super().__init__()
@@ -77,16 +77,7 @@ class _Transformer(nn.Module):
 
     def forward(self, x_t: torch.Tensor, mods: torch.Tensor,
                 mask: Optional[torch.Tensor] = None) -> torch.Tensor:
-        m = self.model
-        b, tf, _, f = x_t.shape
-        mods = mods.expand(b, -1, -1, -1).repeat(2, 1, 1, 1)
-        h = m.motion_embed(x_t.permute(2, 0, 1, 3).reshape(2 * b, tf, f))
-        if mask is not None:
-            h = h + mask.permute(2, 0, 1).reshape(2 * b, tf)[..., None] * m.obs_embed
-        h = m.sequence_pos_encoder(h)
-        for i, block in enumerate(m.blocks):
-            h = block(h, torch.cat([h[b:], h[:b]], dim=0), mods[:, i])
-        return m.out(h).view(2, b, tf, f).permute(1, 2, 0, 3)
+        return self.model.transformer(x_t, mods, mask)
 
 
 class OnnxDenoiser:
@@ -152,36 +143,21 @@ class OnnxDenoiser:
         return diff
 
     def _modulations(self, t: torch.Tensor, cond: Optional[torch.Tensor]) -> torch.Tensor:
-        m = self.model
         with torch.no_grad():
-            mods = m._cached_modulations(t) if cond is None else None
-            if mods is None:
-                emb = m.embed_timestep(t)
-                if m.text_embed is not None:
-                    emb = emb + m.text_embed(cond if cond is not None
-                                             else emb.new_zeros(t.shape[0], self.cfg.cond_dim))
-                elif cond is not None:
-                    raise ValueError('this model has no condition input (cond_dim = 0)')
-                mods = m.modulations(emb)
-        return mods
+            return self.model.conditioning(t, cond)
 
     def __call__(self, x_t: torch.Tensor, t: torch.Tensor, cond: Optional[torch.Tensor] = None,
                  mask: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Return the predicted x0 (B, T, 2, F), as :meth:`InterDenoiser.forward`."""
-        b, tf, p, f = x_t.shape
-        if p != 2 or f != self.cfg.feature_dim:
-            raise ValueError(f'x_t must be (B, T, 2, {self.cfg.feature_dim}), got '
-                             f'{tuple(x_t.shape)}')
-        if tf > self.cfg.max_frames:
-            raise ValueError(f'{tf} frames exceed max_frames={self.cfg.max_frames}')
+        self.model.check_inputs(x_t, t)
         feeds = {'x_t': _array(x_t), 'mods': _array(self._modulations(t, cond))}
         if self._masked:
+            b, tf = x_t.shape[:2]
             if mask is None:
-                m = np.zeros((b, tf, 2), np.float32)
-            else:
-                m = _array(mask.float() if mask.dim() == 3 else
-                           mask.float()[..., None].expand(b, tf, 2))
-            feeds['mask'] = m
+                feeds['mask'] = np.zeros((b, tf, 2), np.float32)
+            else:  # (B, T) for both persons, or (B, T, 2): the graph takes (B, T, 2)
+                feeds['mask'] = _array(mask if mask.dim() == 3 else
+                                       mask[..., None].expand(b, tf, 2))
         return torch.from_numpy(self.session.run(None, feeds)[0])
 
 
