@@ -99,8 +99,10 @@
     publish_virtual: true
     # nice increment of the generation process (0-19) so that the streams and the other nodes get the CPU first (no gain measured on the 2-core VM, docs/performance.md)
     generation_niceness: 0
-    # Linux scheduling policy of the generation process: 'other' (normal), 'batch' or 'idle' (preempted at once by any other task that wakes; unprivileged; a small gain for subscribers measured, docs/performance.md)
+    # Linux scheduling policy of the generation process: 'other' (normal), 'batch' or 'idle' (preempted at once by any other task that wakes; unprivileged; no gain for subscribers measured with the default transports, docs/performance.md)
     generation_policy: 'other'
+    # the stream process stops the generation process (SIGSTOP, then SIGCONT) for this long from each due frame while more than a clip is buffered ahead, so that the subscribers of the frame get the cores; never while generation is behind (0: off; below half a frame; docs/performance.md)
+    generation_yield_ms: 5.0
     # SCHED_FIFO priority of the stream process (1-99; 0: normal scheduling); needs CAP_SYS_NICE or an rtprio limit (as ros2_control, which asks for 50 too), a refusal is logged once and the stream runs normally
     stream_priority: 50
 
@@ -135,3 +137,5 @@
     cluster_outlines: true
     # motion of real characters: 'trajectory' (one message per clip, played by its stamps) or 'joint_states' (30 Hz)
     source: 'trajectory'
+    # draw markers this long after a frame's due time (from the trajectory stamps), so that drawing never takes a core while the frame goes out to its subscribers; source trajectory only (0: a free-running timer; docs/performance.md)
+    frame_offset_ms: 8.0

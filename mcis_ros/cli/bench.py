@@ -88,6 +88,12 @@ def register(sub) -> None:
     lv.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
                     help='parameter override, as mcis scene --param')
     _priority_args(lv, None, 0)
+    lv.add_argument('--sched-trace', type=non_negative_int, default=0, metavar='S',
+                    help='also record the kernel scheduler (perf sched record -a; root or '
+                         'kernel.perf_event_paranoid <= -1) for S seconds in the middle of '
+                         'the measured window and add probe_waits: how long the latency '
+                         "probe's threads waited for a CPU and what ran meanwhile "
+                         '(mcis_ros.ros.sched_trace; default 0: no trace)')
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
     pl = bsub.add_parser(
@@ -332,8 +338,14 @@ def _bench_train(args) -> int:
 
 
 def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, model=None,
-               params: Optional[List[str]] = None, rt_priority: int = 0) -> Dict[str, object]:
-    """Run the graph via the scene runner and return the ``mcis bench live`` record."""
+               params: Optional[List[str]] = None, rt_priority: int = 0,
+               sched_trace_s: float = 0.0) -> Dict[str, object]:
+    """
+    Run the graph via the scene runner and return the ``mcis bench live`` record.
+
+    ``sched_trace_s`` > 0 also records the kernel's scheduler for that many seconds in the
+    middle of the measured window and adds ``probe_waits`` (:mod:`mcis_ros.ros.sched_trace`).
+    """
     import contextlib
     import os
     import signal
@@ -365,6 +377,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         samples: List[Dict[str, float]] = []
         marks: Dict[str, Dict[str, str]] = {}
         steps_seen: List[int] = []  # DDIM steps of the synthesis node, once a diagnostic
+        pid_names: Dict[int, str] = {}  # the graph's processes by pid (for the sched trace)
 
         def _on_message(self, topic, type_name, data, t_ns):
             super()._on_message(topic, type_name, data, t_ns)
@@ -422,6 +435,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                     continue
                 cpu += share
                 role = roles.get(pid, name)
+                runner.pid_names[pid] = role
                 by_node[role] = by_node.get(role, 0.0) + share
             runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss, 'by_node': by_node})
 
@@ -435,8 +449,11 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         sampled = {f'c{i}' for i in range(0, characters, 8)}
 
         def accept(topic: str) -> bool:
+            # The runner itself takes one character's joint states (the start of streaming
+            # and its own latency figure): every subscriber of the frame adds to the wait
+            # of the probe for a core.
             if topic.endswith('/joint_states'):
-                return topic.split('/')[-2] in sampled
+                return topic.split('/')[-2] == 'c0'
             return not topic.endswith(('/trajectory', '/markers', '/robot_description'))
 
         runner.topic_filter = accept
@@ -459,6 +476,12 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                  '--ids', ','.join(sorted(sampled)), '--out', str(out),
                  '--max-seconds', str(duration_s + 600), '--priority', str(priority)],
                 env=env))
+        trace: Dict[str, object] = {}
+        tracer = None
+        if sched_trace_s > 0:
+            tracer = threading.Thread(target=_sched_trace, daemon=True,
+                                      args=(runner, stop, window, sched_trace_s, tmp, trace))
+            tracer.start()
         try:
             # the runner's progress lines go to stderr: stdout carries only the JSON record
             with contextlib.redirect_stdout(sys.stderr):
@@ -473,6 +496,22 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                     proc.kill()
         stop.set()
         sampler.join(timeout=3.0)
+        if tracer is not None:
+            tracer.join(timeout=sched_trace_s + 120.0)
+            probe_waits = None
+            if trace.get('text'):
+                from mcis_ros.ros import sched_trace
+                names = dict(runner.pid_names)
+                names[os.getpid()] = 'bench runner'
+                if 'rt' in probes:
+                    names[probes['rt'][1].pid] = 'real-time probe'
+                probe_waits = sched_trace.summarize(sched_trace.parse_timehist(trace['text']),
+                                                    probes['normal'][1].pid, names)
+                probe_waits['trace_s'] = sched_trace_s
+            else:
+                print(f'mcis bench live: no scheduler trace: '
+                      f'{trace.get("error", "the run ended before it")}',
+                      file=sys.stderr, flush=True)
         epoch_offset_ns = time.time_ns() - time.monotonic_ns()
 
         def rows(key):
@@ -560,7 +599,27 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'adaptive_steps': resolved['synthesis']['adaptive_steps'],
         'steps_min': min(runner.steps_seen) if runner.steps_seen else None,
         'steps_median': (float(np.median(runner.steps_seen)) if runner.steps_seen else None),
+        **({'probe_waits': probe_waits} if sched_trace_s > 0 else {}),
     }
+
+
+def _sched_trace(runner, stop, window, seconds: float, tmp: str, into: Dict[str, object]):
+    """Record the scheduler in the middle of the measured window (a thread of live_bench)."""
+    from mcis_ros.ros import sched_trace
+    start = window[0] + max(0.0, (window[1] - window[0] - seconds) / 2)
+    while not stop.wait(0.2):
+        if runner.t0 is not None and time.monotonic() - runner.t0 >= start:
+            break
+    else:
+        return
+    data = str(Path(tmp) / 'sched.data')
+    proc, why = sched_trace.record(seconds, data)
+    if proc is None:
+        into['error'] = why
+        return
+    into['text'], err = sched_trace.finish(proc, data, seconds + 90.0)
+    if err:
+        into['error'] = err
 
 
 def _with_stream_priority(params: List[str], value: Optional[int]) -> List[str]:
@@ -577,9 +636,17 @@ def _pct(values: np.ndarray, q: float) -> Optional[float]:
 
 
 def _bench_live(args) -> int:
+    if args.sched_trace and args.sched_trace > args.duration - args.warmup:
+        raise CliError(f'--sched-trace {args.sched_trace}: longer than the measured window '
+                       f'({args.duration - args.warmup} s = --duration - --warmup)')
+    if args.sched_trace:
+        from mcis_ros.ros.sched_trace import perf_missing
+        why = perf_missing()
+        if why:
+            raise CliError(f'--sched-trace: {why}')
     out = live_bench(args.characters, args.duration, args.warmup, args.policy, args.model,
                      _with_stream_priority(args.param, args.stream_priority),
-                     args.rt_probe_priority)
+                     args.rt_probe_priority, args.sched_trace)
     out['machine'] = machine()
     _emit(out, args.json)
     return 0
@@ -718,17 +785,25 @@ def _bench_all(args) -> int:
                 continue
             scene_rows.append(scene_timing(n, generation, 2, args.repeats))
             print(json.dumps(scene_rows[-1]), flush=True)
+    from mcis_ros.ros.sched_trace import perf_missing
     live_rows = []
+    params = _with_stream_priority([], args.stream_priority)
+    # The normally scheduled probe alone in these runs: a real-time probe of the same
+    # messages preempts it (docs/performance.md, Notes), so it has a run of its own below.
     for n in SIZES:
         live_rows.append(live_bench(n, args.live_seconds, min(10, args.live_seconds // 3),
-                                    params=_with_stream_priority([], args.stream_priority),
-                                    rt_priority=args.rt_probe_priority))
+                                    params=params))
         print(json.dumps(live_rows[-1]), flush=True)
+    rt_row = None
+    if args.rt_probe_priority:
+        rt_row = live_bench(64, args.live_seconds, min(10, args.live_seconds // 3),
+                            params=params, rt_priority=args.rt_probe_priority)
+        print(json.dumps(rt_row), flush=True)
     long_row = None
     if args.long_seconds:
-        long_row = live_bench(64, args.long_seconds, 10,
-                              params=_with_stream_priority([], args.stream_priority),
-                              rt_priority=args.rt_probe_priority)
+        trace_s = 10 if args.long_seconds >= 30 and perf_missing() is None else 0
+        long_row = live_bench(64, args.long_seconds, 10, params=params,
+                              sched_trace_s=trace_s)
         print(json.dumps(long_row), flush=True)
     # Quality at the fewest DDIM steps the 64-character graph used (adaptive steps), so the
     # comparison covers the worst clips the live graph streamed.
@@ -744,7 +819,7 @@ def _bench_all(args) -> int:
     _plot_costs(scene_rows, live_rows, img / 'performance_cost.png')
     _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
                        profile, time.time() - t_start, stem, live_cfg_steps, message_row,
-                       backend_rows)
+                       backend_rows, rt_row)
     print(f'wrote {args.out}')
     return 0
 
@@ -758,7 +833,8 @@ def _table(rows, cols) -> str:
 
 
 def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live, q_ref,
-                       profile, seconds, stem, steps, message_row, backends) -> None:
+                       profile, seconds, stem, steps, message_row, backends,
+                       rt_row=None) -> None:
     from mcis_ros.core.config import LiveConfig
     m = machine()
     ratio = []
@@ -782,11 +858,25 @@ def _write_performance(args, model_row, scene_rows, live_rows, long_row, q_live,
                for k in q_live if not k.endswith('_std')]
     long_txt = '(skipped)' if long_row is None else _table(
         [long_row], ['characters', 'duration_s', 'realtime_factor', 'underruns',
-                     'joint_state_latency_rt_ms_p50', 'joint_state_latency_rt_ms_p99',
                      'joint_state_latency_ms_p50', 'joint_state_latency_ms_p99',
+                     'joint_state_delivery_ms_p99',
                      'stream_wake_ms_p99', 'stream_publish_ms_p99', 'clip_compute_ms_p99',
                      'cpu_percent', 'rss_mb_first', 'rss_mb_last', 'steps_min',
                      'steps_median'])
+    rt_txt = '(skipped: --rt-probe-priority 0)' if rt_row is None else _table(
+        [rt_row], ['characters', 'duration_s', 'rt_probe_priority',
+                   'joint_state_latency_rt_ms_p50', 'joint_state_latency_rt_ms_p99',
+                   'joint_state_delivery_rt_ms_p99', 'joint_state_latency_ms_p99',
+                   'realtime_factor', 'underruns'])
+    waits = (long_row or {}).get('probe_waits')
+    if waits:
+        shares = [{'while the probe waited': k, 'share': v}
+                  for k, v in waits['share_of_long_waits'].items() if v >= 0.01]
+        waits_txt = (_table([waits], ['trace_s', 'wakeups', 'delay_ms_p50', 'delay_ms_p99',
+                                      'delay_ms_max', 'long_waits', 'long_wait_ms'])
+                     + '\n\n' + _table(shares, ['while the probe waited', 'share']))
+    else:
+        waits_txt = '(no trace: perf missing or not permitted, or a run shorter than 30 s)'
     by_node = [dict(characters=r['characters'], **r.get('cpu_percent_by_node', {}))
                for r in live_rows + ([long_row] if long_row else [])]
     by_node_cols = ['characters'] + sorted({k for r in by_node for k in r} - {'characters'})
@@ -851,17 +941,16 @@ process on `SCHED_FIFO` priority {fifo}
 what the node got).
 
 {_table(live_rows, ['characters', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
-                    'clip_compute_ms_p99', 'joint_state_latency_rt_ms_p99',
-                    'joint_state_latency_ms_p99', 'stream_wake_ms_p99',
+                    'clip_compute_ms_p99', 'joint_state_latency_ms_p99',
+                    'joint_state_delivery_ms_p99', 'stream_wake_ms_p99',
                     'stream_publish_ms_p99', 'cpu_percent', 'rss_mb', 'steps_min',
                     'steps_median', 'undecided'])}
 
 `joint_state_latency`: the callback time in a subscriber process of its own
 (`mcis_ros.ros.probe`, subscribed like an avatar controller to every 8th character) minus
-`header.stamp`, which the synthesis node sets to the frame's due time. `_rt`: a second probe
-on `SCHED_FIFO` priority {args.rt_probe_priority} timing the same messages in the same run, as
-a real-time controller runs (empty where refused or 0); the plain one runs with normal
-scheduling and also waits for a core on the loaded machine. `stream_wake` / `stream_publish`:
+`header.stamp`, which the synthesis node sets to the frame's due time; `delivery`: the
+middleware's receive time instead of the callback's. The probe runs with normal scheduling,
+alone (the real-time subscriber has a run of its own, below). `stream_wake` / `stream_publish`:
 the stream process's own view, how late it woke for a frame and how long publishing every
 character's frame took.
 
@@ -879,10 +968,26 @@ synthesis node's generation and stream processes on their own; last row: the
 
 ![per-character cost](img/performance_cost.png)
 
+## A real-time subscriber (`mcis bench live --characters 64 --duration {args.live_seconds}
+--rt-probe-priority {args.rt_probe_priority}`)
+
+A second probe on `SCHED_FIFO` priority {args.rt_probe_priority} timing the same messages
+in the same run, as a real-time controller runs (empty where refused);
+`joint_state_latency_ms_p99`: the normally scheduled probe beside it.
+
+{rt_txt}
+
 ## 64 characters for {args.long_seconds} s (`mcis bench live --characters 64 --duration
 {args.long_seconds}`)
 
 {long_txt}
+
+Where the normally scheduled probe waited for a CPU in that run (`--sched-trace 10`: `perf
+sched record -a` for 10 s in the middle of it, `mcis_ros/ros/sched_trace.py`): its threads'
+scheduling delays, and for the delays over 1 ms, the share of that waiting time during which
+each process ran on a CPU (or a CPU was idle; shares add up to more than 1 on 2 CPUs).
+
+{waits_txt}
 
 ## Quality at 64 characters: live settings vs. the unbatched, full-step reference
 

@@ -365,8 +365,14 @@ class LiveConfig:
     generation_policy: str = doc('other', 'Linux scheduling policy of the generation process: '
                                           "'other' (normal), 'batch' or 'idle' (preempted "
                                           'at once by any other task that wakes; unprivileged; '
-                                          'a small gain for subscribers measured, '
-                                          'docs/performance.md)')
+                                          'no gain for subscribers measured with the default '
+                                          'transports, docs/performance.md)')
+    generation_yield_ms: float = doc(5.0, 'the stream process stops the generation process '
+                                          '(SIGSTOP, then SIGCONT) for this long from each due '
+                                          'frame while more than a clip is buffered ahead, so '
+                                          'that the subscribers of the frame get the cores; '
+                                          'never while generation is behind (0: off; below '
+                                          'half a frame; docs/performance.md)')
     stream_priority: int = doc(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
                                    'normal scheduling); needs CAP_SYS_NICE or an rtprio '
                                    'limit (as ros2_control, which asks for 50 too), a refusal '
@@ -398,6 +404,8 @@ class LiveConfig:
                'generation_niceness', 'must be an integer in [0, 19]')
         _check(self.generation_policy in GENERATION_POLICIES, 'generation_policy',
                f'must be one of {", ".join(GENERATION_POLICIES)}')
+        _check(0.0 <= self.generation_yield_ms < 500.0 / self.fps, 'generation_yield_ms',
+               f'must be in [0, {500.0 / self.fps:g}) ms (half a frame at fps {self.fps:g})')
         _check(isinstance(self.stream_priority, int) and 0 <= self.stream_priority <= 99,
                'stream_priority', 'must be an integer in [0, 99]')
 
@@ -438,9 +446,15 @@ class VisualizerConfig:
     cluster_outlines: bool = doc(True, 'draw an outline around each 4-cluster')
     source: str = doc('trajectory', "motion of real characters: 'trajectory' (one message per "
                                     "clip, played by its stamps) or 'joint_states' (30 Hz)")
+    frame_offset_ms: float = doc(8.0, "draw markers this long after a frame's due time (from "
+                                      'the trajectory stamps), so that drawing never takes a '
+                                      'core while the frame goes out to its subscribers; '
+                                      'source trajectory only (0: a free-running timer; '
+                                      'docs/performance.md)')
 
     def __post_init__(self):
         _check(self.rate_hz > 0, 'rate_hz', 'must be > 0')
+        _check(0.0 <= self.frame_offset_ms < 100.0, 'frame_offset_ms', 'must be in [0, 100) ms')
         _check(0.0 <= self.cpu_budget <= 1.0, 'cpu_budget', 'must be in [0, 1]')
         _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
                'must be a non-empty string')

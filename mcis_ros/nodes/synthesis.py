@@ -100,7 +100,8 @@ class SynthesisNode(Node):
         super().__init__('synthesis', **kwargs)
         self.params = ConfigParameters(self, LiveConfig(), read_only=(
             'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
-            'generation_policy', 'stream_priority', 'sample_spacing', 'model_backend'))
+            'generation_policy', 'stream_priority', 'sample_spacing', 'model_backend',
+            'generation_yield_ms'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -141,6 +142,9 @@ class SynthesisNode(Node):
         elif live.stream_priority:
             self.get_logger().info(f'stream on SCHED_FIFO priority {live.stream_priority}')
         self.w = int(self.scene.clip_cfg['clip_frames'])
+        if live.generation_yield_ms > 0:
+            # While a whole clip is buffered, generation can spare a few ms of each frame.
+            self.stream.yield_to(self.scene.pid, live.generation_yield_ms, self.w)
         self.scene_params.on_change = self._on_scene_config
         self.counts = (0, 0, 0)
         self.skeletons: Dict[str, Skeleton] = {}
@@ -263,6 +267,7 @@ class SynthesisNode(Node):
         """Block until fewer than ``lookahead_clips`` whole clips wait unplayed."""
         while self.running and rclpy.ok():
             if not self.stream.alive:
+                self.scene.resume()  # in case the stream died while it held generation
                 raise StreamProcessError('the stream process has stopped')
             self._retire_publishers()
             end = self.queued[-1].start + self.queued[-1].length if self.queued else 0
@@ -412,6 +417,8 @@ class SynthesisNode(Node):
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
+        if not stream['stream_alive']:
+            self.scene.resume()  # a stream that died while it held generation (yielding)
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy and not stream['underruns']
             else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,

@@ -129,6 +129,10 @@ class VisualizerNode(Node):
         self.drawn = 0
         self.next_ns = 0  # earliest time of the next marker update (cpu_budget)
         self.published_ns: Deque[int] = deque(maxlen=50)
+        # The stream's frame grid (a due time, the frame period in ns), from the trajectory
+        # stamps; None until one arrives (and under simulated time, where it does not apply).
+        self.grid: Optional[Tuple[int, int]] = None
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
         cfg = self.params.config
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())
@@ -217,6 +221,8 @@ class VisualizerNode(Node):
             self._bad(f'trajectory of {ch.cid}', exc)
             return
         ch.tracks.append(track)
+        if len(track.times_ns) > 1 and track.times_ns[1] > track.times_ns[0]:
+            self.grid = (track.start_ns, int(track.times_ns[1] - track.times_ns[0]))
 
     # ------------------------------------------------------------------ output
     def _snapshot(self, now_ns: int) -> Tuple:
@@ -242,6 +248,7 @@ class VisualizerNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         if now_ns < self.next_ns:
             self.stats['skipped'] += 1
+            self._aim(now_ns)
             return
         t0 = time.perf_counter()
         ids, offsets, values, virtual, slots, partners, clusters = self._snapshot(now_ns)
@@ -271,6 +278,22 @@ class VisualizerNode(Node):
             self.builder.lifetime_s = max(self._lifetime(cfg),
                                           LIFETIME_TICKS * (self.next_ns - now_ns) / 1e9)
         self.published_ns.append(now_ns)
+        self._aim(now_ns)
+
+    def _aim(self, now_ns: int) -> None:
+        """Set the timer's next call ``frame_offset_ms`` after a due frame, an interval on."""
+        cfg = self.params.config
+        if self.grid is None or cfg.frame_offset_ms <= 0 or self.sim_time:
+            return
+        due, period = self.grid
+        offset = int(cfg.frame_offset_ms * 1e6) % period
+        interval = int(round(1e9 / cfg.rate_hz))
+        # the aligned instant nearest to one interval from now (and not before cpu_budget's)
+        earliest = max(now_ns + interval - period // 2, self.next_ns)
+        k = -(-(earliest - due - offset) // period)
+        target = due + k * period + offset
+        self.timer.timer_period_ns = max(1_000_000, target - now_ns)
+        self.timer.reset()
 
     def _rate_hz(self) -> float:
         """Return the recent marker update rate (Hz; rate_hz unless cpu_budget lowers it)."""

@@ -48,7 +48,7 @@ from std_msgs.msg import String
 
 # Slots of the shared int64 array (written by the child, read by the node).
 NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, FIFO, \
-    N_SLOTS = range(9)
+    YIELDS, N_SLOTS = range(10)
 
 # The child reads the pipe (a clip is about 1 MB at 64 characters) only while a frame is at
 # least this far from due, so that a transfer never delays a frame; the rest of the wait is a
@@ -89,6 +89,12 @@ class _Streamer:
         self.wake_us: Deque[int] = deque(maxlen=3000)
         self.publish_us: Deque[int] = deque(maxlen=3000)
         self._quiet = qos.quiet_publisher()
+        # Yielding: the generation process is stopped for yield_ns from each due frame while
+        # at least yield_ahead frames are buffered (see StreamProcess.yield_to).
+        self.yield_pid: Optional[int] = None
+        self.yield_ns = 0
+        self.yield_ahead = 0
+        self.resume_ns: Optional[int] = None  # set while the generation process is stopped
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
 
     # ------------------------------------------------------------------ inputs
@@ -106,7 +112,43 @@ class _Streamer:
                 if cid not in self.pubs:
                     self._create(cid)
             self.buffer.append(_Clip(int(index), int(start), int(length), values, frame_id))
+        elif kind == 'yield':
+            _, pid, window_ms, ahead = message
+            self.resume()
+            self.yield_pid = int(pid) if window_ms > 0 else None
+            self.yield_ns = int(window_ms * 1e6)
+            self.yield_ahead = int(ahead)
         return True
+
+    # ------------------------------------------------------------------ yielding
+    def _ahead(self) -> int:
+        """Return the frames buffered from the next one on."""
+        return (self.buffer[-1].start + self.buffer[-1].length - self.next_frame
+                if self.buffer else 0)
+
+    def _pause(self, due: int) -> None:
+        """Stop the generation process until ``due`` + yield_ns if enough is buffered."""
+        if self.yield_pid is None or self.resume_ns is not None or \
+                self._ahead() <= self.yield_ahead:
+            return
+        try:
+            os.kill(self.yield_pid, signal.SIGSTOP)
+        except OSError as exc:  # gone, or not ours: stop yielding, say so once
+            self.node.get_logger().warn(f'generation_yield_ms off: {exc}')
+            self.yield_pid = None
+            return
+        self.resume_ns = due + self.yield_ns
+        self.shared[YIELDS] += 1
+
+    def resume(self) -> None:
+        """Let a stopped generation process run again (harmless when it runs)."""
+        if self.resume_ns is None:
+            return
+        self.resume_ns = None
+        try:
+            os.kill(self.yield_pid, signal.SIGCONT)
+        except OSError:
+            pass
 
     def _create(self, cid: str) -> None:
         pub = self.node.create_publisher(JointState, topics.character(cid, 'joint_states'),
@@ -139,6 +181,7 @@ class _Streamer:
             self.t0_ns += int(round(self.period_ns))  # the stream waits
             self.shared[T0_NS] = self.t0_ns
             return
+        self._pause(due)
         self.wake_us.append((now_ns - due) // 1000)
         if now_ns - due > 0.5 * self.period_ns:
             self.shared[LATE_FRAMES] += 1
@@ -166,6 +209,7 @@ class _Streamer:
             self.shared[PUBLISH_P99_US] = _p99(self.publish_us)
 
     def close(self) -> None:
+        self.resume()
         for entry in self.pubs.values():
             self.node.destroy_publisher(entry[0])
         self.pubs.clear()
@@ -195,10 +239,18 @@ def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -
     try:
         running = True
         while running:
+            if streamer.resume_ns is not None and time.time_ns() >= streamer.resume_ns:
+                streamer.resume()
             if streamer.t0_ns is None:
                 wait_s = 0.05
             else:
                 wait_s = (streamer.due_ns(streamer.next_frame) - time.time_ns()) / 1e9
+            if streamer.resume_ns is not None:
+                # wake for the resume first; it comes before the next frame is due
+                until_s = (streamer.resume_ns - time.time_ns()) / 1e9
+                if until_s < wait_s:
+                    time.sleep(max(0.0, until_s))
+                    continue
             if wait_s > _RECEIVE_BEFORE_S:
                 if conn.poll(min(wait_s - _RECEIVE_BEFORE_S, 0.05)):
                     running = streamer.take(conn.recv())
@@ -228,6 +280,18 @@ class StreamProcess:
             start_timeout_s, StreamProcessError)
         self.pid = value['pid']
         self.fifo_refused: Optional[str] = value['fifo_refused']
+
+    def yield_to(self, pid: int, window_ms: float, ahead_frames: int) -> None:
+        """
+        Stop process ``pid`` (SIGSTOP) from each due frame for ``window_ms``, then continue it.
+
+        Only while more than ``ahead_frames`` frames are buffered, so a process that is behind
+        is never held up; 0 ms turns it off. The subscribers of the frame then get the cores
+        it would hold. The stream always continues a process it stopped (when it closes,
+        too); :meth:`close` of the node's side should still send SIGCONT in case the stream
+        process was killed.
+        """
+        self.conn.send(('yield', int(pid), float(window_ms), int(ahead_frames)))
 
     def queue(self, index: int, start: int, length: int, t0_ns: int,
               values: Dict[str, np.ndarray], frame_id: str) -> None:
@@ -262,7 +326,8 @@ class StreamProcess:
                 'frames_streamed': int(s[FRAMES]),
                 'publish_delay_ms_p99': round(s[WAKE_P99_US] / 1000.0, 3),
                 'stream_publish_ms_p99': round(s[PUBLISH_P99_US] / 1000.0, 3),
-                'stream_fifo_priority': int(s[FIFO]), 'stream_alive': self.alive}
+                'stream_fifo_priority': int(s[FIFO]), 'generation_yields': int(s[YIELDS]),
+                'stream_alive': self.alive}
 
     def close(self) -> None:
         """Stop the child (politely, then for good)."""

@@ -15,6 +15,8 @@
 """The generation child process: lower CPU priority than the streams, same clips."""
 
 import os
+import signal
+import time
 
 from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError, LiveConfig, SceneConfig
@@ -44,10 +46,29 @@ def test_generation_runs_niced_and_continues_each_character(shipped_bundle):
 @pytest.mark.parametrize('field, value', [('generation_niceness', -1),
                                           ('generation_niceness', 20),
                                           ('stream_priority', 100),
-                                          ('stream_priority', -5)])
+                                          ('stream_priority', -5),
+                                          ('generation_yield_ms', -1.0),
+                                          ('generation_yield_ms', 16.7)])
 def test_priority_settings_out_of_range_are_refused_by_name(field, value):
     with pytest.raises(ConfigError, match=field):
         LiveConfig(**{field: value})
+
+
+def test_generation_yield_must_stay_below_half_a_frame():
+    assert LiveConfig(generation_yield_ms=0.0).generation_yield_ms == 0.0
+    assert LiveConfig(fps=60.0, generation_yield_ms=8.0).generation_yield_ms == 8.0
+    with pytest.raises(ConfigError, match=r'generation_yield_ms.*half a frame at fps 60'):
+        LiveConfig(fps=60.0, generation_yield_ms=9.0)
+
+
+def test_a_stopped_scene_process_is_continued_and_closes(shipped_bundle):
+    scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
+                         threads=1)
+    os.kill(scene.pid, signal.SIGSTOP)  # as the stream holds it while yielding
+    t = time.monotonic()
+    scene.close()
+    assert not scene.proc.is_alive()
+    assert time.monotonic() - t < 4.0  # asked politely and answered, not killed after 5 s
 
 
 def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):

@@ -14,6 +14,8 @@
 
 """The stream process: frames on the wall-clock schedule, publishers follow the clips."""
 
+import subprocess
+import sys
 import time
 
 from mcis_ros.core.motion.urdf import joint_state_names
@@ -82,3 +84,50 @@ def test_bad_priority_is_refused_or_applied(probe):
             (fifo == 0 and stream.fifo_refused)
     finally:
         stream.close()
+
+
+def _state(pid: int) -> str:
+    with open(f'/proc/{pid}/stat') as f:
+        return f.read().rsplit(')', 1)[1].split()[0]
+
+
+def test_yielding_stops_the_generation_process_only_while_clips_are_buffered(probe):
+    """generation_yield_ms: the stream stops the process from each due frame, then goes on."""
+    rng = np.random.default_rng(1)
+    spinner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+    try:
+        _yield_to_spinner(probe, rng, spinner.pid)
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def _yield_to_spinner(probe, rng, pid: int) -> None:
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_test', FPS)
+    frames = 60  # 2 s of frames per clip
+    try:
+        stream.yield_to(pid, 10.0, frames)
+        t0 = time.time_ns() + int(0.5e9)
+        # One clip buffered: never more than `frames` ahead, so no yield.
+        stream.queue(0, 0, frames, t0, {'a': rng.normal(size=(frames, 69))}, 'world')
+        seen = []
+        while stream.next_frame < frames // 2:
+            seen.append(_state(pid))
+            time.sleep(0.002)
+        assert stream.counters()['generation_yields'] == 0 and 'T' not in seen
+        # Two more clips: from now on more than a clip is ahead, each frame stops the spinner.
+        for i in (1, 2):
+            stream.queue(i, i * frames, frames, 0, {'a': rng.normal(size=(frames, 69))},
+                         'world')
+        before = stream.next_frame
+        seen = []
+        while stream.next_frame < before + 30:
+            seen.append(_state(pid))
+            time.sleep(0.002)
+        yields = stream.counters()['generation_yields']
+        # 10 ms of each 33 ms frame stopped: about 30 % of the samples
+        assert yields >= 25 and 0.1 < seen.count('T') / len(seen) < 0.6
+    finally:
+        stream.close()
+    time.sleep(0.1)
+    assert _state(pid) != 'T'  # a stream that closes lets the process run

@@ -28,6 +28,7 @@ started itself (multiprocessing pickles them): nothing from outside is ever unpi
 
 import dataclasses
 import os
+import signal
 import time
 from typing import Any, Dict, Optional, Sequence, Tuple
 
@@ -72,7 +73,6 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
            threads: int, niceness: int = 0, spacing: Optional[str] = None,
            policy: str = 'other', backend: str = 'torch') -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
     if niceness > 0:
         # Generation is throughput work with a second of slack; the streams of the parent
@@ -201,6 +201,15 @@ class SceneProcess:
         self._call('set_config', to_dict(cfg))
         self.cfg = dataclasses.replace(cfg)
 
+    def resume(self) -> None:
+        """Continue the child if a SIGSTOP holds it (generation_yield_ms); harmless if not."""
+        if self.proc.is_alive():
+            try:
+                os.kill(self.pid, signal.SIGCONT)
+            except OSError:
+                pass
+
     def close(self) -> None:
-        """Stop the child (politely, then for good)."""
+        """Stop the child (politely, then for good); a stopped child is continued first."""
+        self.resume()
         stop_child(self.proc, self.conn)
