@@ -592,6 +592,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'rss_mb': round(float(np.median(rss)), 1),
         'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
         'cluster_fallbacks': delta('cluster_fallbacks'), 'undecided': delta('undecided'),
+        # frames at which the stream stopped generation for the subscribers (yielding)
+        'generation_yields': delta('generation_yields'),
         'restarts': sum(n['restarts'] for n in summary['nodes'].values()),
         'policy': resolved['planner']['policy'],
         'sample_steps': resolved['synthesis']['sample_steps'],

@@ -131,6 +131,12 @@ class _Streamer:
         if self.yield_pid is None or self.resume_ns is not None or \
                 self._ahead() <= self.yield_ahead:
             return
+        if not _sibling(self.yield_pid):
+            # gone, and its pid maybe taken by another process: never stop that one
+            self.node.get_logger().warn(f'generation_yield_ms off: process {self.yield_pid} '
+                                        'is no longer a child of the synthesis node')
+            self.yield_pid = None
+            return
         try:
             os.kill(self.yield_pid, signal.SIGSTOP)
         except OSError as exc:  # gone, or not ours: stop yielding, say so once
@@ -213,6 +219,18 @@ class _Streamer:
         for entry in self.pubs.values():
             self.node.destroy_publisher(entry[0])
         self.pubs.clear()
+
+
+def _sibling(pid: int) -> bool:
+    """Return whether ``pid`` has this process's parent (True where /proc cannot tell)."""
+    try:
+        with open(f'/proc/{pid}/stat', 'rb') as f:
+            ppid = int(f.read().rsplit(b')', 1)[1].split()[1])
+    except FileNotFoundError:
+        return not os.path.isdir('/proc/self')  # no such process, or no /proc at all
+    except (OSError, ValueError, IndexError):
+        return True
+    return ppid == os.getppid()
 
 
 def _p99(values) -> int:

@@ -131,3 +131,36 @@ def _yield_to_spinner(probe, rng, pid: int) -> None:
         stream.close()
     time.sleep(0.1)
     assert _state(pid) != 'T'  # a stream that closes lets the process run
+
+
+def test_yielding_never_stops_a_process_of_another_parent(probe):
+    """A pid that is not the synthesis node's child (a reused pid) is never stopped."""
+    rng = np.random.default_rng(2)
+    # the spinner's parent is the shell, not this process (the stream's parent)
+    shell = subprocess.Popen(['sh', '-c', f'{sys.executable} -c "while True: pass" & wait'])
+    try:
+        deadline = time.monotonic() + 10.0
+        pid = None
+        while pid is None and time.monotonic() < deadline:
+            out = subprocess.run(['pgrep', '-P', str(shell.pid)], capture_output=True,
+                                 text=True).stdout.split()
+            pid = int(out[0]) if out else None
+            time.sleep(0.05)
+        assert pid is not None
+        stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_other', FPS)
+        try:
+            stream.yield_to(pid, 10.0, 30)
+            t0 = time.time_ns() + int(0.3e9)
+            for i in range(3):
+                stream.queue(i, i * 30, 30, t0, {'a': rng.normal(size=(30, 69))}, 'world')
+            seen = []
+            while stream.next_frame < 20:
+                seen.append(_state(pid))
+                time.sleep(0.002)
+            assert stream.counters()['generation_yields'] == 0 and 'T' not in seen
+        finally:
+            stream.close()
+    finally:
+        subprocess.run(['pkill', '-P', str(shell.pid)])
+        shell.kill()
+        shell.wait()
