@@ -267,7 +267,6 @@ class SynthesisNode(Node):
         """Block until fewer than ``lookahead_clips`` whole clips wait unplayed."""
         while self.running and rclpy.ok():
             if not self.stream.alive:
-                self.scene.resume()  # in case the stream died while it held generation
                 raise StreamProcessError('the stream process has stopped')
             self._retire_publishers()
             end = self.queued[-1].start + self.queued[-1].length if self.queued else 0
@@ -418,7 +417,9 @@ class SynthesisNode(Node):
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
         if not stream['stream_alive']:
-            self.scene.resume()  # a stream that died while it held generation (yielding)
+            # A stream that died while it held generation (yielding) would leave it stopped
+            # and the worker waiting on it; close() continues it as well.
+            self.scene.resume()
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy and not stream['underruns']
             else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,

@@ -84,7 +84,7 @@ def summarize(slices: List[Slice], probe_pid: int, names: Dict[int, str],
     1, as there is more than one CPU.
     """
     mine = [s for s in slices if s.pid == probe_pid]
-    delays = np.array([s.delay_ms for s in mine]) if mine else np.zeros(0)
+    delays = np.array([s.delay_ms for s in mine], dtype=float)
     waits = [(s.start_s - s.delay_ms / 1e3, s.start_s, s.tid) for s in mine
              if s.delay_ms > threshold_ms]
     ordered = sorted(slices, key=lambda s: s.end_s)

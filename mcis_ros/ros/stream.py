@@ -90,7 +90,7 @@ class _Streamer:
         self.publish_us: Deque[int] = deque(maxlen=3000)
         self._quiet = qos.quiet_publisher()
         # Yielding: the generation process is stopped for yield_ns from each due frame while
-        # at least yield_ahead frames are buffered (see StreamProcess.yield_to).
+        # more than yield_ahead frames are buffered (see StreamProcess.yield_to).
         self.yield_pid: Optional[int] = None
         self.yield_ns = 0
         self.yield_ahead = 0
@@ -112,12 +112,14 @@ class _Streamer:
                 if cid not in self.pubs:
                     self._create(cid)
             self.buffer.append(_Clip(int(index), int(start), int(length), values, frame_id))
+            self._check_yield_pid()
         elif kind == 'yield':
             _, pid, window_ms, ahead = message
             self.resume()
             self.yield_pid = int(pid) if window_ms > 0 else None
             self.yield_ns = int(window_ms * 1e6)
             self.yield_ahead = int(ahead)
+            self._check_yield_pid()
         return True
 
     # ------------------------------------------------------------------ yielding
@@ -126,16 +128,23 @@ class _Streamer:
         return (self.buffer[-1].start + self.buffer[-1].length - self.next_frame
                 if self.buffer else 0)
 
+    def _check_yield_pid(self) -> None:
+        """
+        Stop yielding if the process is no longer the synthesis node's child.
+
+        Checked with every clip that arrives, not at every frame: a generation process that
+        is gone sends no clips, so the buffer runs down and yielding stops by itself within
+        a clip; the check keeps a pid that another process took from ever being stopped.
+        """
+        if self.yield_pid is not None and not _sibling(self.yield_pid):
+            self.node.get_logger().warn(f'generation_yield_ms off: process {self.yield_pid} '
+                                        'is no longer a child of the synthesis node')
+            self.yield_pid = None
+
     def _pause(self, due: int) -> None:
         """Stop the generation process until ``due`` + yield_ns if enough is buffered."""
         if self.yield_pid is None or self.resume_ns is not None or \
                 self._ahead() <= self.yield_ahead:
-            return
-        if not _sibling(self.yield_pid):
-            # gone, and its pid maybe taken by another process: never stop that one
-            self.node.get_logger().warn(f'generation_yield_ms off: process {self.yield_pid} '
-                                        'is no longer a child of the synthesis node')
-            self.yield_pid = None
             return
         try:
             os.kill(self.yield_pid, signal.SIGSTOP)
@@ -257,17 +266,15 @@ def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -
     try:
         running = True
         while running:
-            if streamer.resume_ns is not None and time.time_ns() >= streamer.resume_ns:
-                streamer.resume()
             if streamer.t0_ns is None:
                 wait_s = 0.05
             else:
                 wait_s = (streamer.due_ns(streamer.next_frame) - time.time_ns()) / 1e9
             if streamer.resume_ns is not None:
-                # wake for the resume first; it comes before the next frame is due
                 until_s = (streamer.resume_ns - time.time_ns()) / 1e9
-                if until_s < wait_s:
+                if until_s < wait_s:  # the resume comes before the next frame
                     time.sleep(max(0.0, until_s))
+                    streamer.resume()
                     continue
             if wait_s > _RECEIVE_BEFORE_S:
                 if conn.poll(min(wait_s - _RECEIVE_BEFORE_S, 0.05)):
