@@ -25,7 +25,8 @@ section). The runner:
 - checks the parameter file first (a key that no node declares, or a value its config
   rejects, is an error here; ROS would ignore or crash on it);
 - supervises the children: one that dies is restarted after a back-off (0.5 s doubling to
-  8 s; counted; joins and leaves are replayed into a restarted synthesis node); exit code 2
+  8 s; counted; joins and leaves are replayed into a restarted synthesis node, asked again
+  while unanswered); exit code 2
   (bad parameters) or more than ``--max-restarts`` restarts of one node stops the scene;
 - counts time from the first joint state (``--duration``, ``--join-at``, ``--leave-at``);
   joins and leaves go through the ``add_character`` / ``remove_character`` services;
@@ -63,6 +64,7 @@ CLEAN_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
 BACKOFF_S = (0.5, 8.0)                      # first and longest wait before a restart
 STABLE_S = 20.0                             # a child up this long resets its back-off
 SERVICE_TIMEOUT_S = 15.0
+REPLAY_ATTEMPT_S = 2.0    # a replayed join or leave is asked again after this long unanswered
 RUNNER_TEARDOWN_S = 30.0  # the runner's own middleware teardown, at most
 STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
 SYNTHESIS_STATUS = 'mcis: synthesis'
@@ -393,16 +395,16 @@ class SceneRunner:
             self.statuses.pop(SYNTHESIS_STATUS, None)
 
     # ------------------------------------------------------------ joins and leaves
-    def _call(self, client, params) -> Tuple[bool, str]:
+    def _call(self, client, params, wait_s: float = SERVICE_TIMEOUT_S) -> Tuple[bool, str]:
         from rcl_interfaces.srv import SetParameters
         if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
             return False, f'service {client.srv_name} not available'
         future = client.call_async(SetParameters.Request(parameters=params))
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(SERVICE_TIMEOUT_S):
+        if not done.wait(wait_s):
             client.remove_pending_request(future)
-            return False, f'no answer from {client.srv_name} within {SERVICE_TIMEOUT_S:g} s'
+            return False, f'no answer from {client.srv_name} within {wait_s:g} s'
         results = future.result().results
         if not results:
             return False, 'empty answer'
@@ -414,10 +416,39 @@ class SceneRunner:
         return Parameter(name='id', value=ParameterValue(
             type=ParameterType.PARAMETER_STRING, string_value=cid))
 
-    def _do(self, kind: str, cid: Optional[str]) -> Tuple[bool, str]:
+    def _do(self, kind: str, cid: Optional[str],
+            wait_s: float = SERVICE_TIMEOUT_S) -> Tuple[bool, str]:
         params = [self._id_param(cid)] if cid else []
         client = self.add_client if kind == 'join' else self.remove_client
-        return self._call(client, params)
+        return self._call(client, params, wait_s)
+
+    def _replay(self, kind: str, cid: str) -> Tuple[bool, str]:
+        """
+        Repeat an accepted join or leave (it has an id) into a restarted synthesis node.
+
+        The killed node's service stays matched until its participant's lease runs out, and
+        the new node's may not be matched yet when it first streams: a request sent then
+        reaches no live server and is never answered. So an unanswered request is sent again,
+        every REPLAY_ATTEMPT_S up to SERVICE_TIMEOUT_S; since it carries the id, a repeat of
+        one that did get through is recognised by the node's answer (the id exists already,
+        or has gone already) and counts as done.
+        """
+        deadline = time.monotonic() + SERVICE_TIMEOUT_S
+        attempts = 0
+        while True:
+            attempts += 1
+            ok, reason = self._do(kind, cid, REPLAY_ATTEMPT_S)
+            if attempts > 1 and not ok and (
+                    (kind == 'join' and 'already exists' in reason) or
+                    (kind == 'leave' and reason.startswith('unknown id'))):
+                ok = True
+            if ok or not reason.startswith('no answer') or self.stop_event.is_set():
+                break
+            if time.monotonic() + REPLAY_ATTEMPT_S > deadline:
+                reason = f'no answer from the synthesis node within {SERVICE_TIMEOUT_S:g} s'
+                break
+        said = 'ok' if ok else reason
+        return ok, f'{said} ({attempts} attempts)' if attempts > 1 else said
 
     def _events(self) -> None:
         """Run the joins and leaves at their times; replay them into a restarted synthesis."""
@@ -429,9 +460,9 @@ class SceneRunner:
             if restarted is not None and self.last_joint_state > restarted:
                 self.replay_after = None
                 for kind, cid in list(self.accepted):
-                    ok, reason = self._do(kind, cid)
+                    _, said = self._replay(kind, cid)
                     print(f'mcis scene: replayed {kind} {cid} into the restarted synthesis: '
-                          f'{"ok" if ok else reason}', flush=True)
+                          f'{said}', flush=True)
             if self.t0 is None or not pending or self._elapsed() < pending[0][0]:
                 self.stop_event.wait(0.05)
                 continue
