@@ -103,6 +103,8 @@
     generation_policy: 'other'
     # the stream process stops the generation process (SIGSTOP, then SIGCONT) for this long from each due frame while more than a clip is buffered ahead, so that the subscribers of the frame get the cores; never while generation is behind (0: off; below half a frame; docs/performance.md)
     generation_yield_ms: 5.0
+    # per-clip trajectory bursts are held back from 3 ms before each due frame until this long after it, so that their readers (planner, visualizer) never take a core from the frame's subscribers (0: no hold; docs/performance.md)
+    trajectory_quiet_ms: 6.0
     # SCHED_FIFO priority of the stream process (1-99; 0: normal scheduling); needs CAP_SYS_NICE or an rtprio limit (as ros2_control, which asks for 50 too), a refusal is logged once and the stream runs normally
     stream_priority: 50
 

@@ -356,7 +356,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     import psutil
     from mcis_ros.cli import scene as scene_cli
     from mcis_ros.cli.main import build_parser
-    from mcis_ros.ros.probe import stamp_ns
 
     argv = ['scene', '--characters', str(characters), '--duration', str(duration_s)]
     if policy:
@@ -373,7 +372,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     class Runner(scene_cli.SceneRunner):
         """The scene runner, also timing every joint state and sampling the processes."""
 
-        latencies: List[float] = []
         samples: List[Dict[str, float]] = []
         marks: Dict[str, Dict[str, str]] = {}
         steps_seen: List[int] = []  # DDIM steps of the synthesis node, once a diagnostic
@@ -382,10 +380,9 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         def _on_message(self, topic, type_name, data, t_ns):
             super()._on_message(topic, type_name, data, t_ns)
             if topic.endswith('/joint_states') and self.t0 is not None:
-                el = time.monotonic() - self.t0
-                stamp = stamp_ns(data)
-                if window[0] <= el <= window[1] and stamp is not None:
-                    self.latencies.append((t_ns - stamp) / 1e6)
+                # The first joint state starts the clock; after it the runner takes none:
+                # every subscriber of a frame adds to the wait of the probe for a core.
+                self.graph.drop(topic)
             if topic == '/diagnostics' and self.t0 is not None:
                 el = time.monotonic() - self.t0
                 status = self.statuses.get(scene_cli.SYNTHESIS_STATUS)
@@ -449,9 +446,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         sampled = {f'c{i}' for i in range(0, characters, 8)}
 
         def accept(topic: str) -> bool:
-            # The runner itself takes one character's joint states (the start of streaming
-            # and its own latency figure): every subscriber of the frame adds to the wait
-            # of the probe for a core.
+            # The runner itself takes one character's joint states, until the first (the
+            # start of streaming; _on_message drops it then).
             if topic.endswith('/joint_states'):
                 return topic.split('/')[-2] == 'c0'
             return not topic.endswith(('/trajectory', '/markers', '/robot_description'))
@@ -548,7 +544,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
     frames = delta('next_frame')
     rtf = (frames / fps) / (t_end - t_start) if frames is not None and t_end > t_start else None
     inside = [x for x in runner.samples if window[0] <= x['t'] <= window[1]]
-    lat_runner = np.array(runner.latencies)
     callback_ms = (probed[:, 2] - probed[:, 0]) / 1e6
     delivery_ms = (probed[:, 1] - probed[:, 0]) / 1e6
     if not len(probed):
@@ -577,7 +572,6 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'joint_state_delivery_ms_p99': _pct(delivery_ms, 99),
         'joint_states_timed': int(len(probed)),
         **rt, 'rt_probe_priority': rt_priority if probed_rt is not None else 0,
-        'joint_state_latency_runner_ms_p99': _pct(lat_runner, 99),
         # the synthesis node's own view (its diagnostics at the end of the window): how late
         # the stream process woke for a frame, how long publishing one frame took, and its
         # SCHED_FIFO priority (0: normal scheduling, asked for or not)
@@ -594,6 +588,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         'cluster_fallbacks': delta('cluster_fallbacks'), 'undecided': delta('undecided'),
         # frames at which the stream stopped generation for the subscribers (yielding)
         'generation_yields': delta('generation_yields'),
+        # trajectory bursts the synthesis node held back from a due frame (trajectory_quiet_ms)
+        'trajectory_holds': delta('trajectory_holds'),
         'restarts': sum(n['restarts'] for n in summary['nodes'].values()),
         'policy': resolved['planner']['policy'],
         'sample_steps': resolved['synthesis']['sample_steps'],

@@ -344,6 +344,7 @@ class SceneRunner:
         self.replay_after: Optional[float] = None    # synthesis restarted at (monotonic)
         self.last_joint_state = 0.0
         self.topic_filter = None  # optional topic -> bool: subscribe to fewer topics
+        self.graph = None         # the GraphRecorder while run() runs
 
     # ------------------------------------------------------------ messages (executor thread)
     def _elapsed(self) -> float:
@@ -555,8 +556,9 @@ class SceneRunner:
         node = rclpy.create_node('mcis_scene_runner', namespace=f'/{self.namespace}',
                                  context=context)
         recorder = McapRecorder(self.record) if self.record else None
-        graph = GraphRecorder(node, self.namespace, recorder, on_message=self._on_message,
-                              accept=self.topic_filter)
+        graph = self.graph = GraphRecorder(node, self.namespace, recorder,
+                                           on_message=self._on_message,
+                                           accept=self.topic_filter)
         self.add_client = node.create_client(SetParameters, 'add_character')
         self.remove_client = node.create_client(SetParameters, 'remove_character')
         executor = SingleThreadedExecutor(context=context)

@@ -327,6 +327,12 @@ class PlannerConfig:
         _check(self.learning_rate > 0, 'learning_rate', 'must be > 0')
 
 
+# trajectory_quiet_ms: bursts are also held this long before a due frame (their readers take
+# about this long over one), and at least this much of each frame stays open to them.
+TRAJECTORY_LEAD_MS = 3.0
+TRAJECTORY_ROOM_MS = 5.0
+
+
 @dataclass(frozen=True)
 class LiveConfig:
     """The live synthesis node: stream timing, model settings, frames."""
@@ -373,6 +379,12 @@ class LiveConfig:
                                           'that the subscribers of the frame get the cores; '
                                           'never while generation is behind (0: off; below '
                                           'half a frame; docs/performance.md)')
+    trajectory_quiet_ms: float = doc(6.0, 'per-clip trajectory bursts are held back from '
+                                          f'{TRAJECTORY_LEAD_MS:g} ms before each due frame '
+                                          'until this long after it, so that their readers '
+                                          '(planner, visualizer) never take a core from the '
+                                          "frame's subscribers (0: no hold; "
+                                          'docs/performance.md)')
     stream_priority: int = doc(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
                                    'normal scheduling); needs CAP_SYS_NICE or an rtprio '
                                    'limit (as ros2_control, which asks for 50 too), a refusal '
@@ -406,6 +418,10 @@ class LiveConfig:
                f'must be one of {", ".join(GENERATION_POLICIES)}')
         _check(0.0 <= self.generation_yield_ms < 500.0 / self.fps, 'generation_yield_ms',
                f'must be in [0, {500.0 / self.fps:g}) ms (half a frame at fps {self.fps:g})')
+        room = 1000.0 / self.fps - TRAJECTORY_LEAD_MS - TRAJECTORY_ROOM_MS
+        _check(0.0 <= self.trajectory_quiet_ms <= room, 'trajectory_quiet_ms',
+               f'must be in [0, {room:g}] ms (at fps {self.fps:g}, {TRAJECTORY_ROOM_MS:g} ms '
+               'of each frame must stay open to the bursts)')
         _check(isinstance(self.stream_priority, int) and 0 <= self.stream_priority <= 99,
                'stream_priority', 'must be an integer in [0, 99]')
 

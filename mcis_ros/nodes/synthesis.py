@@ -33,7 +33,7 @@ from typing import Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core import paths
-from mcis_ros.core.config import LiveConfig, SceneConfig
+from mcis_ros.core.config import LiveConfig, SceneConfig, TRAJECTORY_LEAD_MS
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
@@ -45,7 +45,7 @@ from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.serialized import CharacterMessages
 from mcis_ros.ros.spin import spin, teardown_guard
-from mcis_ros.ros.stream import StreamProcess, StreamProcessError
+from mcis_ros.ros.stream import StreamProcess, StreamProcessError, time_to_open_ns
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -154,7 +154,7 @@ class SynthesisNode(Node):
         self.pubs_lock = threading.Lock()
         self.last_values: Dict[str, np.ndarray] = {}
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
-                      'bad_messages': 0}
+                      'bad_messages': 0, 'trajectory_holds': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
@@ -297,15 +297,27 @@ class SynthesisNode(Node):
         # Paced: a burst of every character's ~35 KB clip at once overflows Fast DDS's
         # shared-memory segment under load, and lost samples are repaired only seconds later
         # (see docs/ros_interfaces.md, "DDS transport").
+        # And held back around each due frame (trajectory_quiet_ms): readers take a core for a
+        # burst, which the frame's subscribers need then.
         for n, (cid, v) in enumerate(values.items()):
             if n and n % TRAJECTORY_BURST == 0:
                 time.sleep(TRAJECTORY_PAUSE_S)
+            if n % TRAJECTORY_BURST == 0:
+                self._hold_for_frame(live)
             with self.pubs_lock:
                 pubs = self.pubs.get(cid)
                 if pubs is not None and (not virtual[cid] or live.publish_virtual):
                     pubs.trajectory.publish(pubs.messages.joint_trajectory(
                         v, start_ns, live.fps, live.frame_id))
         self.stats['clips'] += 1
+
+    def _hold_for_frame(self, live: LiveConfig) -> None:
+        """Sleep while a due frame is near (``trajectory_quiet_ms``, LiveConfig)."""
+        hold = time_to_open_ns(time.time_ns(), self.stream.t0_ns, 1e9 / live.fps,
+                               TRAJECTORY_LEAD_MS * 1e6, live.trajectory_quiet_ms * 1e6)
+        if hold > 0:
+            self.stats['trajectory_holds'] += 1
+            time.sleep(hold / 1e9)
 
     def _frame_time_ns(self, frame: int) -> int:
         """Return the wall time (ns) a frame is due: the stream's schedule, after underruns."""

@@ -274,7 +274,12 @@ class GraphRecorder:
         self.active = True
         self.types: Dict[str, str] = {}
         self._subs = {}
+        self._dropped: set = set()
         self.timer = node.create_timer(poll_s, self.discover)
+
+    def drop(self, topic: str) -> None:
+        """Unsubscribe from ``topic`` at the next discovery and never subscribe to it again."""
+        self._dropped.add(topic)
 
     def wanted(self, topic: str) -> bool:
         """Return whether a topic is recorded (and passes ``accept``, if given)."""
@@ -284,6 +289,12 @@ class GraphRecorder:
 
     def discover(self) -> None:
         """Subscribe to the wanted topics that have publishers and no subscription yet."""
+        while self._dropped:  # here, on the executor's thread: never under its wait
+            topic = self._dropped.pop()
+            sub = self._subs.get(topic)
+            if sub is not None:
+                self.node.destroy_subscription(sub)
+            self._subs[topic] = None
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self._subs or not types or not self.wanted(topic):
                 continue

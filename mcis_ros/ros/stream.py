@@ -30,6 +30,7 @@ numpy arrays from the node that started the child: nothing from outside is ever 
 """
 
 from collections import deque
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -54,6 +55,25 @@ NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, 
 # least this far from due, so that a transfer never delays a frame; the rest of the wait is a
 # time.sleep (precise; the pipe's poll timeout has millisecond granularity).
 _RECEIVE_BEFORE_S = 0.008
+
+
+def time_to_open_ns(now_ns: int, t0_ns: Optional[int], period_ns: float, lead_ns: float,
+                    quiet_ns: float) -> int:
+    """
+    Return how long (ns) to wait until the frame grid is open to bulk traffic again.
+
+    The grid has due frames at ``t0_ns + k * period_ns``; it is closed from ``lead_ns`` before
+    each to ``quiet_ns`` after it. 0 when it is open now, or with no grid (``t0_ns`` None)
+    or no quiet time.
+    """
+    if t0_ns is None or quiet_ns <= 0:
+        return 0
+    phase = (now_ns - t0_ns) % period_ns   # since the last due frame
+    if phase < quiet_ns:
+        return int(math.ceil(quiet_ns - phase))
+    if phase > period_ns - lead_ns:
+        return int(math.ceil(period_ns - phase + quiet_ns))
+    return 0
 
 
 class StreamProcessError(RuntimeError):

@@ -61,6 +61,17 @@ def test_generation_yield_must_stay_below_half_a_frame():
         LiveConfig(fps=60.0, generation_yield_ms=9.0)
 
 
+def test_trajectory_quiet_time_leaves_part_of_each_frame_open():
+    assert LiveConfig(trajectory_quiet_ms=0.0).trajectory_quiet_ms == 0.0
+    # 33.3 ms frames: 3 ms ahead of each and 5 ms left open, so at most 25.3 ms after it
+    assert LiveConfig(trajectory_quiet_ms=25.0).trajectory_quiet_ms == 25.0
+    for bad in (-1.0, 25.5):
+        with pytest.raises(ConfigError, match=r'trajectory_quiet_ms: must be in \[0, 25.3'):
+            LiveConfig(trajectory_quiet_ms=bad)
+    with pytest.raises(ConfigError, match=r'trajectory_quiet_ms.*at fps 60'):
+        LiveConfig(fps=60.0, trajectory_quiet_ms=9.0)
+
+
 def test_a_stopped_scene_process_is_continued_and_closes(shipped_bundle):
     scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
                          threads=1)

@@ -20,7 +20,7 @@ import time
 
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.stream import StreamProcess
+from mcis_ros.ros.stream import StreamProcess, time_to_open_ns
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -31,6 +31,25 @@ FRAMES = 6
 
 def _clip(ids, start, rng):
     return {c: rng.normal(size=(FRAMES, 69)) for c in ids}
+
+
+def test_time_to_open_waits_past_the_closed_part_of_each_frame():
+    period, lead, quiet = 1e9 / 30.0, 3e6, 6e6
+    t0 = 1_000_000_000
+    ms = 1_000_000
+    assert time_to_open_ns(t0, t0, period, lead, quiet) == 6 * ms          # at a due frame
+    assert time_to_open_ns(t0 + 2 * ms, t0, period, lead, quiet) == 4 * ms
+    assert time_to_open_ns(t0 + 6 * ms, t0, period, lead, quiet) == 0      # open from here
+    assert time_to_open_ns(t0 + 30 * ms, t0, period, lead, quiet) == 0     # until 3 ms ahead
+    wait = time_to_open_ns(t0 + 31 * ms, t0, period, lead, quiet)          # of the next
+    assert abs(wait - (period - 31 * ms + quiet)) <= 1
+    assert time_to_open_ns(t0 + 5 * ms, None, period, lead, quiet) == 0    # no grid yet
+    assert time_to_open_ns(t0 + 5 * ms, t0, period, lead, 0.0) == 0        # no quiet time
+    # From any instant, the wait ends in the open part of a frame.
+    rng = np.random.default_rng(0)
+    for now in t0 + rng.integers(0, int(10 * period), 500):
+        end = int(now) + time_to_open_ns(int(now), t0, period, lead, quiet)
+        assert quiet - 1 <= (end - t0) % period <= period - lead + 1
 
 
 def test_frames_stamps_values_tracked_and_retired_publishers(probe):

@@ -31,6 +31,7 @@ from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from test_loop import loop_model
+from trajectory_msgs.msg import JointTrajectory
 
 FPS = 30.0
 
@@ -153,3 +154,56 @@ def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
     n1 = len(stamps)
     probe.spin_for(2.0)
     assert len(stamps) - n1 > 0.8 * 2.0 * FPS, 'the stream stopped'
+
+
+def _trajectory_phases_ms(start_node, probe, quiet_ms: float, clips: int = 8):
+    """
+    Return the frame phase (ms after a due frame) at which each trajectory was received.
+
+    The frame grid is read from the joint states (stamped with their due times); the receive
+    time is the middleware's, so the probe's own executor does not blur it.
+    """
+    ids = [f'c{i}' for i in range(8)]
+    grid, received = [], []
+
+    def on_state(msg):
+        if not grid:
+            grid.append(msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec)
+
+    def on_trajectory(data, info):
+        received.append(int(info['received_timestamp']))
+
+    probe.node.create_subscription(JointState, topics.character('c0', 'joint_states'),
+                                   on_state, qos.stream())
+    for cid in ids:
+        probe.node.create_subscription(JointTrajectory, topics.character(cid, 'trajectory'),
+                                       on_trajectory, qos.events(10), raw=True)
+    diags = probe.watch_diagnostics()
+    node = start_node('synthesis', {'model': loop_model(), 'characters': len(ids),
+                                    'threads': 1, 'trajectory_quiet_ms': quiet_ms})
+    assert probe.spin_until(lambda: grid, 90.0), node.output()
+    start = len(received)
+    assert probe.spin_until(lambda: len(received) >= start + clips * len(ids), 60.0), \
+        node.output()
+    probe.spin_until(lambda: 'trajectory_holds' in diags.get('mcis: synthesis', {}), 5.0)
+    period = 1e9 / FPS
+    phases = [((t - grid[0]) % period) / 1e6 for t in received[start:]]
+    return phases, int(diags.get('mcis: synthesis', {}).get('trajectory_holds', -1))
+
+
+def test_trajectory_bursts_are_held_back_around_each_due_frame(start_node, probe):
+    """trajectory_quiet_ms: no burst from 3 ms before a due frame to the quiet time after."""
+    phases, holds = _trajectory_phases_ms(start_node, probe, 12.0)
+    period_ms = 1000.0 / FPS
+    # a message leaves a little after its burst starts, and is received a little later
+    inside = [p for p in phases if 11.5 <= p <= period_ms - 2.0]
+    assert len(inside) >= 0.9 * len(phases), sorted(round(p, 1) for p in phases)
+    assert holds > 0
+
+
+def test_without_a_quiet_time_bursts_land_anywhere_in_the_frame(start_node, probe):
+    """trajectory_quiet_ms 0: clips end at any phase, so bursts fall in the quiet window too."""
+    phases, holds = _trajectory_phases_ms(start_node, probe, 0.0)
+    closed = [p for p in phases if p < 11.5 or p > 1000.0 / FPS - 2.0]
+    assert len(closed) >= 0.1 * len(phases), sorted(round(p, 1) for p in phases)
+    assert holds == 0
