@@ -402,6 +402,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             cpu = rss = 0.0
             pids = []
             by_node: Dict[str, float] = {}
+            mem_by_node: Dict[str, float] = {}
             # the synthesis node's children by the pids in its diagnostics
             status = runner.statuses.get(scene_cli.SYNTHESIS_STATUS) or {}
             roles = {int(status.get(k, 0) or 0): role for k, role in
@@ -427,14 +428,17 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
                     continue
                 try:
                     share = procs[pid].cpu_percent(None)
-                    rss += procs[pid].memory_info().rss / 2 ** 20
+                    mem = procs[pid].memory_info().rss / 2 ** 20
                 except psutil.Error:
                     continue
                 cpu += share
+                rss += mem
                 role = roles.get(pid, name)
                 runner.pid_names[pid] = role
                 by_node[role] = by_node.get(role, 0.0) + share
-            runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss, 'by_node': by_node})
+                mem_by_node[role] = mem_by_node.get(role, 0.0) + mem
+            runner.samples.append({'t': el, 'cpu': cpu, 'rss_mb': rss, 'by_node': by_node,
+                                   'mem_by_node': mem_by_node})
 
     with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
         overrides_file = scene_cli.write_overrides(overrides, ns.namespace, Path(tmp))
@@ -585,6 +589,13 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             for name in sorted({n for x in inside for n in x['by_node']})},
         'rss_mb': round(float(np.median(rss)), 1),
         'rss_mb_first': round(float(rss[0]), 1), 'rss_mb_last': round(float(rss[-1]), 1),
+        # where memory grows: each process's resident MB at the first, the middle and the last
+        # sample of the measured window
+        'rss_mb_by_node': {
+            name: [round(float(x['mem_by_node'].get(name, 0.0)), 1)
+                   for x in (inside[0], inside[len(inside) // 2], inside[-1])]
+            for name in sorted({n for x in inside for n in x['mem_by_node']})}
+        if inside else {},
         'cluster_fallbacks': delta('cluster_fallbacks'), 'undecided': delta('undecided'),
         # frames at which the stream stopped generation for the subscribers (yielding)
         'generation_yields': delta('generation_yields'),
