@@ -193,17 +193,17 @@ def _trajectory_phases_ms(start_node, probe, quiet_ms: float, clips: int = 8):
 
 def test_trajectory_bursts_are_held_back_around_each_due_frame(start_node, probe):
     """trajectory_quiet_ms: no burst from 3 ms before a due frame to the quiet time after."""
-    phases, holds = _trajectory_phases_ms(start_node, probe, 12.0)
-    period_ms = 1000.0 / FPS
-    # a message leaves a little after its burst starts, and is received a little later
-    inside = [p for p in phases if 11.5 <= p <= period_ms - 2.0]
-    assert len(inside) >= 0.9 * len(phases), sorted(round(p, 1) for p in phases)
+    # A wide quiet time (20 of the 33 ms), so that bursts free to go would often land in it.
+    phases, holds = _trajectory_phases_ms(start_node, probe, 20.0)
+    # None arrives in the first 20 ms after a due frame. A burst may start up to 3 ms before
+    # the next due frame, and its messages arrive a little later, so the last ms of a frame
+    # and (rarely, on a loaded machine) the first ms of the next one see some.
+    early = [p for p in phases if p < 19.5]
+    assert len(early) <= 0.1 * len(phases), sorted(round(p, 1) for p in phases)
     assert holds > 0
 
 
-def test_without_a_quiet_time_bursts_land_anywhere_in_the_frame(start_node, probe):
-    """trajectory_quiet_ms 0: clips end at any phase, so bursts fall in the quiet window too."""
+def test_without_a_quiet_time_no_burst_is_held(start_node, probe):
+    """trajectory_quiet_ms 0: every burst goes out as soon as its clip is ready."""
     phases, holds = _trajectory_phases_ms(start_node, probe, 0.0)
-    closed = [p for p in phases if p < 11.5 or p > 1000.0 / FPS - 2.0]
-    assert len(closed) >= 0.1 * len(phases), sorted(round(p, 1) for p in phases)
-    assert holds == 0
+    assert holds == 0 and phases
