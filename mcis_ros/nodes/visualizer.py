@@ -40,6 +40,7 @@ from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.spin import spin, teardown_guard
+from mcis_ros.ros.stream import next_on_grid_ns
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
@@ -290,8 +291,7 @@ class VisualizerNode(Node):
         interval = int(round(1e9 / cfg.rate_hz))
         # the aligned instant nearest to one interval from now (and not before cpu_budget's)
         earliest = max(now_ns + interval - period // 2, self.next_ns)
-        k = -(-(earliest - due - offset) // period)
-        target = due + k * period + offset
+        target = next_on_grid_ns(earliest, due, period, offset)
         self.timer.timer_period_ns = max(1_000_000, target - now_ns)
         self.timer.reset()
 

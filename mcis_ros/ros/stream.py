@@ -57,6 +57,16 @@ NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, 
 _RECEIVE_BEFORE_S = 0.008
 
 
+def next_on_grid_ns(t_ns: int, t0_ns: int, period_ns: float, phase_ns: float) -> int:
+    """
+    Return the first instant >= ``t_ns`` that lies ``phase_ns`` after a due frame.
+
+    The grid has due frames at ``t0_ns + k * period_ns`` (any integer k).
+    """
+    k = -((t0_ns + phase_ns - t_ns) // period_ns)   # ceil((t - t0 - phase) / period)
+    return t0_ns + int(math.ceil(k * period_ns + phase_ns))
+
+
 def time_to_open_ns(now_ns: int, t0_ns: Optional[int], period_ns: float, lead_ns: float,
                     quiet_ns: float) -> int:
     """
@@ -69,11 +79,9 @@ def time_to_open_ns(now_ns: int, t0_ns: Optional[int], period_ns: float, lead_ns
     if t0_ns is None or quiet_ns <= 0:
         return 0
     phase = (now_ns - t0_ns) % period_ns   # since the last due frame
-    if phase < quiet_ns:
-        return int(math.ceil(quiet_ns - phase))
-    if phase > period_ns - lead_ns:
-        return int(math.ceil(period_ns - phase + quiet_ns))
-    return 0
+    if quiet_ns <= phase <= period_ns - lead_ns:
+        return 0
+    return next_on_grid_ns(now_ns, t0_ns, period_ns, quiet_ns) - now_ns
 
 
 class StreamProcessError(RuntimeError):

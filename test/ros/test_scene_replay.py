@@ -31,28 +31,20 @@ import pytest
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 
 NAMESPACE = '/mcis_replay'
 
 
-class _Server:
+class _Server(Probe):
     """A live add_character server in its own context: it keeps ids, rejects a duplicate."""
 
     def __init__(self, slow_first_s: float = 0.0):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('live_synthesis', namespace=NAMESPACE,
-                                      context=self.context)
+        super().__init__('live_synthesis', namespace=NAMESPACE)
         self.requests: List[str] = []
         self.ids = set()
         self.slow_first_s = slow_first_s
         self.node.create_service(SetParameters, 'add_character', self._on_add)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        threading.Thread(target=self.executor.spin, daemon=True).start()
 
     def _on_add(self, request, response):
         cid = request.parameters[0].value.string_value
@@ -67,11 +59,6 @@ class _Server:
             result = SetParametersResult(successful=True, reason=f'id={cid}')
         response.results = [result]
         return response
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture
