@@ -23,7 +23,8 @@ from mcis_ros.core.config import GuidanceConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance
 from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.interaction.scene import (
-    InteractionScene, neighbours, plan_keep, plan_random, SceneError)
+    InteractionScene, plan_keep, plan_random, SceneError)
+from mcis_ros.core.interaction.social import neighbours
 from mcis_ros.core.motion.representation import feature_positions, Normalizer
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
@@ -182,6 +183,44 @@ def test_sequential_and_batched_generation_agree_in_shape(sampler):
         result = scene.step(plan_keep(scene))
         assert len(result.positions) == 8
         assert all(p.shape == (scene.w, 22, 3) for p in result.positions.values())
+
+
+def _spy_guidance_steps(scene):
+    """Record the step count every guidance call of ``scene`` is scaled for."""
+    calls = []
+    real = scene.guidance.apply
+
+    def apply(x0, others, valid, free, steps=0):
+        calls.append(steps)
+        return real(x0, others, valid, free, steps)
+
+    scene.guidance.apply = apply
+    return calls
+
+
+@pytest.mark.parametrize('generation', ['batched', 'sequential'])
+def test_the_step_count_is_an_argument_of_the_step(shipped_bundle, generation):
+    # The sampler's own count is a default that no step changes; each step says which count
+    # it used, and its guidance is scaled for that count, once per denoising step and group.
+    sampler = PairClipSampler(shipped_bundle)
+    default = shipped_bundle.diffusion_cfg.sample_steps
+    assert default != STEPS
+    with pytest.raises(AttributeError):
+        sampler.steps = STEPS
+    scene = _scene(sampler, seed=8, generation=generation)
+    calls = _spy_guidance_steps(scene)
+    assert scene.reset(4).steps == default
+    assert set(calls) == {default}  # the first clip: every step but the first is guided
+    groups = len(scene.groups)
+    for asked, used in ((STEPS, STEPS), (None, default)):
+        calls.clear()
+        result = scene.step(plan_keep(scene), steps=asked)
+        assert result.steps == used and sampler.steps == default
+        assert calls == [used] * used * (1 if generation == 'batched' else groups)
+    clip = scene.clip_index
+    with pytest.raises(SceneError, match='at least 1'):
+        scene.step(plan_keep(scene), steps=0)
+    assert scene.clip_index == clip
 
 
 def test_intergen_layout_overlaps_and_space_does_not(sampler):

@@ -33,6 +33,7 @@ def test_generation_runs_niced_and_continues_each_character(shipped_bundle):
         first = scene.reset(4)
         scene.apply_rebalance(scene.rebalance())
         nxt = scene.step({}, 4)
+        assert nxt['steps'] == 4  # the count this clip was generated with
         assert sorted(nxt['values']) == sorted(first['values'])
         for cid, values in nxt['values'].items():
             assert values.shape == (30, 69)

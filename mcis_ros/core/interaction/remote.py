@@ -102,8 +102,8 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         return _clip_values(scene, scene.reset(n))
 
     def step(plan, steps_now):
-        sampler.steps = int(steps_now)
-        return _clip_values(scene, scene.step(plan, rebalance=False))
+        result = scene.step(plan, steps=steps_now, rebalance=False)
+        return dict(_clip_values(scene, result), steps=result.steps)
 
     def apply_rebalance(text):
         scene.apply_rebalance(RebalancePlan.from_json(text))

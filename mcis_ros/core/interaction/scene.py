@@ -23,16 +23,18 @@ One :meth:`InteractionScene.step` produces the next clip for every character giv
 (a pairing index per cluster): re-group by the plan, take each character's OWN last k frames as
 the inpainting prefix (also when its partner changed), map each pair into the model's
 canonical frame and back, and generate all groups, guided by the social-distance and
-smoothness terms (``guidance.py``). ``generation='sequential'`` follows Algorithm 1 literally
-(group after group, each guided by the groups already generated this step);
-``generation='batched'`` generates all groups in one batch, each guided by the other groups'
-x0 estimates from the previous denoising step.
+smoothness terms (``guidance.py``; who guides whom: ``social.py``). ``generation='sequential'``
+follows Algorithm 1 literally (group after group, each guided by the groups already generated
+this step); ``generation='batched'`` generates all groups in one batch, each guided by the
+other groups' x0 estimates from the previous denoising step. The DDIM step count is an
+argument of the step (``steps``; None: the sampler's default) and comes back in its result.
 
 Virtual characters fill groups and clusters that are short of real ones. They are generated
 like everybody else, flagged, never reported as real, and recycled: a character that leaves
 becomes virtual (so its partner's motion stays continuous), and a character that joins without
 a spawn pose takes over a virtual character (and its motion). Surplus virtual characters are
-dropped; see :meth:`InteractionScene.rebalance`.
+dropped; see :meth:`InteractionScene.rebalance`. Offline scenes record every clip
+(``recording.py``) for :meth:`InteractionScene.to_sequence`.
 """
 
 from dataclasses import dataclass, field
@@ -47,11 +49,14 @@ from mcis_ros.core.interaction.balance import (
 from mcis_ros.core.interaction.clustering import (
     cluster_groups, Group, Members, pairing_groups, pairing_index)
 from mcis_ros.core.interaction.guidance import InteractionGuidance
+from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
+from mcis_ros.core.interaction.social import (
+    batched_guidance, first_clip_guidance, sequential_guidance)
 from mcis_ros.core.motion.representation import (
-    CanonicalFrame, feature_positions, heading_frame, heading_of, POS_SLICE)
+    feature_positions, heading_frame, heading_of, POS_SLICE)
 from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import NUM_JOINTS, Skeleton
-from mcis_ros.core.sampler.clips import ClipContext, PairClipSampler
+from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import torch
 
@@ -93,19 +98,10 @@ class StepResult:
     clusters: Dict[int, Members]         # clusters after the step (for the next plan)
     virtual: Dict[str, bool]
     model_seconds: float
+    steps: int                           # DDIM steps the clip was generated with
     regrouped: List[str] = field(default_factory=list)  # characters whose partner changed
     ignored_decisions: int = 0           # plan entries for unknown clusters
     undecided_clusters: int = 0          # clusters without a decision (kept their groups)
-
-
-@dataclass
-class _ClipRecord:
-    start: int
-    length: int
-    partners: Dict[str, str]
-    clusters: Dict[str, int]
-    virtual: Dict[str, bool]
-    positions: Dict[str, np.ndarray]
 
 
 class InteractionScene:
@@ -135,7 +131,7 @@ class InteractionScene:
         self._rank = itertools.count()
         self._virtual_names = itertools.count()
         self._real_names = itertools.count()
-        self.clips: List[_ClipRecord] = []
+        self.clips: List[ClipRecord] = []
 
     def set_config(self, cfg: SceneConfig) -> None:
         """Use ``cfg`` from the next step on (the guidance is rebuilt from it)."""
@@ -201,15 +197,16 @@ class InteractionScene:
         virtual = {n: n not in ids for n in names}
         groups = [(names[i], names[i + 1]) for i in range(0, len(names), 2)]
         anchors, headings = self._layout(len(groups))
+        steps = self.sampler.steps
         feats = self.sampler.first_clip(heading_frame(anchors, headings), self.generator,
-                                        self._first_clip_guidance(len(groups)))
+                                        first_clip_guidance(self.guidance, len(groups)), steps)
         for g, (a, b) in enumerate(groups):
             for p, cid in enumerate((a, b)):
                 self._create(cid, virtual[cid], feats[g, :, p])
         self.groups = groups
         self.clusters, self._next_cluster_id = cluster_groups(
             groups, self._positions_xz(), self._order(), {}, 0, 0.0)
-        result = self._finish_clip(groups, 0, feats.shape[1], 0.0, [], 0, 0)
+        result = self._finish_clip(groups, 0, feats.shape[1], 0.0, steps, [], 0, 0)
         return result
 
     def _layout(self, num_groups: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -402,26 +399,32 @@ class InteractionScene:
                 groups.append((a, b))
         return groups, ignored, undecided
 
-    def step(self, plan: Optional[Mapping[int, int]] = None,
+    def step(self, plan: Optional[Mapping[int, int]] = None, steps: Optional[int] = None,
              rebalance: bool = True) -> StepResult:
         """
         Generate the next clip for every character under ``plan`` (see apply_plan).
 
-        With ``rebalance`` (offline use) the scene then restores its invariants itself; the
-        live node passes False and applies the clustering node's plan (``apply_rebalance``).
+        ``steps``: DDIM steps of this clip (None: the sampler's default); the result says
+        which were used. With ``rebalance`` (offline use) the scene then restores its
+        invariants itself; the live node passes False and applies the clustering node's plan
+        (``apply_rebalance``).
         """
         if not self.characters:
             raise SceneError('the scene has not been reset yet')
+        try:
+            steps = self.sampler.steps_for(steps)
+        except ValueError as exc:
+            raise SceneError(str(exc)) from exc
         groups, ignored, undecided = self.apply_plan(plan)
         before = {c: self.partner_of(c) for c in self.characters}
         hist_a = np.stack([self.characters[a].history[-self.k:] for a, _ in groups])
         hist_b = np.stack([self.characters[b].history[-self.k:] for _, b in groups])
         t0 = time.perf_counter()
         if self.cfg.generation == 'batched' or len(groups) == 1:
-            feats = self.sampler.next_clip(hist_a, hist_b, self.generator,
-                                           self._batched_guidance(hist_a, hist_b))
+            guide = batched_guidance(self.guidance, hist_a, hist_b, self.sampler.window)
+            feats = self.sampler.next_clip(hist_a, hist_b, self.generator, guide, steps=steps)
         else:
-            feats = self._sequential(hist_a, hist_b)
+            feats = self._sequential(hist_a, hist_b, steps)
         model_s = time.perf_counter() - t0
         for g, (a, b) in enumerate(groups):
             for p, cid in enumerate((a, b)):
@@ -434,108 +437,39 @@ class InteractionScene:
         start = self.frame
         if rebalance:
             self.rebalance()
-        return self._finish_clip(groups, start, self.w, model_s, regrouped, ignored,
+        return self._finish_clip(groups, start, self.w, model_s, steps, regrouped, ignored,
                                  undecided)
 
-    def _finish_clip(self, groups, start, length, model_s, regrouped, ignored,
+    def _finish_clip(self, groups, start, length, model_s, steps, regrouped, ignored,
                      undecided) -> StepResult:
         positions = {}
         for a, b in groups:
             for cid in (a, b):
                 if cid in self.characters:
                     positions[cid] = feature_positions(self.characters[cid].history[-length:])
-        partners = {}
-        for a, b in groups:
-            partners[a], partners[b] = b, a
-        clusters_of = {c: k for k, m in self.clusters.items() for c in m}
         virtual = {c: ch.virtual for c, ch in self.characters.items()}
         if self.record:
-            self.clips.append(_ClipRecord(start, length, partners, clusters_of,
-                                          dict(virtual), positions))
+            self.clips.append(ClipRecord.of(start, length, groups, self.clusters, virtual,
+                                            positions))
         self.frame = start + length
         result = StepResult(self.clip_index, start, positions, list(groups),
-                            dict(self.clusters), virtual, model_s, regrouped, ignored,
+                            dict(self.clusters), virtual, model_s, steps, regrouped, ignored,
                             undecided)
         self.clip_index += 1
         return result
 
-    # ------------------------------------------------------------------ guidance
-    def _first_clip_guidance(self, num_groups: int):
-        """Batched social guidance for the first clip (no smoothness term: no prefix)."""
-        if not self.cfg.guidance.enabled or num_groups < 2:
-            return None
-        state = {'prev': None}
-
-        def guide(x0, step, t, ctx: ClipContext):
-            hips_w = self._hips_world(x0, ctx.frame)
-            prev = state['prev']
-            state['prev'] = hips_w
-            if prev is None:
-                return x0
-            others, valid = _others_in_frames(prev, ctx.frame)
-            free = torch.ones(x0.shape[:3])
-            return self.guidance.apply(x0, others, valid, free, self.sampler.steps)
-
-        return guide
-
-    def _batched_guidance(self, hist_a: np.ndarray, hist_b: np.ndarray):
-        if not self.cfg.guidance.enabled:
-            return None
-        k = self.k
-        window = self.sampler.window
-        # Estimates before the first denoising step: the prefix, then the last prefix pose held.
-        hips = np.stack([hist_a[:, :, [0, 2]], hist_b[:, :, [0, 2]]], axis=2)  # (G, k, 2, 2)
-        est = np.concatenate([hips, np.repeat(hips[:, -1:], window - k, axis=1)], axis=1)
-        state = {'prev': torch.from_numpy(est.astype(np.float32))}
-        gcfg = self.cfg.guidance
-        near = neighbours(hips[:, -1], 2.0 * math.sqrt(gcfg.tau_m2) + gcfg.neighbour_margin_m)
-
-        def guide(x0, step, t, ctx: ClipContext):
-            others, valid = _others_in_frames(state['prev'], ctx.frame, near)
-            free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
-            out = self.guidance.apply(x0, others, valid, free, self.sampler.steps)
-            state['prev'] = self._hips_world(out, ctx.frame)
-            return out
-
-        return guide
-
-    def _sequential(self, hist_a: np.ndarray, hist_b: np.ndarray) -> np.ndarray:
+    def _sequential(self, hist_a: np.ndarray, hist_b: np.ndarray, steps: int) -> np.ndarray:
         """Algorithm 1: groups one after another, each guided by those generated before."""
         outs = []
         done_hips: List[np.ndarray] = []  # (window, 2, 2) world hips of generated groups
         for g in range(hist_a.shape[0]):
-            guide = self._guided_by(done_hips) if self.cfg.guidance.enabled else None
             feats = self.sampler.next_clip(hist_a[g:g + 1], hist_b[g:g + 1], self.generator,
-                                           guide)
+                                           sequential_guidance(self.guidance, done_hips),
+                                           steps=steps)
             outs.append(feats[0])
             window = np.concatenate([np.stack([hist_a[g], hist_b[g]], axis=1), feats[0]])
             done_hips.append(window[:, :, [0, 2]])
         return np.stack(outs)
-
-    def _guided_by(self, done_hips: List[np.ndarray]):
-        """Return the guidance of one group against the groups M' generated before it."""
-        others_w = None
-        if done_hips:
-            done = torch.from_numpy(np.stack(done_hips).astype(np.float32))  # (n, T, 2, 2)
-            others_w = done.permute(0, 2, 1, 3).reshape(1, -1, done.shape[1], 2)
-
-        def guide(x0, step, t, ctx: ClipContext):
-            free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
-            if others_w is None:
-                return self.guidance.apply(x0, None, None, free, self.sampler.steps)
-            others = _to_frame(others_w, ctx.frame)
-            valid = torch.ones(others.shape[:2], dtype=torch.bool)
-            return self.guidance.apply(x0, others, valid, free, self.sampler.steps)
-
-        return guide
-
-    def _hips_world(self, x0: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
-        """Return world pelvis x/z (B, T, 2, 2) of normalised canonical x0 (B, T, 2, F)."""
-        pos = self.guidance.channels.positions(x0)[..., 0, :]  # (B, T, 2, 3)
-        rot = torch.from_numpy(frame.rotation.astype(np.float32))  # (B, 3, 3)
-        origin = torch.from_numpy(frame.origin_m.astype(np.float32))
-        world = torch.einsum('btpi,bij->btpj', pos, rot) + origin[:, None, None, :]
-        return world[..., [0, 2]]
 
     # ------------------------------------------------------------------ helpers
     def _positions_xz(self) -> Dict[str, np.ndarray]:
@@ -566,89 +500,7 @@ class InteractionScene:
         """Return everything recorded so far as a MotionSequence (inactive frames padded)."""
         if not self.clips:
             raise SceneError('nothing recorded yet')
-        ids: List[str] = []
-        for clip in self.clips:
-            for cid in clip.positions:
-                if cid not in ids:
-                    ids.append(cid)
-        total = self.clips[-1].start + self.clips[-1].length
-        pos = np.full((len(ids), total, NUM_JOINTS, 3), np.nan, dtype=np.float32)
-        k = len(self.clips)
-        partners = np.full((k, len(ids)), -1, np.int64)
-        clusters = np.full((k, len(ids)), -1, np.int64)
-        active = np.zeros((k, len(ids)), bool)
-        virtual = np.zeros(len(ids), bool)
-        row = {cid: i for i, cid in enumerate(ids)}
-        for n, clip in enumerate(self.clips):
-            for cid, p in clip.positions.items():
-                i = row[cid]
-                pos[i, clip.start:clip.start + clip.length] = p
-                active[n, i] = True
-                partners[n, i] = row.get(clip.partners.get(cid), -1)
-                clusters[n, i] = clip.clusters.get(cid, -1)
-                virtual[i] = clip.virtual.get(cid, False)
-        # Pad frames where a character was not present with its nearest pose.
-        for i in range(len(ids)):
-            valid = np.flatnonzero(np.isfinite(pos[i, :, 0, 0]))
-            near = valid[np.clip(np.searchsorted(valid, np.arange(total)), 0, valid.size - 1)]
-            pos[i] = pos[i, near]
-        return MotionSequence(pos, self.sampler.clip.fps, ids, virtual=virtual,
-                              clip_starts=np.array([c.start for c in self.clips]),
-                              partners=partners, clusters=clusters, active=active,
-                              meta=dict(meta or {}))
-
-
-def _to_frame(points_w: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
-    """Map world x/z points (B, M, T, 2) into each row's canonical frame (rows = frames)."""
-    r = torch.from_numpy(frame.rotation[:, [0, 2]][:, :, [0, 2]].astype(np.float32))  # (B,2,2)
-    o = torch.from_numpy(frame.origin_m[:, [0, 2]].astype(np.float32))  # (B, 2)
-    return torch.einsum('bmtj,bij->bmti', points_w - o[:, None, None, :], r)
-
-
-def neighbours(hips_xz: np.ndarray, radius_m: float) -> torch.Tensor:
-    """
-    Return, per group, the characters that may enter its social term: (G, K) long, -1 pads.
-
-    ``hips_xz`` (G, 2, 2): world pelvis x/z of each group's two characters at the clip start;
-    character ``j`` of the flattened (2G) list is a candidate of group ``g`` when it is not
-    one of g's own and within ``radius_m`` of one of them. The social term only counts
-    characters within 2 sqrt(tau) of a hip, so with a radius of that plus what two dancers
-    can close in one clip nothing is lost, and the term costs O(G K) instead of O(G^2)
-    (docs/performance.md).
-    """
-    g = hips_xz.shape[0]
-    pts = hips_xz.reshape(2 * g, 2)
-    d2 = ((hips_xz[:, :, None, :] - pts[None, None]) ** 2).sum(-1).min(axis=1)  # (G, 2G)
-    ok = d2 <= radius_m ** 2
-    rows = np.arange(g)
-    ok[rows, 2 * rows] = ok[rows, 2 * rows + 1] = False
-    k = max(1, int(ok.sum(axis=1).max()))
-    # Each row's candidates in ascending order, then -1 pads (a stable sort puts True first).
-    order = np.argsort(~ok, axis=1, kind='stable')[:, :k]
-    out = np.where(np.take_along_axis(ok, order, axis=1), order, -1).astype(np.int64)
-    return torch.from_numpy(out)
-
-
-def _others_in_frames(hips_w: torch.Tensor, frame: CanonicalFrame,
-                      candidates: Optional[torch.Tensor] = None):
-    """
-    Return other characters' hips in each group's canonical frame, and a validity mask.
-
-    ``hips_w`` (G, T, 2, 2) world pelvis x/z of all groups. Without ``candidates``: every
-    character, (G, 2G, T, 2), and a (G, 2G) mask that excludes each row's own two; with
-    ``candidates`` (G, K) from :func:`neighbours`: those, (G, K, T, 2), pads invalid.
-    """
-    g, t = hips_w.shape[:2]
-    flat = hips_w.permute(0, 2, 1, 3).reshape(2 * g, t, 2)
-    if candidates is not None:
-        others = _to_frame(flat[candidates.clamp_min(0)], frame)
-        return others, candidates >= 0
-    others = _to_frame(flat[None].expand(g, -1, -1, -1), frame)
-    valid = torch.ones(g, 2 * g, dtype=torch.bool)
-    rows = torch.arange(g)
-    valid[rows, 2 * rows] = False
-    valid[rows, 2 * rows + 1] = False
-    return others, valid
+        return to_sequence(self.clips, self.sampler.clip.fps, meta)
 
 
 def plan_keep(scene: InteractionScene) -> Dict[int, int]:

@@ -22,6 +22,10 @@ canonical frame at the first prefix frame, each person's OWN last ``prefix_frame
 the observed (inpainted) frames, and the model fills the rest; the result is mapped back to
 world. A first clip (no history) generates the whole window from noise and places it with a
 given world frame. Both are batched over pairs.
+
+The DDIM step count is an argument of every call (``steps``; None: the sampler's default,
+:attr:`PairClipSampler.steps`), never state that a caller changes between calls; the guidance
+callback finds the count it runs under in its :class:`ClipContext`.
 """
 
 from dataclasses import dataclass
@@ -48,6 +52,7 @@ class ClipContext:
     observed_mask: np.ndarray  # (B, T, 2) bool
     prefix_frames: int
     bundle: ModelBundle
+    steps: int                 # DDIM steps of this run (the guidance is scaled for them)
 
 
 class PairClipSampler:
@@ -58,7 +63,7 @@ class PairClipSampler:
                  backend: str = 'torch'):
         self.bundle = bundle
         dcfg = bundle.diffusion_cfg
-        self.steps = int(steps or dcfg.sample_steps)
+        self._steps = self._checked(int(steps or dcfg.sample_steps))
         self.spacing = spacing or dcfg.sample_spacing
         self.eta = dcfg.eta if eta is None else float(eta)
         self.schedule = NoiseSchedule(dcfg.train_steps, dcfg.schedule)
@@ -79,9 +84,24 @@ class PairClipSampler:
         """Return the frames per person in one model window."""
         return self.clip.window
 
+    @property
+    def steps(self) -> int:
+        """Return the default DDIM steps of a clip (a call's ``steps=None``)."""
+        return self._steps
+
+    def steps_for(self, steps: Optional[int]) -> int:
+        """Return the DDIM steps a call with ``steps`` runs (None: the default)."""
+        return self._steps if steps is None else self._checked(int(steps))
+
+    @staticmethod
+    def _checked(steps: int) -> int:
+        if steps < 1:
+            raise ValueError(f'DDIM steps must be at least 1, got {steps}')
+        return steps
+
     def _run(self, observed_c: Optional[np.ndarray], mask: Optional[np.ndarray],
              frame: CanonicalFrame, generator: torch.Generator,
-             guidance: Optional[ClipGuidance]) -> np.ndarray:
+             guidance: Optional[ClipGuidance], steps: Optional[int]) -> np.ndarray:
         nz = self.bundle.normalizer
         b = frame.origin_m.shape[0]
         shape = (b, self.window, 2, nz.mean.shape[0])
@@ -89,12 +109,13 @@ class PairClipSampler:
         if observed_c is not None:
             obs_t = nz.normalize(torch.from_numpy(observed_c.astype(np.float32)))
             mask_t = torch.from_numpy(mask)
+        steps = self.steps_for(steps)
         ctx = ClipContext(frame, mask if mask is not None else np.zeros((b, self.window, 2),
                                                                         bool),
-                          self.clip.prefix_frames, self.bundle)
+                          self.clip.prefix_frames, self.bundle, steps)
         gfn = None if guidance is None else (lambda x0, i, t: guidance(x0, i, t, ctx))
         with torch.inference_mode():
-            x0 = sample(self.model, self.schedule, shape, self.steps, self.spacing,
+            x0 = sample(self.model, self.schedule, shape, steps, self.spacing,
                         self.eta, None, obs_t, mask_t, gfn, generator)
         feats_c = nz.denormalize(x0).double().numpy()  # (B, T, 2, F) canonical
         # Back to world: persons share their pair's frame.
@@ -102,23 +123,27 @@ class PairClipSampler:
                          for p in range(2)], axis=2)
 
     def first_clip(self, frame: CanonicalFrame, generator: torch.Generator,
-                   guidance: Optional[ClipGuidance] = None) -> np.ndarray:
+                   guidance: Optional[ClipGuidance] = None,
+                   steps: Optional[int] = None) -> np.ndarray:
         """
         Generate whole windows with no history; return world features (B, T, 2, 262).
 
         ``frame`` (batch B) places each generated pair: canonical origin/heading of A.
+        ``steps``: DDIM steps (None: the default, :attr:`steps`).
         """
-        return self._run(None, None, frame, generator, guidance)
+        return self._run(None, None, frame, generator, guidance, steps)
 
     def next_clip(self, history_a: np.ndarray, history_b: np.ndarray,
                   generator: torch.Generator, guidance: Optional[ClipGuidance] = None,
-                  has_history: Optional[np.ndarray] = None) -> np.ndarray:
+                  has_history: Optional[np.ndarray] = None,
+                  steps: Optional[int] = None) -> np.ndarray:
         """
         Generate the next ``clip_frames`` frames of B pairs; return world features (B, w, 2, F).
 
         ``history_a``/``history_b``: (B, k, 262) each person's own last k world-frame rows.
         ``has_history`` (B, 2) bool marks persons without a usable history (e.g. a partner
-        that just joined): their prefix is generated rather than observed.
+        that just joined): their prefix is generated rather than observed. ``steps``: DDIM
+        steps (None: the default, :attr:`steps`).
         """
         k = self.clip.prefix_frames
         if k < 1:
@@ -137,7 +162,7 @@ class PairClipSampler:
             observed[:, :k, p] = transform_features(hist[:, :, p], frame, to_world=False)
         mask = np.zeros((b, self.window, 2), bool)
         mask[:, :k] = present[:, None, :]
-        feats = self._run(observed, mask, frame, generator, guidance)
+        feats = self._run(observed, mask, frame, generator, guidance, steps)
         return feats[:, k:]
 
 
