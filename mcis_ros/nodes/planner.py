@@ -47,6 +47,7 @@ from mcis_ros.core import paths
 from mcis_ros.core.config import PlannerNodeConfig
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.clustering import pairing_index
+from mcis_ros.core.motion.urdf import pelvis_track
 from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
@@ -108,7 +109,7 @@ def track_of(msg: JointTrajectory, pelvis: bool = False) -> _Track:
         raise ValueError('trajectory points must be increasing in time_from_start')
     track = _Track(conv.time_ns(msg.header.stamp), len(values), conv.NS_PER_S / dt_ns)
     if pelvis:
-        track.pelvis_xz, track.heading = conv.pelvis_track(values)
+        track.pelvis_xz, track.heading = pelvis_track(values)
     return track
 
 

@@ -26,11 +26,9 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
-from mcis_ros.core.motion.frames import from_rep103, rotation_from_rep103
 from mcis_ros.core.motion.kinematics import forward_kinematics
-from mcis_ros.core.motion.rotations import euler_to_matrix
 from mcis_ros.core.motion.skeleton import Skeleton
-from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES, ROOT_ORDER
+from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType
 from sensor_msgs.msg import JointState
@@ -119,21 +117,6 @@ def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.
     return v[1:] if previous is not None else v
 
 
-def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """
-    Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69).
-
-    Heading is the facing of the hips, from the root rotation's lateral axis: for a skeleton
-    whose hips lie along its x axis, as every skeleton here, this equals
-    ``representation.heading_of`` of the posed joints.
-    """
-    v = np.asarray(values, dtype=np.float64)
-    rot = rotation_from_rep103(euler_to_matrix(v[:, 3:6], ROOT_ORDER))  # only the root
-    lateral = rot[:, :, 0]  # pelvis x axis (towards the left hip) in the world
-    heading = np.arctan2(-lateral[:, 2], lateral[:, 0])
-    return from_rep103(v[:, :3])[:, [0, 2]], heading
-
-
 def joint_positions(skeleton: Skeleton, values: np.ndarray) -> np.ndarray:
     """Return world joint positions (..., 22, 3) in the MOTION frame from joint values."""
     root, rot = joint_positions_to_pose(values)
@@ -212,5 +195,5 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
 
 
 __all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',
-           'pelvis_track', 'joint_positions', 'string', 'decisions_json', 'parse_decisions',
+           'joint_positions', 'string', 'decisions_json', 'parse_decisions',
            'parameter_values', 'spawn_request', 'unwrap_continuous', 'time_msg', 'time_ns']

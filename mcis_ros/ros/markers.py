@@ -19,7 +19,8 @@ The marker counterpart of ``conversions.py``, kept apart from it. The layout (na
 point order, colours) is ``mcis_ros.viz.marker_layout``; positions arrive in the motion frame
 (Y up) and go to REP-103 through ``core.motion.frames.to_rep103``, the one place of that
 conversion. Everything is vectorised over characters: one forward-kinematics pass for all of
-them (:func:`joint_positions_batch`) and one REP-103 conversion for all points.
+them (:func:`joint_positions_batch`, the core's ``kinematics.forward_kinematics_batch``) and one
+REP-103 conversion for all points.
 """
 
 from dataclasses import dataclass, field
@@ -30,7 +31,8 @@ from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from mcis_ros.core.config import VisualizerConfig
 from mcis_ros.core.motion.frames import to_rep103
-from mcis_ros.core.motion.skeleton import NUM_JOINTS, PARENTS
+from mcis_ros.core.motion.kinematics import forward_kinematics_batch
+from mcis_ros.core.motion.skeleton import NUM_JOINTS
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros.cdr import CdrWriter, encoded_string, fields as cdr_fields
@@ -105,17 +107,8 @@ def joint_positions_batch(offsets_m: np.ndarray, values: np.ndarray) -> np.ndarr
     ``offsets_m`` (N, 22, 3) are the characters' rest offsets, ``values`` (N, 69) their joint
     values; the same as ``conversions.joint_positions`` per character, vectorised over N.
     """
-    off = np.asarray(offsets_m, dtype=np.float64)
     root, local = joint_positions_to_pose(values)          # (N, 3), (N, 22, 3, 3)
-    glob = np.empty_like(local)
-    pos = np.empty(local.shape[:-1])                      # (N, 22, 3)
-    glob[:, 0] = local[:, 0]
-    pos[:, 0] = root
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        glob[:, j] = glob[:, p] @ local[:, j]
-        pos[:, j] = pos[:, p] + np.einsum('nab,nb->na', glob[:, p], off[:, j])
-    return pos
+    return forward_kinematics_batch(offsets_m, root, local)
 
 
 # --- markers --------------------------------------------------------------------------------

@@ -212,3 +212,24 @@ def test_batched_ik_equals_the_per_character_ik():
         np.testing.assert_allclose(rot[n], l1, atol=1e-12)
     with pytest.raises(ValueError):
         inverse_kinematics_batch(skeletons[:2], np.stack(pos))
+
+
+def test_batched_fk_equals_the_per_character_fk():
+    """forward_kinematics_batch with one skeleton per character == the single version."""
+    from mcis_ros.core.motion.kinematics import forward_kinematics_batch
+    data = load_motion_set(paths.find(paths.DEFAULT_DATA))
+    skeletons, roots, rots = [], [], []
+    for take in data.takes[:3]:
+        for p in range(2):
+            skeletons.append(take.skeletons[p])
+            roots.append(take.positions[p, :20, 0])
+            rots.append(take.local_rot[p, :20])
+    offsets = np.stack([sk.offsets_m for sk in skeletons])
+    got = forward_kinematics_batch(offsets, np.stack(roots), np.stack(rots))  # (C, T, 22, 3)
+    one = forward_kinematics_batch(offsets, np.stack(roots)[:, 0], np.stack(rots)[:, 0])
+    for n, sk in enumerate(skeletons):
+        want = forward_kinematics(sk, roots[n], rots[n])
+        np.testing.assert_allclose(got[n], want, atol=1e-9)
+        np.testing.assert_allclose(one[n], want[0], atol=1e-9)
+    with pytest.raises(ValueError, match='offsets'):
+        forward_kinematics_batch(offsets[:2], np.stack(roots), np.stack(rots))

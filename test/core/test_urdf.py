@@ -192,3 +192,13 @@ def test_bad_arguments_raise():
         character_urdf('a/', sk, color=(1.0, 0.0, 0.0))
     with pytest.raises(ValueError):
         pose_to_joint_positions(sk, np.zeros((2, 3)), np.zeros((3, NUM_JOINTS, 3, 3)))
+
+
+def test_pelvis_track_is_the_pelvis_and_heading_of_the_posed_joints(take):
+    from mcis_ros.core.motion.representation import heading_of
+    from mcis_ros.core.motion.urdf import pelvis_track
+    pos = take.positions[1, ::9]
+    xz, heading = pelvis_track(positions_to_joint_positions(take.skeletons[1], pos))
+    np.testing.assert_allclose(xz, pos[:, 0, [0, 2]], atol=1e-9)
+    turn = np.angle(np.exp(1j * (heading - heading_of(pos))))
+    assert np.abs(turn).max() < 1e-6

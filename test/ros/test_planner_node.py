@@ -29,7 +29,8 @@ from mcis_ros.core.interaction.balance import (
     CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
 from mcis_ros.core.interaction.clustering import pairing_index
 from mcis_ros.core.motion.dataset import load_motion_set
-from mcis_ros.core.motion.urdf import joint_state_names, positions_to_joint_positions
+from mcis_ros.core.motion.urdf import (
+    joint_state_names, pelvis_track, positions_to_joint_positions)
 from mcis_ros.core.planner import features
 from mcis_ros.core.planner.policy import load_planner, MlpActor, save_planner
 from mcis_ros.ros import conversions as conv
@@ -235,7 +236,7 @@ def test_learned_policy_decides_as_the_planner(start_node, probe, clips, tmp_pat
         got = feed.decision(5 + k)
         expected = {}
         for cluster, members in plan.clusters.items():
-            xz, hd = zip(*(conv.pelvis_track(clips(data_index(c), k)) for c in members))
+            xz, hd = zip(*(pelvis_track(clips(data_index(c), k)) for c in members))
             expected[str(cluster)] = reference.decide(
                 frozenset(members), np.stack(xz), np.stack(hd), fps,
                 pairing_index(members, plan.groups))

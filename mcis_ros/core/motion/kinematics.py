@@ -52,13 +52,35 @@ def local_from_global(global_rot: np.ndarray) -> np.ndarray:
 def forward_kinematics(skeleton: Skeleton, root_pos: np.ndarray,
                        local_rot: np.ndarray) -> np.ndarray:
     """Joint positions (..., 22, 3) from root positions (..., 3) and local rotations."""
+    return _fk(skeleton.offsets_m, root_pos, local_rot)
+
+
+def forward_kinematics_batch(offsets_m: np.ndarray, root_pos: np.ndarray,
+                             local_rot: np.ndarray) -> np.ndarray:
+    """
+    Run :func:`forward_kinematics` for C characters at once, each with its own rest offsets.
+
+    ``offsets_m`` (C, 22, 3) (the characters' ``Skeleton.offsets_m``), ``root_pos``
+    (C, ..., 3), ``local_rot`` (C, ..., 22, 3, 3); returns joint positions (C, ..., 22, 3),
+    equal to calling the single version per character.
+    """
+    off = np.asarray(offsets_m, dtype=np.float64)
+    root = np.asarray(root_pos, dtype=np.float64)
+    if off.shape != (root.shape[0], NUM_JOINTS, 3):
+        raise ValueError(f'need offsets ({root.shape[0]}, {NUM_JOINTS}, 3) for '
+                         f'{root.shape[0]} characters, got {off.shape}')
+    extra = (1,) * (root.ndim - 2)
+    return _fk(off.reshape(off.shape[:1] + extra + (NUM_JOINTS, 3)), root, local_rot)
+
+
+def _fk(off: np.ndarray, root_pos: np.ndarray, local_rot: np.ndarray) -> np.ndarray:
+    """FK with rest offsets (..., 22, 3) broadcastable to the poses (the one FK loop)."""
     glob = global_from_local(local_rot)
     pos = np.empty(glob.shape[:-2] + (3,))
     pos[..., 0, :] = root_pos
-    off = skeleton.offsets_m
     for j in range(1, NUM_JOINTS):
         p = PARENTS[j]
-        pos[..., j, :] = pos[..., p, :] + glob[..., p, :, :] @ off[j]
+        pos[..., j, :] = pos[..., p, :] + (glob[..., p, :, :] @ off[..., j, :, None])[..., 0]
     return pos
 
 

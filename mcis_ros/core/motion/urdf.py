@@ -167,6 +167,21 @@ def joint_positions_to_pose(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]
     return from_rep103(v[..., :3]), rotation_from_rep103(rot)
 
 
+def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69).
+
+    Heading is the facing of the hips, from the root rotation's lateral axis: for a skeleton
+    whose hips lie along its x axis, as every skeleton here, this equals
+    ``representation.heading_of`` of the posed joints.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    rot = rotation_from_rep103(euler_to_matrix(v[:, 3:6], ROOT_ORDER))  # only the root
+    lateral = rot[:, :, 0]  # pelvis x axis (towards the left hip) in the world
+    heading = np.arctan2(-lateral[:, 2], lateral[:, 0])
+    return from_rep103(v[:, :3])[:, [0, 2]], heading
+
+
 def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
     """Return the skeleton whose offsets a character URDF (``character_urdf``) encodes."""
     try:
