@@ -180,7 +180,7 @@ def configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[str
     """Return (params file, per-node overrides, per-node resolved parameters)."""
     from mcis_ros.core import paths
     from mcis_ros.core.config import ConfigError
-    from mcis_ros.core.node_params import node_defaults, read_params_file, resolve
+    from mcis_ros.ros.param_file import node_defaults, read_params_file, resolve
     if args.params is not None:
         params_file = args.params.resolve()
     else:
@@ -239,7 +239,7 @@ def configure(args) -> Tuple[Path, Dict[str, Dict[str, Any]], Dict[str, Dict[str
 def write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str,
                     folder: Path) -> Path:
     """Write the per-node overrides as a parameter file keyed by full node names."""
-    from mcis_ros.core.node_params import nest, PARAMS_KEY
+    from mcis_ros.ros.param_file import nest, PARAMS_KEY
     import yaml
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
     doc = {f'{ns}/{node}': {PARAMS_KEY: nest(values)} for node, values in overrides.items()
@@ -671,7 +671,7 @@ def _print_summary(s: Dict[str, Any]) -> None:
 # ---------------------------------------------------------------------- command
 def _scene(args) -> int:
     if args.print_params:
-        from mcis_ros.core.node_params import scene_yaml
+        from mcis_ros.ros.param_file import scene_yaml
         sys.stdout.write(scene_yaml())
         return 0
     duration = args.duration

@@ -18,11 +18,20 @@ Frozen configuration dataclasses: the only place where defaults live.
 Every config validates itself on construction and raises ``ConfigError`` naming the field.
 Build variants with ``dataclasses.replace`` (which re-validates) or ``from_dict`` (which
 rejects unknown keys).
+
+The fields of the node configs (LiveConfig, SceneConfig with GuidanceConfig, PlannerNodeConfig,
+VisualizerConfig) are declared with :func:`param`: the default and a :class:`FieldSpec`
+(description, bounds, choices, read-only), the one source of their validation
+(:func:`check_fields`), their ROS parameter descriptors (mcis_ros/ros/params.py) and the
+comments of config/scene.yaml (mcis_ros/ros/param_file.py). Rules across fields that a bound
+cannot say stay in ``__post_init__``.
 """
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Dict, Mapping, Tuple, Type, TypeVar
+import math
+import typing
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Type, TypeVar, Union
 
 from mcis_ros.core.processes import POLICIES
 
@@ -38,17 +47,201 @@ def _check(cond: bool, name: str, msg: str) -> None:
         raise ConfigError(f'{name}: {msg}')
 
 
-def doc(default: Any, help_text: str) -> Any:
-    """Return a dataclass field with a default and a one-line description (ROS, YAML, CLI)."""
-    return field(default=default, metadata={'help': help_text})
+Bound = Union[int, float, Callable[[Any], float]]
+Note = Union[str, Callable[[Any], str]]
+KINDS = (bool, int, float, str, tuple)
 
 
-def field_help(cls: Type[Any], name: str) -> str:
-    """Return the description of a config field ('' if it has none)."""
+def _num(v: Any) -> str:
+    return f'{v:g}' if isinstance(v, float) else str(v)
+
+
+def _either(names: Sequence[str]) -> str:
+    quoted = [f"'{n}'" for n in names]
+    return quoted[0] if len(quoted) == 1 else ', '.join(quoted[:-1]) + ' or ' + quoted[-1]
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """
+    What a config field accepts, and how it is offered as a ROS parameter.
+
+    One spec per field, declared with :func:`param`; the config checks itself against it
+    (:func:`check_fields`), the nodes turn it into parameter descriptors (ranges, read-only,
+    description: ``mcis_ros.ros.params``) and config/scene.yaml shows it as comments. ``ge``,
+    ``gt``, ``le``, ``lt`` bound a number (a bound may be a function of the config, where it
+    depends on a read-only field); a float must also be finite, and takes an integer (ROS and
+    YAML read ``30`` as an integer), nothing else is converted (:func:`coerce`). ``choices``
+    lists the values of a string, ``non_empty`` refuses a blank one, ``read_only`` fixes the
+    value while a node runs, ``note`` is added to the refusal (a function of the config too).
+    """
+
+    description: str
+    ge: Optional[Bound] = None
+    gt: Optional[Bound] = None
+    le: Optional[Bound] = None
+    lt: Optional[Bound] = None
+    choices: Tuple[str, ...] = ()
+    non_empty: bool = False
+    read_only: bool = False
+    note: Note = ''
+
+    def lower(self, cfg: Any) -> Optional[Tuple[float, bool]]:
+        """Return ``(bound, inclusive)`` of the smallest value for ``cfg``, or None."""
+        if self.ge is not None:
+            return (self.ge(cfg) if callable(self.ge) else self.ge), True
+        if self.gt is not None:
+            return (self.gt(cfg) if callable(self.gt) else self.gt), False
+        return None
+
+    def upper(self, cfg: Any) -> Optional[Tuple[float, bool]]:
+        """Return ``(bound, inclusive)`` of the largest value for ``cfg``, or None."""
+        if self.le is not None:
+            return (self.le(cfg) if callable(self.le) else self.le), True
+        if self.lt is not None:
+            return (self.lt(cfg) if callable(self.lt) else self.lt), False
+        return None
+
+    def rule(self, kind: type, cfg: Any) -> str:
+        """Return what the field accepts in words (``must be <rule>`` refuses a value)."""
+        if kind is bool:
+            return 'true or false'
+        if kind is str:
+            if self.choices:
+                return _either(self.choices)
+            return 'a non-empty string' if self.non_empty else 'a string'
+        if kind is tuple:
+            return 'a list'
+        lo, hi = self.lower(cfg), self.upper(cfg)
+        if lo and hi:
+            text = (f'in {"[" if lo[1] else "("}{_num(lo[0])}, {_num(hi[0])}'
+                    f'{"]" if hi[1] else ")"}')
+        elif lo or hi:
+            bound, inclusive = lo or hi
+            text = f'{">" if lo else "<"}{"=" if inclusive else ""} {_num(bound)}'
+        else:
+            text = 'finite' if kind is float else ''
+        if kind is int:
+            text = f'an integer {text}'.rstrip()
+        note = self.note(cfg) if callable(self.note) else self.note
+        return f'{text} {note}' if note else text
+
+    def accepts(self, kind: type, cfg: Any) -> str:
+        """Return :meth:`rule` as a noun phrase (``a number >= 0``), for files and descriptors."""
+        rule = self.rule(kind, cfg)
+        return f'a {rule} number' if rule == 'finite' else \
+            f'a number {rule}' if kind is float else rule
+
+    def violation(self, kind: type, value: Any, cfg: Any) -> Optional[str]:
+        """Return why ``value`` breaks this spec (``must be ...``), or None if it keeps it."""
+        if kind is bool:
+            ok = isinstance(value, bool)
+        elif kind is str:
+            ok = isinstance(value, str) and (not self.choices or value in self.choices) and \
+                not (self.non_empty and not value.strip())
+        elif kind is tuple:
+            ok = isinstance(value, tuple)
+        else:
+            number = (int, float) if kind is float else (int,)
+            if isinstance(value, bool) or not isinstance(value, number):
+                return 'must be a number' if kind is float else 'must be an integer'
+            if kind is float and not math.isfinite(value):
+                return 'must be finite'
+            lo, hi = self.lower(cfg), self.upper(cfg)
+            ok = not (lo and (value < lo[0] or (value == lo[0] and not lo[1]))) and \
+                not (hi and (value > hi[0] or (value == hi[0] and not hi[1])))
+        return None if ok else f'must be {self.rule(kind, cfg)}'
+
+
+def param(default: Any, description: str, **rules: Any) -> Any:
+    """Return a dataclass field with a default and its :class:`FieldSpec` (description, rules)."""
+    return field(default=default, metadata={'spec': FieldSpec(description, **rules)})
+
+
+def field_kind(ftype: Any) -> Optional[type]:
+    """Return the parameter kind of a field type (bool, int, float, str, tuple) or None."""
+    if ftype in KINDS:
+        return ftype
+    return tuple if typing.get_origin(ftype) is tuple else None
+
+
+@dataclass(frozen=True)
+class Leaf:
+    """A leaf field of a (nested) config class: its kind, default, spec and owning class."""
+
+    kind: type
+    default: Any
+    spec: Optional[FieldSpec]
+    owner: type
+
+    def accepts(self) -> str:
+        """Return what the field accepts in words, for the owner's defaults."""
+        return self.spec.accepts(self.kind, self.owner()) if self.spec else ''
+
+
+def _nested(ftype: Any) -> bool:
+    return isinstance(ftype, type) and dataclasses.is_dataclass(ftype)
+
+
+def leaves(cls: Type[Any], prefix: str = '') -> Dict[str, Leaf]:
+    """Return ``{dotted name: Leaf}`` of every non-config field of ``cls``, nested ones too."""
+    out: Dict[str, Leaf] = {}
     for f in dataclasses.fields(cls):
-        if f.name == name:
-            return str(f.metadata.get('help', ''))
-    raise KeyError(name)
+        if _nested(f.type):
+            out.update(leaves(f.type, f'{prefix}{f.name}.'))
+            continue
+        kind = field_kind(f.type)
+        if kind is None:
+            raise TypeError(f'{cls.__name__}.{f.name}: unsupported field type {f.type!r}')
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out[prefix + f.name] = Leaf(kind, default, f.metadata.get('spec'), cls)
+    return out
+
+
+def field_spec(cls: Type[Any], dotted: str) -> FieldSpec:
+    """Return the spec of a dotted field of ``cls``; KeyError if it has none."""
+    spec = leaves(cls)[dotted].spec
+    if spec is None:
+        raise KeyError(f'{cls.__name__}.{dotted} has no FieldSpec')
+    return spec
+
+
+def flatten(cfg: Any, prefix: str = '') -> Dict[str, Any]:
+    """Return ``{dotted name: value}`` of a (nested) config dataclass instance."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            out.update(flatten(v, f'{prefix}{f.name}.'))
+        else:
+            out[prefix + f.name] = v
+    return out
+
+
+def coerce(kind: type, name: str, value: Any) -> Any:
+    """
+    Return ``value`` as a field of ``kind`` takes it; ConfigError naming ``name`` if it cannot.
+
+    The one conversion of parameter values (ROS, YAML): an integer becomes a float for a float
+    field (``30`` for ``30.0``), a list a tuple; any other type mismatch is an error.
+    """
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is tuple and isinstance(value, list):
+        return tuple(value)
+    if type(value) is not kind:
+        raise ConfigError(f'{name}: expected {kind.__name__}, got {type(value).__name__} '
+                          f'{value!r}')
+    return value
+
+
+def check_fields(cfg: Any) -> None:
+    """Raise ConfigError naming the first field of ``cfg`` whose value breaks its spec."""
+    for f in dataclasses.fields(cfg):
+        spec = f.metadata.get('spec')
+        if spec is not None:
+            why = spec.violation(field_kind(f.type), getattr(cfg, f.name), cfg)
+            _check(why is None, f.name, str(why))
 
 
 def from_dict(cls: Type[T], values: Mapping[str, Any]) -> T:
@@ -225,69 +418,63 @@ class GuidanceConfig:
     the squared joint acceleration across the clip boundary). Gradients are analytic.
     """
 
-    enabled: bool = doc(True, 'apply classifier guidance while denoising')
-    tau_m2: float = doc(1.0, 'social threshold tau on the SQUARED hip distance (m^2)')
-    social_scale: float = doc(0.15, 'step on the social-distance term per denoising step')
-    smooth_scale: float = doc(0.05, 'step on the acceleration term per denoising step (< 1/16)')
-    smooth_window: int = doc(10, 'frames around the clip boundary of the acceleration term')
-    smooth_iterations: int = doc(4, 'gradient steps of the acceleration term per denoising step')
-    max_step_m: float = doc(0.25, 'cap of one social push per frame and denoising step (m)')
-    partner_min_m: float = doc(0.4, 'partners whose pelvises come closer are pushed apart '
-                                    '(m; 0: off; not in the seed)')
-    continuity_frames: int = doc(15, 'generated frames over which a jump at the clip boundary is '
-                                     'blended away (0: off; not in the seed)')
-    calibration_steps: int = doc(
+    enabled: bool = param(True, 'apply classifier guidance while denoising')
+    tau_m2: float = param(1.0, 'social threshold tau on the SQUARED hip distance (m^2)', gt=0.0)
+    social_scale: float = param(0.15, 'step on the social-distance term per denoising step',
+                                ge=0.0)
+    # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
+    smooth_scale: float = param(0.05, 'step on the acceleration term per denoising step (< 1/16)',
+                                ge=0.0, lt=1.0 / 16.0,
+                                note='(larger steps make the smoothing oscillate)')
+    smooth_window: int = param(10, 'frames around the clip boundary of the acceleration term',
+                               ge=3)
+    smooth_iterations: int = param(4, 'gradient steps of the acceleration term per denoising '
+                                      'step', ge=1)
+    max_step_m: float = param(0.25, 'cap of one social push per frame and denoising step (m)',
+                              ge=0.0)
+    partner_min_m: float = param(0.4, 'partners whose pelvises come closer are pushed apart '
+                                      '(m; 0: off; not in the seed)', ge=0.0)
+    continuity_frames: int = param(15, 'generated frames over which a jump at the clip boundary '
+                                       'is blended away (0: off; not in the seed)', ge=0)
+    calibration_steps: int = param(
         8, 'DDIM steps social_scale is set for: a run of S < this steps scales each social '
            'push by sqrt(calibration_steps / S), so that fewer pushes still keep groups apart '
-           '(the live graph lowers S under load; 0: off)')
-    neighbour_margin_m: float = doc(
+           '(the live graph lowers S under load; 0: off)', ge=0)
+    neighbour_margin_m: float = param(
         4.0, 'batched generation: characters farther than 2 sqrt(tau) + this from both of a '
              'group at the clip start are left out of its social term (m), which only reaches '
-             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data')
+             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data', ge=0.0)
 
     def __post_init__(self):
-        _check(self.tau_m2 > 0, 'tau_m2', 'must be > 0')
-        for name in ('social_scale', 'smooth_scale', 'max_step_m', 'partner_min_m',
-                     'neighbour_margin_m'):
-            _check(getattr(self, name) >= 0, name, 'must be >= 0')
-        # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
-        _check(self.smooth_scale < 1.0 / 16.0, 'smooth_scale',
-               'must be < 1/16 (larger steps make the smoothing oscillate)')
-        _check(isinstance(self.smooth_iterations, int) and self.smooth_iterations >= 1,
-               'smooth_iterations', 'must be an integer >= 1')
-        _check(isinstance(self.calibration_steps, int) and self.calibration_steps >= 0,
-               'calibration_steps', 'must be an integer >= 0')
-        _check(isinstance(self.continuity_frames, int) and self.continuity_frames >= 0,
-               'continuity_frames', 'must be an integer >= 0')
-        _check(isinstance(self.smooth_window, int) and self.smooth_window >= 3,
-               'smooth_window', 'must be an integer >= 3')
+        check_fields(self)
+
+
+GENERATIONS = ('batched', 'sequential')
 
 
 @dataclass(frozen=True)
 class SceneConfig:
     """The coordinatable interaction space: groups, clusters, virtual characters, layout."""
 
-    max_characters: int = doc(256, 'most real characters the scene accepts')
-    generation: str = doc('batched', "group generation: 'batched' or 'sequential' (Algorithm 1)")
-    cluster_hysteresis_m: float = doc(0.75, 'a re-clustering must save this much per cluster (m)')
-    max_pair_distance_m: float = doc(4.0, 'real characters with virtual partners farther '
-                                          'apart are not paired (m)')
-    cluster_spacing_m: float = doc(4.0, 'initial layout: distance between cluster centres (m)')
-    group_offset_m: float = doc(1.1, 'initial layout: group offset from its cluster centre (m)')
-    spawn_distance_m: float = doc(2.0, 'automatic placement distance beyond the scene (m)')
-    history_frames: int = doc(120, 'frames of motion history kept per character (0: all)')
+    max_characters: int = param(256, 'most real characters the scene accepts', ge=1)
+    generation: str = param('batched', "group generation: 'batched' or 'sequential' "
+                                       '(Algorithm 1)', choices=GENERATIONS)
+    cluster_hysteresis_m: float = param(0.75, 'a re-clustering must save this much per cluster '
+                                              '(m)', ge=0.0)
+    max_pair_distance_m: float = param(4.0, 'real characters with virtual partners farther '
+                                            'apart are not paired (m)', ge=0.0)
+    cluster_spacing_m: float = param(4.0, 'initial layout: distance between cluster centres (m)',
+                                     ge=0.0)
+    group_offset_m: float = param(1.1, 'initial layout: group offset from its cluster centre '
+                                       '(m)', ge=0.0)
+    spawn_distance_m: float = param(2.0, 'automatic placement distance beyond the scene (m)',
+                                    ge=0.0)
+    history_frames: int = param(120, 'frames of motion history kept per character (0: all)',
+                                ge=0)
     guidance: GuidanceConfig = GuidanceConfig()
 
     def __post_init__(self):
-        _check(isinstance(self.max_characters, int) and self.max_characters >= 1,
-               'max_characters', 'must be an integer >= 1')
-        _check(self.generation in ('batched', 'sequential'), 'generation',
-               "must be 'batched' or 'sequential'")
-        for name in ('cluster_hysteresis_m', 'max_pair_distance_m', 'cluster_spacing_m',
-                     'group_offset_m', 'spawn_distance_m'):
-            _check(getattr(self, name) >= 0, name, 'must be >= 0')
-        _check(isinstance(self.history_frames, int) and self.history_frames >= 0,
-               'history_frames', 'must be an integer >= 0')
+        check_fields(self)
         _check(isinstance(self.guidance, GuidanceConfig), 'guidance', 'must be a GuidanceConfig')
 
 
@@ -331,150 +518,134 @@ class PlannerConfig:
 # about this long over one), and at least this much of each frame stays open to them.
 TRAJECTORY_LEAD_MS = 3.0
 TRAJECTORY_ROOM_MS = 5.0
+GENERATION_POLICIES = ('other',) + tuple(POLICIES)  # 'other': the normal policy
+MODEL_BACKENDS = ('auto', 'torch', 'onnxruntime')  # mcis_ros.core.model.onnx_backend
+MODEL_SPACING = 'model'  # LiveConfig.sample_spacing: the model's own (DiffusionConfig)
+
+
+def sampler_spacing(sample_spacing: str) -> Optional[str]:
+    """Return the sampler's ``spacing`` for a ``LiveConfig.sample_spacing`` (None: the model's)."""
+    return None if sample_spacing == MODEL_SPACING else sample_spacing
+
+
+def _quiet_room_ms(cfg: 'LiveConfig') -> float:
+    """Return the longest trajectory hold after a due frame that leaves the frame its room."""
+    return 1000.0 / cfg.fps - TRAJECTORY_LEAD_MS - TRAJECTORY_ROOM_MS
 
 
 @dataclass(frozen=True)
 class LiveConfig:
     """The live synthesis node: stream timing, model settings, frames."""
 
-    characters: int = doc(8, 'real characters at start')
-    seed: int = doc(0, 'random seed of the scene (noise, layout)')
-    fps: float = doc(30.0, 'joint-state stream rate (Hz); must equal the model frame rate')
-    model: str = doc('', 'model checkpoint stem (empty: the shipped model)')
-    sample_steps: int = doc(8, 'DDIM steps per clip (the most; see adaptive_steps)')
-    adaptive_steps: bool = doc(True, 'use fewer steps (down to min_sample_steps) while clips '
-                                     'take longer than step_budget of their duration')
-    min_sample_steps: int = doc(4, 'fewest DDIM steps adaptive_steps may use (capped at '
-                                   'sample_steps)')
-    step_budget: float = doc(0.7, 'fraction of a clip duration that generating it may take')
-    sample_spacing: str = doc('quadratic', 'DDIM timestep spacing of the live clips: '
-                                           "'quadratic' keeps clips at the few steps the graph "
-                                           'runs under load as smooth as the full-step '
-                                           "reference (docs/performance.md); 'trailing', "
-                                           "'leading', or 'model' (the model's own)")
-    lookahead_clips: int = doc(2, 'clips generated ahead of playback')
-    cluster_timeout_s: float = doc(0.15, 'wait this long for the clustering node (s)')
-    decision_timeout_s: float = doc(0.3, 'wait this long for planner decisions (s)')
-    frame_id: str = doc('world', 'fixed frame of all published poses')
-    threads: int = doc(1, 'torch threads of the generation process (1 leaves a core to the '
-                          'streams and the other nodes)')
-    model_backend: str = doc('auto', "the denoiser's inference backend: 'auto' (ONNX "
-                                     "Runtime where installed, else torch), 'torch' or "
-                                     "'onnxruntime' (pip install mcis_ros[onnx]); the same "
-                                     'clips within float rounding, ONNX Runtime 1.1-1.5x '
-                                     'faster on the one thread of the generation process '
-                                     '(docs/performance.md)')
-    publish_virtual: bool = doc(True, 'publish the clips of virtual characters (for the planner)')
-    generation_niceness: int = doc(0, 'nice increment of the generation process (0-19) so that '
-                                      'the streams and the other nodes get the CPU first (no '
-                                      'gain measured on the 2-core VM, docs/performance.md)')
-    generation_policy: str = doc('other', 'Linux scheduling policy of the generation process: '
-                                          "'other' (normal), 'batch' or 'idle' (preempted "
-                                          'at once by any other task that wakes; unprivileged; '
-                                          'no gain for subscribers measured with the default '
-                                          'transports, docs/performance.md)')
-    generation_yield_ms: float = doc(5.0, 'the stream process stops the generation process '
-                                          '(SIGSTOP, then SIGCONT) for this long from each due '
-                                          'frame while more than a clip is buffered ahead, so '
-                                          'that the subscribers of the frame get the cores; '
-                                          'never while generation is behind (0: off; below '
-                                          'half a frame; docs/performance.md)')
-    trajectory_quiet_ms: float = doc(6.0, 'per-clip trajectory bursts are held back from '
-                                          f'{TRAJECTORY_LEAD_MS:g} ms before each due frame '
-                                          'until this long after it, so that their readers '
-                                          '(planner, visualizer) never take a core from the '
-                                          "frame's subscribers (0: no hold; "
-                                          'docs/performance.md)')
-    stream_priority: int = doc(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
-                                   'normal scheduling); needs CAP_SYS_NICE or an rtprio '
-                                   'limit (as ros2_control, which asks for 50 too), a refusal '
-                                   'is logged once and the stream runs normally')
+    characters: int = param(8, 'real characters at start', ge=1, read_only=True)
+    seed: int = param(0, 'random seed of the scene (noise, layout)', ge=0, read_only=True)
+    fps: float = param(30.0, 'joint-state stream rate (Hz); must equal the model frame rate',
+                       gt=0.0, read_only=True)
+    model: str = param('', 'model checkpoint stem (empty: the shipped model)', read_only=True)
+    sample_steps: int = param(8, 'DDIM steps per clip (the most; see adaptive_steps)', ge=1)
+    adaptive_steps: bool = param(True, 'use fewer steps (down to min_sample_steps) while clips '
+                                       'take longer than step_budget of their duration')
+    min_sample_steps: int = param(4, 'fewest DDIM steps adaptive_steps may use (capped at '
+                                     'sample_steps)', ge=1)
+    step_budget: float = param(0.7, 'fraction of a clip duration that generating it may take',
+                               gt=0.0, le=1.0)
+    sample_spacing: str = param('quadratic', 'DDIM timestep spacing of the live clips: '
+                                             "'quadratic' keeps clips at the few steps the graph "
+                                             'runs under load as smooth as the full-step '
+                                             "reference (docs/performance.md); 'trailing', "
+                                             "'leading', or 'model' (the model's own)",
+                                choices=SPACINGS + (MODEL_SPACING,), read_only=True)
+    lookahead_clips: int = param(2, 'clips generated ahead of playback', ge=1)
+    cluster_timeout_s: float = param(0.15, 'wait this long for the clustering node (s)', ge=0.0)
+    decision_timeout_s: float = param(0.3, 'wait this long for planner decisions (s)', ge=0.0)
+    frame_id: str = param('world', 'fixed frame of all published poses', non_empty=True)
+    threads: int = param(1, 'torch threads of the generation process (1 leaves a core to the '
+                            'streams and the other nodes)', ge=1, read_only=True)
+    model_backend: str = param('auto', "the denoiser's inference backend: 'auto' (ONNX "
+                                       "Runtime where installed, else torch), 'torch' or "
+                                       "'onnxruntime' (pip install mcis_ros[onnx]); the same "
+                                       'clips within float rounding, ONNX Runtime 1.1-1.5x '
+                                       'faster on the one thread of the generation process '
+                                       '(docs/performance.md)',
+                               choices=MODEL_BACKENDS, read_only=True)
+    publish_virtual: bool = param(True, 'publish the clips of virtual characters (for the '
+                                        'planner)')
+    generation_niceness: int = param(0, 'nice increment of the generation process (0-19) so '
+                                        'that the streams and the other nodes get the CPU first '
+                                        '(no gain measured on the 2-core VM, '
+                                        'docs/performance.md)', ge=0, le=19, read_only=True)
+    generation_policy: str = param('other', 'Linux scheduling policy of the generation process: '
+                                            "'other' (normal), 'batch' or 'idle' (preempted "
+                                            'at once by any other task that wakes; unprivileged; '
+                                            'no gain for subscribers measured with the default '
+                                            'transports, docs/performance.md)',
+                                   choices=GENERATION_POLICIES, read_only=True)
+    generation_yield_ms: float = param(
+        5.0, 'the stream process stops the generation process (SIGSTOP, then SIGCONT) for this '
+             'long from each due frame while more than a clip is buffered ahead, so that the '
+             'subscribers of the frame get the cores; never while generation is behind (0: off; '
+             'below half a frame; docs/performance.md)',
+        ge=0.0, lt=lambda c: 500.0 / c.fps, note=lambda c: f'ms (half a frame at fps {c.fps:g})',
+        read_only=True)
+    trajectory_quiet_ms: float = param(
+        6.0, f'per-clip trajectory bursts are held back from {TRAJECTORY_LEAD_MS:g} ms before '
+             'each due frame until this long after it, so that their readers (planner, '
+             "visualizer) never take a core from the frame's subscribers (0: no hold; "
+             'docs/performance.md)',
+        ge=0.0, le=_quiet_room_ms,
+        note=lambda c: f'ms (at fps {c.fps:g}, {TRAJECTORY_ROOM_MS:g} ms of each frame must '
+                       'stay open to the bursts)')
+    stream_priority: int = param(50, 'SCHED_FIFO priority of the stream process (1-99; 0: '
+                                     'normal scheduling); needs CAP_SYS_NICE or an rtprio '
+                                     'limit (as ros2_control, which asks for 50 too), a refusal '
+                                     'is logged once and the stream runs normally',
+                                 ge=0, le=99, read_only=True)
 
     def __post_init__(self):
-        _check(isinstance(self.characters, int) and self.characters >= 1, 'characters',
-               'must be an integer >= 1')
-        _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')
-        _check(self.fps > 0, 'fps', 'must be > 0')
-        _check(isinstance(self.sample_steps, int) and self.sample_steps >= 1, 'sample_steps',
-               'must be an integer >= 1')
-        _check(isinstance(self.min_sample_steps, int) and self.min_sample_steps >= 1,
-               'min_sample_steps', 'must be an integer >= 1')
-        _check(0.0 < self.step_budget <= 1.0, 'step_budget', 'must be in (0, 1]')
-        _check(self.sample_spacing in SPACINGS + ('model',), 'sample_spacing',
-               f'must be one of {", ".join(SPACINGS)}, model')
-        _check(isinstance(self.lookahead_clips, int) and self.lookahead_clips >= 1,
-               'lookahead_clips', 'must be an integer >= 1')
-        for name in ('cluster_timeout_s', 'decision_timeout_s'):
-            _check(getattr(self, name) >= 0, name, 'must be >= 0')
-        _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
-               'must be a non-empty string')
-        _check(isinstance(self.threads, int) and self.threads >= 1, 'threads',
-               'must be an integer >= 1')
-        _check(self.model_backend in MODEL_BACKENDS, 'model_backend',
-               f'must be one of {", ".join(MODEL_BACKENDS)}')
-        _check(isinstance(self.generation_niceness, int) and 0 <= self.generation_niceness <= 19,
-               'generation_niceness', 'must be an integer in [0, 19]')
-        _check(self.generation_policy in GENERATION_POLICIES, 'generation_policy',
-               f'must be one of {", ".join(GENERATION_POLICIES)}')
-        _check(0.0 <= self.generation_yield_ms < 500.0 / self.fps, 'generation_yield_ms',
-               f'must be in [0, {500.0 / self.fps:g}) ms (half a frame at fps {self.fps:g})')
-        room = 1000.0 / self.fps - TRAJECTORY_LEAD_MS - TRAJECTORY_ROOM_MS
-        _check(0.0 <= self.trajectory_quiet_ms <= room, 'trajectory_quiet_ms',
-               f'must be in [0, {room:g}] ms (at fps {self.fps:g}, {TRAJECTORY_ROOM_MS:g} ms '
-               'of each frame must stay open to the bursts)')
-        _check(isinstance(self.stream_priority, int) and 0 <= self.stream_priority <= 99,
-               'stream_priority', 'must be an integer in [0, 99]')
+        check_fields(self)
 
 
-GENERATION_POLICIES = ('other',) + tuple(POLICIES)  # 'other': the normal policy
-MODEL_BACKENDS = ('auto', 'torch', 'onnxruntime')  # mcis_ros.core.model.onnx_backend
+PLANNER_POLICIES = ('learned', 'random', 'keep')
 
 
 @dataclass(frozen=True)
 class PlannerNodeConfig:
     """The planner node: which policy decides the re-grouping of each cluster."""
 
-    policy: str = doc('learned', "re-grouping policy: 'learned', 'random' or 'keep'")
-    planner: str = doc('', 'planner weights stem (empty: the shipped planner)')
-    seed: int = doc(0, 'seed of the random policy')
-    decision_wait_s: float = doc(0.2, 'publish the decided clusters after this wait (s)')
+    policy: str = param('learned', "re-grouping policy: 'learned', 'random' or 'keep'",
+                        choices=PLANNER_POLICIES, read_only=True)
+    planner: str = param('', 'planner weights stem (empty: the shipped planner)', read_only=True)
+    seed: int = param(0, 'seed of the random policy', ge=0, read_only=True)
+    decision_wait_s: float = param(0.2, 'publish the decided clusters after this wait (s)',
+                                   gt=0.0)
 
     def __post_init__(self):
-        _check(self.decision_wait_s > 0, 'decision_wait_s', 'must be > 0')
-        _check(self.policy in ('learned', 'random', 'keep'), 'policy',
-               "must be 'learned', 'random' or 'keep'")
-        _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')
+        check_fields(self)
 
 
 @dataclass(frozen=True)
 class VisualizerConfig:
     """The RViz marker node."""
 
-    rate_hz: float = doc(15.0, 'marker publishing rate (Hz); the most, see cpu_budget')
-    cpu_budget: float = doc(0.25, 'largest share of one core that drawing and publishing '
-                                  'markers may take: ticks are skipped to stay within it, so '
-                                  'large scenes get fewer marker updates, never a slower '
-                                  'graph (0: no limit)')
-    frame_id: str = doc('world', 'frame of the markers')
-    virtual: str = doc('ghost', "virtual characters: 'ghost', 'hide' or 'show'")
-    labels: bool = doc(True, 'draw name labels')
-    partner_lines: bool = doc(True, 'draw a line between partners')
-    cluster_outlines: bool = doc(True, 'draw an outline around each 4-cluster')
-    source: str = doc('trajectory', "motion of real characters: 'trajectory' (one message per "
-                                    "clip, played by its stamps) or 'joint_states' (30 Hz)")
-    frame_offset_ms: float = doc(8.0, "draw markers this long after a frame's due time (from "
-                                      'the trajectory stamps), so that drawing never takes a '
-                                      'core while the frame goes out to its subscribers; '
-                                      'source trajectory only (0: a free-running timer; '
-                                      'docs/performance.md)')
+    rate_hz: float = param(15.0, 'marker publishing rate (Hz); the most, see cpu_budget', gt=0.0)
+    cpu_budget: float = param(0.25, 'largest share of one core that drawing and publishing '
+                                    'markers may take: ticks are skipped to stay within it, so '
+                                    'large scenes get fewer marker updates, never a slower '
+                                    'graph (0: no limit)', ge=0.0, le=1.0)
+    frame_id: str = param('world', 'frame of the markers', non_empty=True)
+    virtual: str = param('ghost', "virtual characters: 'ghost', 'hide' or 'show'",
+                         choices=('ghost', 'hide', 'show'))
+    labels: bool = param(True, 'draw name labels')
+    partner_lines: bool = param(True, 'draw a line between partners')
+    cluster_outlines: bool = param(True, 'draw an outline around each 4-cluster')
+    source: str = param('trajectory', "motion of real characters: 'trajectory' (one message per "
+                                      "clip, played by its stamps) or 'joint_states' (30 Hz)",
+                        choices=('trajectory', 'joint_states'), read_only=True)
+    frame_offset_ms: float = param(8.0, "draw markers this long after a frame's due time (from "
+                                        'the trajectory stamps), so that drawing never takes a '
+                                        'core while the frame goes out to its subscribers; '
+                                        'source trajectory only (0: a free-running timer; '
+                                        'docs/performance.md)', ge=0.0, lt=100.0, note='ms')
 
     def __post_init__(self):
-        _check(self.rate_hz > 0, 'rate_hz', 'must be > 0')
-        _check(0.0 <= self.frame_offset_ms < 100.0, 'frame_offset_ms', 'must be in [0, 100) ms')
-        _check(0.0 <= self.cpu_budget <= 1.0, 'cpu_budget', 'must be in [0, 1]')
-        _check(isinstance(self.frame_id, str) and bool(self.frame_id.strip()), 'frame_id',
-               'must be a non-empty string')
-        _check(self.virtual in ('ghost', 'hide', 'show'), 'virtual',
-               "must be 'ghost', 'hide' or 'show'")
-        _check(self.source in ('trajectory', 'joint_states'), 'source',
-               "must be 'trajectory' or 'joint_states'")
+        check_fields(self)

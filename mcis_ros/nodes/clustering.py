@@ -32,9 +32,7 @@ from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, Sce
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.spin import teardown_guard
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from mcis_ros.ros.spin import run_node
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -92,26 +90,7 @@ class ClusteringNode(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the clustering node until shut down."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ClusteringNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'clustering: error: {exc}')
-        return 2
-    finally:
-        guard = teardown_guard('clustering')
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        guard.cancel()
-    return 0
+    return run_node(ClusteringNode, 'clustering', args=args)
 
 
 if __name__ == '__main__':

@@ -51,10 +51,8 @@ from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.spin import teardown_guard
+from mcis_ros.ros.spin import run_node
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -117,8 +115,7 @@ class PlannerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('planner', **kwargs)
-        self.params = ConfigParameters(self, PlannerNodeConfig(),
-                                       read_only=('policy', 'planner', 'seed'))
+        self.params = ConfigParameters(self, PlannerNodeConfig())
         cfg = self.params.config
         self.policy = cfg.policy
         self.learned = load_learned(cfg.planner) if cfg.policy == 'learned' else None
@@ -317,26 +314,7 @@ class PlannerNode(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the planner node until shut down."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'planner: error: {exc}')
-        return 2
-    finally:
-        guard = teardown_guard('planner')
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        guard.cancel()
-    return 0
+    return run_node(PlannerNode, 'planner', args=args)
 
 
 if __name__ == '__main__':

@@ -26,14 +26,14 @@ services and take effect from the next generated clip.
 
 from collections import deque
 from dataclasses import dataclass
-import sys
 import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core import paths
-from mcis_ros.core.config import LiveConfig, SceneConfig, TRAJECTORY_LEAD_MS
+from mcis_ros.core.config import (
+    LiveConfig, sampler_spacing, SceneConfig, TRAJECTORY_LEAD_MS)
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
@@ -44,14 +44,13 @@ from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.serialized import CharacterMessages
-from mcis_ros.ros.spin import spin, teardown_guard
+from mcis_ros.ros.spin import run_node
 from mcis_ros.ros.stream import StreamProcess, StreamProcessError, time_to_open_ns
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -98,10 +97,7 @@ class SynthesisNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('synthesis', **kwargs)
-        self.params = ConfigParameters(self, LiveConfig(), read_only=(
-            'characters', 'seed', 'fps', 'model', 'threads', 'generation_niceness',
-            'generation_policy', 'stream_priority', 'sample_spacing', 'model_backend',
-            'generation_yield_ms'))
+        self.params = ConfigParameters(self, LiveConfig())
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
         model = live.model or str(paths.find(paths.DEFAULT_MODEL))
@@ -113,8 +109,7 @@ class SynthesisNode(Node):
                                       niceness=live.generation_niceness,
                                       policy=live.generation_policy,
                                       backend=live.model_backend,
-                                      spacing=None if live.sample_spacing == 'model'
-                                      else live.sample_spacing)
+                                      spacing=sampler_spacing(live.sample_spacing))
         except SceneProcessError as exc:
             raise ValueError(str(exc)) from exc
         if abs(self.scene.clip_cfg['fps'] - live.fps) > 1e-6:
@@ -465,24 +460,4 @@ def main(args: Optional[List[str]] = None) -> int:
     # within a millisecond or so while other threads of the node run Python: with the default
     # switch interval (5 ms) the plan missed cluster_timeout_s in 2 of 3 runs of
     # test/ros/test_loop.py, with 1 ms in none of 3.
-    sys.setswitchinterval(0.001)
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SynthesisNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        spin(executor, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'synthesis: error: {exc}')
-        return 2
-    finally:
-        guard = teardown_guard('synthesis')
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        guard.cancel()
-    return 0
+    return run_node(SynthesisNode, 'synthesis', threads=3, switch_interval_s=0.001, args=args)

@@ -28,8 +28,6 @@ messages are counted on ``/diagnostics`` and ignored.
 
 from collections import deque
 from functools import partial
-import signal
-import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
 
@@ -39,14 +37,11 @@ from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.spin import spin, teardown_guard
+from mcis_ros.ros.spin import run_node
 from mcis_ros.ros.stream import next_on_grid_ns
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -117,8 +112,7 @@ class VisualizerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('visualizer', **kwargs)
-        self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config,
-                                       read_only=('source',))
+        self.params = ConfigParameters(self, VisualizerConfig(), on_change=self._on_config)
         self.source = self.params.config.source
         # Every callback runs on the executor's one thread (main): no state is shared.
         self.chars: Dict[str, _Character] = {}
@@ -343,30 +337,6 @@ def main(args: Optional[List[str]] = None) -> int:
     inside one), so that the context is still valid when it leaves: its last message
     deletes every marker it drew.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stopping = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stopping.set())
-    node = executor = None
-    try:
-        node = VisualizerNode()
-        # One thread: a second one only contends for the interpreter lock, and every
-        # executor iteration walks the per-character subscriptions in Python once more.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin(executor, node, stop=stopping.is_set)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'visualizer: error: {exc}')
-        return 2
-    finally:
-        guard = teardown_guard('visualizer')
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        guard.cancel()
-    return 0
+    # One thread: a second one only contends for the interpreter lock, and every
+    # executor iteration walks the per-character subscriptions in Python once more.
+    return run_node(VisualizerNode, 'visualizer', own_signals=True, args=args)

@@ -16,65 +16,82 @@
 """
 ROS parameters from the core config dataclasses (the only place defaults live).
 
-Every field of a config becomes a parameter with its default and its description (nested
-configs become dotted names, e.g. ``guidance.tau_m2``). Changes are validated by rebuilding the
-config with ``dataclasses.replace``: an out-of-range value is rejected with the config's own
-message and the running node keeps its old config.
+Every field of a config becomes a parameter with its default, and its ``FieldSpec``
+(``mcis_ros.core.config``) becomes the descriptor: the description, ``read_only``, the range
+of a number (``FloatingPointRange`` / ``IntegerRange``, so ``ros2 param describe`` shows it)
+and the rule in words (``additional_constraints``). Nested configs become dotted names, e.g.
+``guidance.tau_m2``. rclpy refuses a value outside a descriptor's range or a read-only change
+itself; everything else (types, an integer for a float, finiteness, open bounds, choices, rules
+across fields) is checked by rebuilding the config with ``dataclasses.replace``: a bad value is
+refused with the config's own message, naming the parameter and the bound, and the running node
+keeps its old config. A descriptor's range is closed: an open bound (``> 0``) shows as its
+limit, and the config refuses the limit itself.
 """
 
 import dataclasses
-from typing import Any, Callable, Dict, Optional, Type, TypeVar
+import math
+from typing import Any, Callable, Dict, Optional, TypeVar
 
-from mcis_ros.core.config import ConfigError, field_help
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from mcis_ros.core.config import coerce, ConfigError, flatten, leaves
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.node import Node
 
 T = TypeVar('T')
+INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
 
 
-def flatten(cfg: Any, prefix: str = '') -> Dict[str, Any]:
-    """Return ``{dotted name: value}`` of a (nested) config dataclass."""
+def descriptors(cfg: Any) -> Dict[str, ParameterDescriptor]:
+    """Return ``{dotted name: descriptor}`` of a config's fields, from their specs."""
     out = {}
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(v):
-            out.update(flatten(v, f'{prefix}{f.name}.'))
-        else:
-            out[prefix + f.name] = v
+    for name, leaf in leaves(type(cfg)).items():
+        spec = leaf.spec
+        if spec is None:
+            raise TypeError(f'{type(cfg).__name__}.{name} has no FieldSpec (config.param)')
+        d = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
+                                dynamic_typing=True,
+                                additional_constraints=spec.accepts(leaf.kind, _owner(cfg, name)))
+        lo, hi = spec.lower(_owner(cfg, name)), spec.upper(_owner(cfg, name))
+        if leaf.kind is float:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(lo[0]) if lo else -math.inf,
+                to_value=float(hi[0]) if hi else math.inf, step=0.0)]
+        elif leaf.kind is int and (lo or hi):
+            d.integer_range = [IntegerRange(
+                from_value=(math.ceil(lo[0]) if lo[1] else math.floor(lo[0]) + 1) if lo
+                else INT64_MIN,
+                to_value=(math.floor(hi[0]) if hi[1] else math.ceil(hi[0]) - 1) if hi
+                else INT64_MAX, step=0)]
+        out[name] = d
     return out
 
 
-def _help(cls: Type[Any], dotted: str) -> str:
-    parts = dotted.split('.')
-    for name in parts[:-1]:
-        cls = {f.name: f.type for f in dataclasses.fields(cls)}[name]
-        if isinstance(cls, str):
-            raise TypeError('nested config types must be real classes')
-    return field_help(cls, parts[-1])
+def _owner(cfg: Any, dotted: str) -> Any:
+    """Return the (nested) config instance that holds a dotted field (its bounds' argument)."""
+    for head in dotted.split('.')[:-1]:
+        cfg = getattr(cfg, head)
+    return cfg
 
 
 def replace_dotted(cfg: T, values: Dict[str, Any]) -> T:
     """Return ``cfg`` with dotted-name values replaced (re-validated); ConfigError if invalid."""
     direct = {}
     nested: Dict[str, Dict[str, Any]] = {}
+    kinds = {name: leaf.kind for name, leaf in leaves(type(cfg)).items()}
     names = {f.name for f in dataclasses.fields(cfg)}
     for key, value in values.items():
         head, _, rest = key.partition('.')
-        if head not in names:
+        if head not in names or (not rest and key not in kinds):
             raise ConfigError(f'unknown parameter {key!r}')
         if rest:
             nested.setdefault(head, {})[rest] = value
         else:
-            current = getattr(cfg, head)
-            if isinstance(current, float) and isinstance(value, int) and \
-                    not isinstance(value, bool):
-                value = float(value)
-            if type(current) is not type(value):
-                raise ConfigError(f'{key}: expected {type(current).__name__}, got '
-                                  f'{type(value).__name__}')
-            direct[head] = value
+            direct[head] = coerce(kinds[key], key, value)
     for head, sub in nested.items():
-        direct[head] = replace_dotted(getattr(cfg, head), sub)
+        try:
+            direct[head] = replace_dotted(getattr(cfg, head), sub)
+        except ConfigError as exc:
+            raise ConfigError(f'{head}.{exc}') from exc
     try:
         return dataclasses.replace(cfg, **direct)
     except TypeError as exc:
@@ -85,33 +102,36 @@ class ConfigParameters:
     """Declare a config's parameters on a node and keep a validated config up to date."""
 
     def __init__(self, node: Node, cfg: T, prefix: str = '',
-                 on_change: Optional[Callable[[Any], None]] = None,
-                 read_only: tuple = ()):
+                 on_change: Optional[Callable[[Any], None]] = None):
         self.node = node
         self.prefix = prefix
         self.cls = type(cfg)
         self.on_change = on_change
-        self.read_only = set(read_only)
+        full = descriptors(cfg)
         for name, default in flatten(cfg).items():
-            node.declare_parameter(
-                prefix + name, default,
-                ParameterDescriptor(description=_help(self.cls, name),
-                                    read_only=name in self.read_only,
-                                    dynamic_typing=True))
-        values = {name: node.get_parameter(prefix + name).value for name in flatten(cfg)}
-        self.config = replace_dotted(cfg, values)  # ConfigError: bad values at start-up
+            node.declare_parameter(prefix + name, default, ParameterDescriptor(
+                description=full[name].description, dynamic_typing=True))
+        values = {name: node.get_parameter(prefix + name).value for name in full}
+        try:  # bad values at start-up: the config's message, not rclpy's range check
+            self.config = replace_dotted(cfg, values)
+        except ConfigError as exc:
+            raise ConfigError(f'{prefix}{exc}') from exc
+        # The full descriptors once the values passed: ranges from the started config (a bound
+        # that depends on another field depends on a read-only one), read-only from now on.
+        for name, descriptor in descriptors(self.config).items():
+            node.set_descriptor(prefix + name, descriptor)
         node.add_on_set_parameters_callback(self._on_set)
 
     def _on_set(self, params) -> SetParametersResult:
+        names = flatten(self.config)
         mine = {p.name[len(self.prefix):]: p.value for p in params
-                if p.name.startswith(self.prefix) and p.name[len(self.prefix):]
-                in flatten(self.config)}
+                if p.name.startswith(self.prefix) and p.name[len(self.prefix):] in names}
         if not mine:
             return SetParametersResult(successful=True)
         try:
             new = replace_dotted(self.config, mine)
         except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            return SetParametersResult(successful=False, reason=f'{self.prefix}{exc}')
         self.config = new
         if self.on_change:
             self.on_change(new)

@@ -12,16 +12,26 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Spinning an executor so that a node survives entities destroyed while it waits."""
+"""
+Running a node: one ``main()`` for all, a spin loop, the watchdogs of the teardown.
+
+:func:`run_node` is every node's ``main()``; :func:`spin` survives entities destroyed while the
+executor waits; :func:`teardown_guard` ends a teardown that hangs.
+"""
 
 import faulthandler
 import os
+import signal
 import sys
 import threading
-from typing import Callable
+from typing import Callable, List, Optional
 
-from rclpy.executors import Executor, ExternalShutdownException
+import rclpy
+from rclpy.executors import (
+    Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 InvalidHandle = _rclpy.InvalidHandle
 
@@ -96,3 +106,52 @@ def teardown_guard(name: str, timeout_s: float = TEARDOWN_TIMEOUT_S) -> Teardown
     thread's stack and exits with status 1. Cancel the guard when the teardown is done.
     """
     return TeardownGuard(name, timeout_s)
+
+
+def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
+             switch_interval_s: Optional[float] = None, own_signals: bool = False,
+             args: Optional[List[str]] = None) -> int:
+    """
+    Run the node ``factory()`` makes until shut down; return the exit code (every node's main).
+
+    ``rclpy.init(args)``, the node, an executor (``threads`` > 1: a multi-threaded one), then
+    :func:`spin` until the context shuts down (SIGINT, SIGTERM). A ``ValueError`` (a bad
+    parameter: ``ConfigError``; a missing model) prints ``<name>: error: <message>`` and
+    returns 2; otherwise 0. The teardown (destroy the node, shut rclpy down) runs under
+    :func:`teardown_guard`. ``switch_interval_s`` sets the interpreter's thread switch interval
+    first. ``own_signals``: the process handles SIGINT and SIGTERM itself, as a flag the spin
+    loop checks between callbacks (a node whose one thread also runs the callbacks, where an
+    exception raised by a handler would land inside one), and the executor is shut down
+    before the node is destroyed, so that the context is still valid for its last messages.
+    """
+    if switch_interval_s is not None:
+        sys.setswitchinterval(switch_interval_s)
+    stopping = threading.Event()
+    if own_signals:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stopping.set())
+    else:
+        rclpy.init(args=args)
+    node = executor = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 \
+            else SingleThreadedExecutor()
+        executor.add_node(node)
+        spin(executor, node, stop=stopping.is_set)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'{name}: error: {exc}')
+        return 2
+    finally:
+        guard = teardown_guard(name)
+        if own_signals and executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        guard.cancel()
+    return 0

@@ -13,11 +13,12 @@
 # limitations under the License.
 
 """
-config/scene.yaml holds every node parameter once, with its default and description.
+config/scene.yaml holds every node parameter once, with its default, description and rule.
 
-The expectations are built from the config dataclasses here (``dataclasses.fields``), not
-from the YAML writer, so the file can drift from neither. Regenerate the file with
-``mcis scene --print-params > config/scene.yaml`` after changing a config.
+The expectations are built from the config dataclasses here (``dataclasses.fields`` and each
+field's ``FieldSpec``), not from the YAML writer, so the file can drift from neither.
+Regenerate the file with ``mcis scene --print-params > config/scene.yaml`` after changing a
+config.
 """
 
 import dataclasses
@@ -26,7 +27,7 @@ import re
 
 from mcis_ros.core.config import (
     ConfigError, LiveConfig, PlannerNodeConfig, SceneConfig, VisualizerConfig)
-from mcis_ros.core.node_params import (
+from mcis_ros.ros.param_file import (
     NODE_CONFIGS, read_params_file, resolve, scene_yaml, yaml_scalar)
 import pytest
 import yaml
@@ -44,13 +45,29 @@ NODE_DECLARES = {
 
 def _fields(cls, prefix=''):
     """Return ``{dotted name: (default, description)}`` of a config class, recursively."""
+    return {k: (default, spec.description)
+            for k, (default, spec, _) in _specs(cls, prefix).items()}
+
+
+def _specs(cls, prefix=''):
+    """Return ``{dotted name: (default, FieldSpec, rule comment)}`` of a config class."""
     out = {}
     for f in dataclasses.fields(cls):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         if dataclasses.is_dataclass(default):
-            out.update(_fields(type(default), f'{prefix}{f.name}.'))
+            out.update(_specs(type(default), f'{prefix}{f.name}.'))
         else:
-            out[prefix + f.name] = (default, f.metadata.get('help', ''))
+            spec = f.metadata['spec']
+            rule = spec.accepts(type(default), cls())
+            rule += '; read-only while the node runs' if spec.read_only else ''
+            out[prefix + f.name] = (default, spec, f'accepts: {rule}')
+    return out
+
+
+def _declared_specs(node):
+    out = {}
+    for cls, prefix in NODE_DECLARES[node]:
+        out.update(_specs(cls, prefix))
     return out
 
 
@@ -83,17 +100,17 @@ def _sections():
 
 
 def _comments():
-    """Return ``{(section, dotted key): comment}``: the comment line right above each key."""
+    """Return ``{(section, dotted key): [comment, ...]}``: the comment lines right above keys."""
     out = {}
-    section, stack, comment = None, [], None
+    section, stack, comment = None, [], []
     for line in SCENE_YAML.read_text().splitlines():
         if not line.strip():
-            comment = None
+            comment = []
             continue
         indent = len(line) - len(line.lstrip())
         text = line.strip()
         if text.startswith('#'):
-            comment = text[1:].strip()
+            comment = comment + [text[1:].strip()]
             continue
         m = re.match(r'^(\S+):\s*(.*)$', text)
         assert m, line
@@ -107,7 +124,7 @@ def _comments():
                 out[(section, '.'.join(stack + [key]))] = comment
             else:
                 stack.append(key)
-        comment = None
+        comment = []
     return out
 
 
@@ -127,15 +144,20 @@ def test_every_node_parameter_is_in_the_file_once_with_its_default():
             assert type(value) is type(_declared(node)[key][0]), (section, key)
 
 
-def test_every_key_is_commented_with_its_description():
+def test_every_key_is_commented_with_its_description_and_rule():
     comments = _comments()
     sections = _sections()
     assert set(comments) == {(s, k) for s, values in sections.items() for k in values}
     for (section, key), comment in comments.items():
         node = 'synthesis' if section == '/**' else section.split('/')[-1]
-        description = _declared(node)[key][1]
-        assert description, f'{key} has no description in mcis_ros/core/config.py'
-        assert comment == description, (section, key)
+        _, spec, rule = _declared_specs(node)[key]
+        assert spec.description, f'{key} has no description in mcis_ros/core/config.py'
+        assert comment == [spec.description, rule], (section, key)
+    # for example
+    assert comments[('/**/synthesis', 'step_budget')][1] == 'accepts: a number in (0, 1]'
+    assert comments[('/**/synthesis', 'fps')][1] == \
+        'accepts: a number > 0; read-only while the node runs'
+    assert comments[('/**', 'scene.history_frames')][1] == 'accepts: an integer >= 0'
 
 
 def test_node_configs_match_what_the_nodes_declare():

@@ -46,7 +46,7 @@ import launch_testing.asserts  # noqa: E402
 import launch_testing.markers  # noqa: E402
 from launch_testing_ros import WaitForTopics  # noqa: E402
 from mcis_ros.core import paths  # noqa: E402
-from mcis_ros.core.node_params import read_params_file  # noqa: E402
+from mcis_ros.ros.param_file import read_params_file  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

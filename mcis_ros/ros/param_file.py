@@ -13,23 +13,24 @@
 # limitations under the License.
 
 """
-The parameters of the four scene nodes as the core configs define them (no ROS imports).
+The parameters of the four scene nodes as the core configs define them, and their file.
 
-``NODE_CONFIGS`` says which config each node declares under which prefix; ``flatten`` turns a
-config into the dotted parameter names of ``mcis_ros.ros.params``. ``scene_yaml`` writes the
-ROS parameter file ``config/scene.yaml`` from the dataclass defaults and descriptions (so the
-shipped file is generated, never hand-maintained: ``mcis scene --print-params``), and
-``read_params_file`` / ``resolve`` read such a file back the way a node would see it, rejecting
-keys that no node declares (ROS itself ignores them silently).
+``NODE_CONFIGS`` says which config each node declares under which prefix (the nodes'
+``ConfigParameters`` calls, mcis_ros/ros/params.py); the names, defaults and specs are the
+configs' own (``mcis_ros.core.config``: ``flatten``, ``leaves``). ``scene_yaml`` writes the ROS
+parameter file ``config/scene.yaml`` from the dataclass defaults and specs (so the shipped file
+is generated, never hand-maintained: ``mcis scene --print-params``), and ``read_params_file`` /
+``resolve`` read such a file back the way a node would see it, rejecting keys that no node
+declares (ROS itself ignores them silently). No rclpy here: the CLI reads files without ROS.
 """
 
-import dataclasses
 import math
 import re
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Type
 
 from mcis_ros.core.config import (
-    ConfigError, from_dict, LiveConfig, PlannerNodeConfig, SceneConfig, VisualizerConfig)
+    coerce, ConfigError, field_spec, flatten, from_dict, Leaf, leaves, LiveConfig,
+    PlannerNodeConfig, SceneConfig, VisualizerConfig)
 
 # node name -> ((parameter prefix, config class), ...), as the nodes declare them.
 NODE_CONFIGS: Dict[str, Tuple[Tuple[str, Type[Any]], ...]] = {
@@ -45,18 +46,6 @@ SHARED_PREFIX = 'scene.'
 SHARED_SECTION = '/**'
 SECTION_OF = {name: f'/**/{name}' for name in NODES}
 PARAMS_KEY = 'ros__parameters'
-
-
-def flatten(cfg: Any, prefix: str = '') -> Dict[str, Any]:
-    """Return ``{dotted name: value}`` of a (nested) config dataclass instance."""
-    out = {}
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(v):
-            out.update(flatten(v, f'{prefix}{f.name}.'))
-        else:
-            out[prefix + f.name] = v
-    return out
 
 
 def nest(flat: Mapping[str, Any]) -> Dict[str, Any]:
@@ -83,14 +72,8 @@ def flatten_mapping(values: Mapping[str, Any], prefix: str = '') -> Dict[str, An
 
 
 def field_description(cls: Type[Any], dotted: str) -> str:
-    """Return the description of a dotted field of ``cls`` ('' if it has none)."""
-    *heads, leaf = dotted.split('.')
-    for h in heads:
-        cls = {f.name: f.type for f in dataclasses.fields(cls)}[h]
-    for f in dataclasses.fields(cls):
-        if f.name == leaf:
-            return str(f.metadata.get('help', ''))
-    raise KeyError(dotted)
+    """Return the description of a dotted field of ``cls``."""
+    return field_spec(cls, dotted).description
 
 
 def node_defaults(node: str) -> Dict[str, Any]:
@@ -101,28 +84,40 @@ def node_defaults(node: str) -> Dict[str, Any]:
     return out
 
 
-def node_descriptions(node: str) -> Dict[str, str]:
-    """Return ``{parameter: description}`` of every parameter a node declares."""
+def node_leaves(node: str) -> Dict[str, Leaf]:
+    """Return ``{parameter: Leaf}`` (kind, default, spec) of every parameter a node declares."""
     out = {}
     for prefix, cls in NODE_CONFIGS[node]:
-        for name in flatten(cls()):
-            out[prefix + name] = field_description(cls, name)
+        out.update(leaves(cls, prefix))
     return out
 
 
-def expected_sections() -> Dict[str, Dict[str, Tuple[Any, str]]]:
-    """Return ``{section: {parameter: (default, description)}}`` of the shipped file."""
-    shared: Dict[str, Tuple[Any, str]] = {}
-    out: Dict[str, Dict[str, Tuple[Any, str]]] = {}
+def node_descriptions(node: str) -> Dict[str, str]:
+    """Return ``{parameter: description}`` of every parameter a node declares."""
+    return {name: leaf.spec.description for name, leaf in node_leaves(node).items()}
+
+
+def expected_sections() -> Dict[str, Dict[str, Leaf]]:
+    """Return ``{section: {parameter: Leaf}}`` of the shipped file (defaults and specs)."""
+    shared: Dict[str, Leaf] = {}
+    out: Dict[str, Dict[str, Leaf]] = {}
     for node in NODES:
-        descriptions = node_descriptions(node)
         own = {}
-        for name, value in node_defaults(node).items():
+        for name, leaf in node_leaves(node).items():
             target = shared if name.startswith(SHARED_PREFIX) else own
-            target[name] = (value, descriptions[name])
+            target[name] = leaf
         if own:
             out[SECTION_OF[node]] = own
     return {SHARED_SECTION: shared, **out}
+
+
+RULE_PREFIX = 'accepts: '
+READ_ONLY_NOTE = '; read-only while the node runs'
+
+
+def rule_comment(leaf: Leaf) -> str:
+    """Return the second comment line of a parameter: what it accepts, whether read-only."""
+    return RULE_PREFIX + leaf.accepts() + (READ_ONLY_NOTE if leaf.spec.read_only else '')
 
 
 def yaml_scalar(value: Any) -> str:
@@ -165,12 +160,13 @@ _HEADER = """\
 # Generated from the defaults in mcis_ros/core/config.py: `mcis scene --print-params`.
 # test/core/test_scene_yaml.py fails when this file and the configs disagree.
 # Use it with `ros2 launch mcis_ros scene.launch.py params_file:=<copy>` or
-# `mcis scene --params <copy>`; each comment is the parameter's description.
+# `mcis scene --params <copy>`. Above each parameter: its description, then what it accepts
+# (the nodes refuse anything else, at start-up and when set while running).
 """
 
 
 def scene_yaml() -> str:
-    """Return the text of ``config/scene.yaml``: every parameter, its default and description."""
+    """Return the text of ``config/scene.yaml``: every parameter, its default and its spec."""
     titles = {SHARED_SECTION: 'every node: the scene, shared by synthesis and clustering (both '
                               'must plan alike)'}
     titles.update({SECTION_OF[n]: f'the {n} node' for n in NODES})
@@ -178,8 +174,8 @@ def scene_yaml() -> str:
     for section, params in expected_sections().items():
         lines += ['', f'# {titles[section]}', f'{section}:', f'  {PARAMS_KEY}:']
         opened: List[str] = []
-        for dotted, (value, help_text) in params.items():
-            *heads, leaf = dotted.split('.')
+        for dotted, leaf in params.items():
+            *heads, name = dotted.split('.')
             common = 0
             while common < min(len(opened), len(heads)) and opened[common] == heads[common]:
                 common += 1
@@ -188,8 +184,9 @@ def scene_yaml() -> str:
                 lines.append('  ' * (2 + len(opened)) + f'{h}:')
                 opened.append(h)
             indent = '  ' * (2 + len(heads))
-            lines.append(f'{indent}# {help_text}')
-            lines.append(f'{indent}{leaf}: {yaml_scalar(value)}')
+            lines.append(f'{indent}# {leaf.spec.description}')
+            lines.append(f'{indent}# {rule_comment(leaf)}')
+            lines.append(f'{indent}{name}: {yaml_scalar(leaf.default)}')
     return '\n'.join(lines) + '\n'
 
 
@@ -280,17 +277,15 @@ def build_configs(node: str, values: Mapping[str, Any]) -> List[Any]:
     """Return the node's configs built from ``{parameter: value}``; ConfigError if invalid."""
     out = []
     for prefix, cls in NODE_CONFIGS[node]:
-        mine = {k[len(prefix):]: v for k, v in values.items()
-                if k.startswith(prefix) and k[len(prefix):] in flatten(cls())}
-        defaults = flatten(cls())
-        for k, v in mine.items():  # ROS coerces integers to declared doubles, nothing else
-            if isinstance(defaults[k], float) and isinstance(v, int) and not isinstance(v, bool):
-                mine[k] = float(v)
-            elif isinstance(defaults[k], tuple) and isinstance(v, list):
-                mine[k] = tuple(v)
-            elif type(v) is not type(defaults[k]):
-                raise ConfigError(f'{node}: {prefix}{k}: expected {type(defaults[k]).__name__}, '
-                                  f'got {type(v).__name__} {v!r}')
+        fields = leaves(cls)
+        mine = {}
+        for key, value in values.items():
+            name = key[len(prefix):]
+            if key.startswith(prefix) and name in fields:
+                try:
+                    mine[name] = coerce(fields[name].kind, key, value)
+                except ConfigError as exc:
+                    raise ConfigError(f'{node}: {exc}') from exc
         try:
             out.append(from_dict(cls, nest(mine)))
         except ConfigError as exc:
