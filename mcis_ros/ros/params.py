@@ -105,7 +105,6 @@ class ConfigParameters:
                  on_change: Optional[Callable[[Any], None]] = None):
         self.node = node
         self.prefix = prefix
-        self.cls = type(cfg)
         self.on_change = on_change
         full = descriptors(cfg)
         for name, default in flatten(cfg).items():

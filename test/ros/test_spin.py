@@ -12,8 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A node's executor survives InvalidHandle from an entity destroyed while it waits."""
+"""
+A node's executor survives InvalidHandle from an entity destroyed while it waits.
 
+Also the teardown watchdogs, and ``run_node`` (every node's ``main()``): exit code 2 with
+the message on a ValueError, 0 after SIGINT or SIGTERM.
+"""
+
+import signal
 import subprocess
 import sys
 import threading
@@ -121,3 +127,43 @@ def test_teardown_guard_backstop_ends_a_hang_that_holds_the_interpreter_lock():
     assert hung.returncode == 1 and 'done' not in hung.stdout, hung
     assert 'most recent call first' in hung.stderr, hung.stderr
     assert 0.3 + 4.0 <= elapsed < 30.0, elapsed
+
+
+RUN_NODE = """
+import sys
+from mcis_ros.ros.spin import run_node
+from rclpy.node import Node
+
+def make():
+    if sys.argv[1] == 'bad':
+        raise ValueError('scene.guidance.tau_m2: must be > 0')
+    node = Node('toy')
+    node.create_timer(0.05, lambda: print('spinning', flush=True))
+    return node
+
+sys.exit(run_node(make, 'toy', threads=int(sys.argv[2]), own_signals=sys.argv[3] == 'own',
+                  switch_interval_s=0.001))
+"""
+
+
+def test_run_node_returns_2_with_the_message_on_a_value_error(ros_domain):
+    out = subprocess.run([sys.executable, '-c', RUN_NODE, 'bad', '1', 'rclpy'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out
+    assert out.stdout.strip() == 'toy: error: scene.guidance.tau_m2: must be > 0', out
+
+
+@pytest.mark.parametrize('threads, signals', [(1, 'rclpy'), (3, 'rclpy'), (1, 'own')])
+def test_run_node_spins_until_sigint_and_exits_0(ros_domain, threads, signals):
+    proc = subprocess.Popen([sys.executable, '-u', '-c', RUN_NODE, 'good', str(threads),
+                             signals], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'spinning'
+        for sig in (signal.SIGINT,) if signals == 'rclpy' else (signal.SIGTERM,):
+            proc.send_signal(sig)
+        rc = proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == 0, proc.stdout.read()
