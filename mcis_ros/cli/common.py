@@ -20,9 +20,11 @@ from pathlib import Path
 import sys
 from typing import Any
 
+from mcis_ros.core.errors import UserError
 
-class CliError(Exception):
-    """A user-facing error: printed as one line, exit code 2."""
+
+class CliError(UserError):
+    """A user-facing error of a command's arguments: printed as one line, exit code 2."""
 
 
 def existing_file(value: str) -> Path:
@@ -86,15 +88,3 @@ def print_json(obj: Any) -> None:
     """Print one JSON document on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)
     sys.stdout.write('\n')
-
-
-def display_path(path) -> str:
-    """Return ``path`` as written in generated documents: relative, never machine-specific."""
-    p = Path(path).resolve()
-    package_root = Path(__file__).resolve().parents[2]  # the folder holding mcis_ros/
-    for base in (Path.cwd().resolve(), package_root):
-        try:
-            return str(p.relative_to(base))
-        except ValueError:
-            continue
-    return p.name

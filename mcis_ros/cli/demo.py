@@ -66,7 +66,7 @@ def _policy() -> list:
 
 
 def _demo(args) -> int:
-    from mcis_ros.cli.main import main
+    from mcis_ros.cli.main import main  # in the function: main imports this module
     if args.duration <= LEAVE_AT_S:
         raise CliError(f'--duration must be longer than {LEAVE_AT_S:g} s (the leave)')
     out = args.out_dir

@@ -14,16 +14,12 @@
 
 """``mcis generate``: offline multi-character scenes from the interaction space."""
 
-import dataclasses
 from pathlib import Path
-import time
 
 from mcis_ros.cli.common import CliError, non_negative_int, positive_int
-from mcis_ros.core import paths
-from mcis_ros.core.config import ConfigError, GuidanceConfig, SceneConfig, SPACINGS
+from mcis_ros.core.config import PLANNER_POLICIES, SPACINGS
 
 MODES = ('space', 'intergen')
-POLICIES = ('keep', 'random', 'learned')
 
 
 def register(sub) -> None:
@@ -38,7 +34,7 @@ def register(sub) -> None:
     p.add_argument('--characters', type=positive_int, required=True, help='real characters')
     p.add_argument('--clips', type=positive_int, required=True,
                    help='clips after the first (each clip_frames long)')
-    p.add_argument('--policy', choices=POLICIES, default='random',
+    p.add_argument('--policy', choices=PLANNER_POLICIES, default='random',
                    help='re-grouping policy per cluster (default: random)')
     p.add_argument('--mode', choices=MODES, default='space')
     p.add_argument('--seed', type=non_negative_int, default=0)
@@ -55,77 +51,17 @@ def register(sub) -> None:
     p.set_defaults(func=_generate)
 
 
-def build_scene(model=None, steps=None, generation=None, guidance=True, mode='space', seed=0,
-                threads=0, spacing=None, backend='torch'):
-    """Return an InteractionScene set up as ``mcis generate`` does (shared with eval/bench)."""
-    from mcis_ros.core.interaction.scene import InteractionScene
-    from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
-    from mcis_ros.core.model.onnx_backend import BackendError
-    from mcis_ros.core.sampler.clips import PairClipSampler
-    try:
-        bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
-    except (CheckpointError, FileNotFoundError) as exc:
-        raise CliError(str(exc)) from exc
-    cfg = SceneConfig()
-    try:
-        if generation:
-            cfg = dataclasses.replace(cfg, generation=generation)
-        if not guidance or mode == 'intergen':
-            cfg = dataclasses.replace(cfg, guidance=GuidanceConfig(enabled=False))
-    except ConfigError as exc:
-        raise CliError(str(exc)) from exc
-    try:
-        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads,
-                                  backend=backend)
-    except (BackendError, ValueError) as exc:
-        raise CliError(str(exc)) from exc
-    return InteractionScene(sampler, cfg, seed=seed,
-                            layout='origin' if mode == 'intergen' else 'grid')
-
-
-def make_policy(name: str, seed: int, planner=None):
-    """Return ``plan(scene) -> {cluster: pairing}`` for a policy name."""
-    import numpy as np
-    from mcis_ros.core.interaction.scene import plan_keep, plan_random
-    if name == 'keep':
-        return plan_keep
-    if name == 'random':
-        rng = np.random.default_rng(seed + 7919)
-        return lambda scene: plan_random(scene, rng)
-    if name == 'learned':
-        try:
-            from mcis_ros.core.planner.policy import load_planner
-        except ImportError as exc:
-            raise CliError('the learned planner is not available in this build') from exc
-        try:
-            policy = load_planner(planner or paths.find(paths.DEFAULT_PLANNER))
-        except (OSError, ValueError) as exc:
-            raise CliError(str(exc)) from exc
-        return policy.plan
-    raise CliError(f'unknown policy {name!r}')
-
-
-def run_scene(scene, characters: int, clips: int, plan_fn):
-    """Reset the scene and step it ``clips`` times; return the recorded sequence meta."""
-    from mcis_ros.core.interaction.scene import SceneError
-    t0 = time.perf_counter()
-    try:
-        scene.reset(characters)
-        for _ in range(clips):
-            scene.step(plan_fn(scene))
-    except SceneError as exc:
-        raise CliError(str(exc)) from exc
-    return time.perf_counter() - t0
-
-
 def _generate(args) -> int:
+    # the factory loads torch (seconds): imported when a scene is generated, not for --help
+    from mcis_ros.core.interaction.factory import build_scene, make_policy, run_scene
     if args.mode == 'intergen' and args.policy != 'keep':
         print('note: --mode intergen has no re-grouping; using --policy keep')
         args.policy = 'keep'
     if args.out.suffix != '.npz':
         raise CliError(f'{args.out}: the output must be a .npz sequence file')
-    scene = build_scene(args.model, args.steps, args.generation, not args.no_guidance,
-                        args.mode, args.seed, spacing=args.spacing)
+    scene = build_scene(args.model, steps=args.steps, spacing=args.spacing,
+                        generation=args.generation, guidance=not args.no_guidance,
+                        mode=args.mode, seed=args.seed)
     plan_fn = make_policy(args.policy, args.seed, args.planner)
     seconds = run_scene(scene, args.characters, args.clips, plan_fn)
     meta = {'generator': 'mcis generate', 'characters': args.characters, 'clips': args.clips,

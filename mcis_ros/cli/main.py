@@ -19,7 +19,7 @@ import importlib
 import sys
 from typing import List, Optional
 
-from mcis_ros.cli.common import CliError
+from mcis_ros.core.errors import UserError
 
 # Subcommand modules, each with ``register(subparsers)`` adding its parsers; every parser
 # sets ``func`` to a callable taking the parsed args and returning an exit code.
@@ -47,7 +47,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
+    except UserError as exc:  # CliError and every library's user-facing error
         print(f'mcis {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -430,19 +430,24 @@ GENERATION_POLICIES = ('other',) + tuple(POLICIES)  # 'other': the normal policy
 MODEL_BACKENDS = ('auto', 'torch', 'onnxruntime')  # mcis_ros.core.model.onnx_backend
 
 
+# The planner's re-grouping policies (the planner node, mcis generate/scene/bench --policy).
+PLANNER_POLICIES = ('learned', 'random', 'keep')
+_PLANNER_POLICIES_TEXT = (', '.join(f"'{p}'" for p in PLANNER_POLICIES[:-1])
+                          + f" or '{PLANNER_POLICIES[-1]}'")
+
+
 @dataclass(frozen=True)
 class PlannerNodeConfig:
     """The planner node: which policy decides the re-grouping of each cluster."""
 
-    policy: str = doc('learned', "re-grouping policy: 'learned', 'random' or 'keep'")
+    policy: str = doc('learned', f're-grouping policy: {_PLANNER_POLICIES_TEXT}')
     planner: str = doc('', 'planner weights stem (empty: the shipped planner)')
     seed: int = doc(0, 'seed of the random policy')
     decision_wait_s: float = doc(0.2, 'publish the decided clusters after this wait (s)')
 
     def __post_init__(self):
         _check(self.decision_wait_s > 0, 'decision_wait_s', 'must be > 0')
-        _check(self.policy in ('learned', 'random', 'keep'), 'policy',
-               "must be 'learned', 'random' or 'keep'")
+        _check(self.policy in PLANNER_POLICIES, 'policy', f'must be {_PLANNER_POLICIES_TEXT}')
         _check(isinstance(self.seed, int) and self.seed >= 0, 'seed', 'must be an integer >= 0')
 
 

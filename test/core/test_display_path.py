@@ -16,7 +16,7 @@
 
 from pathlib import Path
 
-from mcis_ros.cli.common import display_path
+from mcis_ros.bench.markdown import display_path
 
 
 def test_paths_inside_the_package_are_relative_and_others_keep_only_their_name(tmp_path):

@@ -17,9 +17,9 @@
 
 import dataclasses
 
-from mcis_ros.cli.eval import scene_metrics
 from mcis_ros.core import metrics
 from mcis_ros.core.config import GuidanceConfig, SceneConfig
+from mcis_ros.core.evaluation import scene_metrics
 from mcis_ros.core.interaction.balance import plan_rebalance
 from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.interaction.scene import (

@@ -19,7 +19,7 @@ import subprocess
 import sys
 import time
 
-from mcis_ros.cli.bench import _pct
+from mcis_ros.bench.live import pct
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.probe import stamp_ns
@@ -87,5 +87,5 @@ def test_probe_ends_when_its_parent_is_gone(tmp_path):
 
 def test_a_latency_of_no_messages_is_unknown_not_zero():
     # A probe that received nothing (a subscriber DDS never matched) must not read as 0 ms.
-    assert _pct(np.zeros(0), 99) is None
-    assert _pct(np.array([1.0, 2.0, 3.0]), 50) == 2.0
+    assert pct(np.zeros(0), 99) is None
+    assert pct(np.array([1.0, 2.0, 3.0]), 50) == 2.0

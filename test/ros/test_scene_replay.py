@@ -26,7 +26,7 @@ import time
 from typing import List
 
 from conftest import Probe
-from mcis_ros.cli import scene
+from mcis_ros.ros import runner as scene_runner
 import pytest
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -65,8 +65,8 @@ class _Server(Probe):
 def runner(ros_domain, tmp_path):
     """Give a SceneRunner without children whose service clients are on a spinning probe."""
     probe = Probe('mcis_scene_runner', namespace=NAMESPACE)
-    r = scene.SceneRunner(tmp_path / 'p.yaml', tmp_path / 'o.yaml', NAMESPACE, (), None, [],
-                          None, 10.0, 0, 30.0)
+    r = scene_runner.SceneRunner(tmp_path / 'p.yaml', tmp_path / 'o.yaml', NAMESPACE, (),
+                                 None, [], None, 10.0, 0, 30.0)
     r.add_client = probe.node.create_client(SetParameters, 'add_character')
     r.remove_client = probe.node.create_client(SetParameters, 'remove_character')
     # The killed node's server: matched, never answering.
@@ -99,7 +99,7 @@ def test_unanswered_replay_is_asked_again_and_reaches_the_restarted_node(runner)
         assert ok, said
         assert said.startswith('ok (') and 'attempts' in said, said
         assert servers[0].requests.count('c3') >= 1 and servers[0].ids == {'c3'}
-        assert took < scene.SERVICE_TIMEOUT_S, took
+        assert took < scene_runner.SERVICE_TIMEOUT_S, took
     finally:
         for s in servers:
             s.close()
@@ -109,7 +109,8 @@ def test_a_repeat_answered_already_exists_counts_as_replayed(runner):
     # The live node takes the first request it sees but answers it too late; the repeat
     # is rejected as a duplicate, which means the join is in.
     servers: List[_Server] = []
-    _start_live_server_soon(servers, delay_s=0.0, slow_first_s=scene.REPLAY_ATTEMPT_S + 1.0)
+    _start_live_server_soon(servers, delay_s=0.0,
+                            slow_first_s=scene_runner.REPLAY_ATTEMPT_S + 1.0)
     try:
         deadline = time.monotonic() + 10.0
         while not servers and time.monotonic() < deadline:
@@ -125,9 +126,9 @@ def test_a_repeat_answered_already_exists_counts_as_replayed(runner):
 
 
 def test_replay_gives_up_with_a_reason_when_no_server_answers(runner, monkeypatch):
-    monkeypatch.setattr(scene, 'SERVICE_TIMEOUT_S', 5.0)
+    monkeypatch.setattr(scene_runner, 'SERVICE_TIMEOUT_S', 5.0)
     t = time.monotonic()
     ok, said = runner._replay('join', 'c3')
     assert not ok
     assert 'no answer from the synthesis node within 5 s' in said and 'attempts' in said, said
-    assert time.monotonic() - t < 5.0 + scene.REPLAY_ATTEMPT_S + 1.0
+    assert time.monotonic() - t < 5.0 + scene_runner.REPLAY_ATTEMPT_S + 1.0

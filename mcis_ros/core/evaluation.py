@@ -1,0 +1,216 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Motion against data: the metrics of ``mcis eval`` as functions of sequences and bundles.
+
+``scene_metrics`` measures a multi-character :class:`MotionSequence` (the seed's TS, HD,
+penetration); ``model_report`` generates chained two-person sequences with a model and
+compares them with the held-out test takes window by window (``mcis eval model --help``
+says exactly which windows each side uses).
+"""
+
+import math
+import time
+from typing import Dict, List, Optional, Sequence
+
+from mcis_ros.core import metrics
+from mcis_ros.core.errors import UserError
+from mcis_ros.core.metrics.kinematic import JERK_STENCIL
+from mcis_ros.core.motion.representation import feature_positions
+import numpy as np
+
+DEFAULT_PAIRS = 16
+DEFAULT_SECONDS = 10.0
+DEFAULT_FD_SECONDS = 2.0
+
+
+class EvaluationError(UserError, ValueError):
+    """An evaluation that the given data, split or lengths cannot support."""
+
+
+def scene_metrics(seq) -> Dict[str, object]:
+    """Return the ``mcis eval scene`` metrics of a MotionSequence (real characters only)."""
+    real = ~np.asarray(seq.virtual, dtype=bool)
+    pos = seq.positions[real]
+    active_clip = seq.active[:, real]
+    frames = seq.num_frames
+    active = metrics.per_frame(active_clip.astype(np.int64), seq.clip_starts,
+                               frames).astype(bool)  # (C, T)
+    bounds = [int(b) for b in seq.clip_starts[1:]]
+    both = active_clip[1:] & active_clip[:-1]  # present on both sides of each boundary
+    changed = metrics.changed_partners(seq.partners, seq.active)[:, real] & both
+    ts = metrics.transition_smoothness(pos, bounds, characters=both) if bounds else None
+    ts_r = (metrics.transition_smoothness(pos, bounds, characters=changed)
+            if bounds and changed.any() else None)
+    groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
+                               frames)[real]
+    return {
+        'ts': finite(ts.mean) if ts else None,
+        'ts_regroup': finite(ts_r.mean) if ts_r else None,
+        'hd': finite(metrics.hip_distance(pos, active)),
+        'penetration_rate': finite(metrics.penetration_rate(pos, groups, active=active)),
+        'foot_skate': finite(metrics.foot_skate(pos, seq.fps)),
+        'transitions': len(bounds),
+        'regroupings': int(changed.any(axis=1).sum()) if bounds else 0,
+        'characters': int(real.sum()),
+        'frames': frames,
+    }
+
+
+def spread_starts(length: int, frames: int) -> List[int]:
+    """Return ceil(length / frames) window starts evenly spread over [0, length - frames]."""
+    if length < frames:
+        return []
+    n = max(1, math.ceil(length / frames))
+    return [int(s) for s in np.round(np.linspace(0, length - frames, n))]
+
+
+def sliding_windows(sequences: Sequence, frames: int, stride: int):
+    """Cut sequences of pair positions (T, 2, 22, 3) into windows (N, frames, 2, 22, 3)."""
+    out = [seq[s:s + frames] for seq in sequences
+           for s in range(0, seq.shape[0] - frames + 1, stride)]
+    return np.stack(out) if out else np.zeros((0, frames, 2, 22, 3))
+
+
+def sequence_metrics(pos, fps: float, boundaries: Sequence[int]) -> Dict[str, float]:
+    """Compute the per-sequence metrics of pair positions (B, T, 2, 22, 3)."""
+    persons = np.swapaxes(pos, 1, 2)  # (B, 2, T, 22, 3)
+    peaks = [metrics.transition_smoothness(p, boundaries).per_transition for p in persons] \
+        if len(boundaries) else []
+    return {
+        'foot_skate': metrics.foot_skate(persons, fps),
+        'bone_length_cv': metrics.bone_length_cv(persons),
+        'penetration_rate': metrics.pair_penetration_rate(pos),
+        'partner_distance_mean_m': metrics.partner_distance(pos),
+        'hip_distance_m2': float(np.mean([metrics.hip_distance(p) for p in persons])),
+        'transition_smoothness': float(np.mean(np.concatenate(peaks))) if peaks else math.nan,
+    }
+
+
+def finite(x) -> Optional[float]:
+    """Return a float, or None for None, NaN and the infinities."""
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
+                 seconds: float = DEFAULT_SECONDS, fd_seconds: float = DEFAULT_FD_SECONDS,
+                 seed: int = 0, steps=None, threads: int = 0, spacing=None):
+    """
+    Return the report of ``mcis eval model`` and the generated positions (B, T, 2, 22, 3).
+
+    Raises EvaluationError on bad input.
+    """
+    # The sampler loads torch (seconds): only this function generates, so the metrics above
+    # stay importable without it.
+    from mcis_ros.core.sampler.clips import generate_pair_sequences, PairClipSampler
+    try:
+        test_set = data.subset(split['test'])
+        train_set = data.subset(split['train'])
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from exc
+    clip = bundle.clip_cfg
+    fps = float(clip.fps)
+    if abs(fps - data.fps) > 1e-6:
+        raise EvaluationError(f'the model runs at {fps:g} fps but the data set at '
+                              f'{data.fps:g} fps')
+    frames = int(round(seconds * fps))
+    fd_frames = int(round(fd_seconds * fps))
+    if frames < JERK_STENCIL:
+        raise EvaluationError(f'--seconds {seconds:g} is {frames} frames; need at least 4')
+    if not 2 <= fd_frames <= frames:
+        raise EvaluationError(f'--fd-seconds {fd_seconds:g} is {fd_frames} frames; need 2 to '
+                              f'{frames} (--seconds)')
+    if not test_set.takes or not train_set.takes:
+        raise EvaluationError('the split needs test and train takes')
+    longest = max(t.num_frames for t in test_set.takes)
+    if longest < frames:
+        raise EvaluationError(f'--seconds {seconds:g} ({frames} frames) is longer than every '
+                              f'test take (longest {longest} frames)')
+    num_clips = 1 + max(0, math.ceil((frames - clip.window) / clip.clip_frames))
+    if num_clips > 1 and clip.prefix_frames < 1:
+        raise EvaluationError(f'a model without prefix frames cannot chain clips; '
+                              f'--seconds must be at most {clip.window / fps:g}')
+    boundaries = [clip.window + k * clip.clip_frames for k in range(num_clips - 1)]
+
+    # Model side: chained sequences, trimmed to the requested length.
+    t0 = time.monotonic()
+    try:
+        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads)
+        feats = generate_pair_sequences(sampler, pairs, num_clips, seed=seed)
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from exc
+    gen_s = time.monotonic() - t0
+    model_pos = feature_positions(feats[:, :frames])  # (B, T, 2, 22, 3)
+
+    # Data side: the test takes as windows of the same length.
+    takes = [np.swapaxes(t.positions, 0, 1) for t in test_set.takes]  # (L, 2, 22, 3) each
+    starts = {t.name: spread_starts(t.num_frames, frames) for t in test_set.takes}
+    data_pos = np.stack([seq[s:s + frames] for seq, t in zip(takes, test_set.takes)
+                         for s in starts[t.name]])
+
+    model_m = sequence_metrics(model_pos, fps, boundaries)
+    data_m = sequence_metrics(data_pos, fps, boundaries)
+
+    # Frechet distance on kinematic features of shorter sliding windows.
+    stride = max(1, fd_frames // 2)
+    win_model = sliding_windows(list(model_pos), fd_frames, stride)
+    win_test = sliding_windows(takes, fd_frames, stride)
+    win_train = sliding_windows([np.swapaxes(t.positions, 0, 1) for t in train_set.takes],
+                                fd_frames, stride)
+    rng = np.random.default_rng(seed)
+    if win_train.shape[0] > win_model.shape[0]:
+        pick = np.sort(rng.choice(win_train.shape[0], win_model.shape[0], replace=False))
+        win_train = win_train[pick]
+    counts = {'model_windows': int(win_model.shape[0]), 'test_windows': int(win_test.shape[0]),
+              'train_windows': int(win_train.shape[0])}
+    if min(counts.values()) < 2:
+        raise EvaluationError(f'the Frechet distance needs at least 2 windows per side, got '
+                              f'{counts}; use more --pairs or a shorter --fd-seconds')
+    f_test = metrics.kinematic_features(win_test, fps)
+    f_model = metrics.standardize(metrics.kinematic_features(win_model, fps), f_test)
+    f_train = metrics.standardize(metrics.kinematic_features(win_train, fps), f_test)
+    f_test = metrics.standardize(f_test, f_test)
+    model_m['frechet_distance'] = metrics.frechet_distance(f_model, f_test)
+    data_m['frechet_distance'] = metrics.frechet_distance(f_train, f_test)
+
+    report = {name: {'model': finite(model_m[name]), 'data': finite(data_m[name])}
+              for name in model_m}
+    report['meta'] = {
+        'model_data_version': bundle.data_version,
+        'model_parameters': int(bundle.model.num_parameters()),
+        'data_version': data.data_version,
+        'test_takes': [t.name for t in test_set.takes],
+        'fps': fps,
+        'pairs': int(pairs),
+        'seconds': frames / fps,
+        'frames': frames,
+        'clips': num_clips,
+        'clip_frames': clip.clip_frames,
+        'prefix_frames': clip.prefix_frames,
+        'clip_boundaries': boundaries,
+        'steps': int(sampler.steps), 'spacing': sampler.spacing,
+        'eta': float(sampler.eta),
+        'seeds': {'generation': int(seed), 'train_windows': int(seed)},
+        'generation_s': round(gen_s, 3),
+        'data_windows': int(data_pos.shape[0]),
+        'data_window_starts': starts,
+        'transition_window': metrics.DEFAULT_TS_WINDOW,
+        'frechet': dict(counts, window_frames=fd_frames, stride_frames=stride,
+                        features=list(metrics.KINEMATIC_FEATURE_NAMES),
+                        standardized_by='test windows',
+                        data_side='train windows (as many as the model has) vs test windows'),
+    }
+    return report, model_pos
