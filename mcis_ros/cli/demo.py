@@ -28,6 +28,7 @@ from pathlib import Path
 import sys
 
 from mcis_ros.cli.common import CliError, positive_float, positive_int
+from mcis_ros.core import paths
 
 JOIN_AT_S = 7.0
 LEAVE_AT_S = 13.0
@@ -55,7 +56,6 @@ def register(sub) -> None:
 
 
 def _policy() -> list:
-    from mcis_ros.core import paths
     try:
         paths.find(paths.DEFAULT_PLANNER)
         return []

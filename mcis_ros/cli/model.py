@@ -14,9 +14,11 @@
 
 """``mcis model``: model files (``import-intergen``: convert InterGen's released checkpoint)."""
 
+import dataclasses
 from pathlib import Path
 
 from mcis_ros.cli.common import CliError, existing_file, non_negative_int, positive_int
+from mcis_ros.core.config import ConfigError
 
 OUTPUTS = ('model.json', 'model.safetensors', 'text_encoder.json', 'text_encoder.safetensors')
 
@@ -53,10 +55,7 @@ def register(sub) -> None:
 
 
 def _import_intergen(args) -> int:
-    import dataclasses
-
-    from mcis_ros.core.config import ConfigError
-    from mcis_ros.core.model.intergen_import import (
+    from mcis_ros.core.model.intergen_import import (  # torch: only when importing
         import_intergen, INTERGEN_CLIP, IntergenImportError)
     try:
         clip = dataclasses.replace(

@@ -26,6 +26,12 @@ import argparse
 from pathlib import Path
 
 from mcis_ros.cli.common import CliError, positive_float, positive_int
+from mcis_ros.core import paths
+from mcis_ros.core.config import ConfigError
+from mcis_ros.core.motion.dataset import DatasetError, load_motion_set
+from mcis_ros.core.motion.sequence import from_take, MotionSequence, SequenceError
+from mcis_ros.viz.mcap_reader import McapReadError, read_marker_mcap
+from mcis_ros.viz.render import render, RenderConfig, RenderError
 
 TAKE_DEFAULT_DURATION_S = 15.0
 OUTPUT_FORMATS = ('.gif', '.mp4', '.png')
@@ -84,7 +90,6 @@ def _non_negative_float(value: str) -> float:
 
 
 def _read_sequence(path: Path):
-    from mcis_ros.core.motion.sequence import MotionSequence, SequenceError
     try:
         seq = MotionSequence.load(path)
     except SequenceError as exc:
@@ -93,7 +98,6 @@ def _read_sequence(path: Path):
 
 
 def _read_mcap(path: Path):
-    from mcis_ros.viz.mcap_reader import McapReadError, read_marker_mcap
     try:
         seq = read_marker_mcap(path)
     except McapReadError as exc:
@@ -106,9 +110,6 @@ INPUT_READERS = {'.npz': _read_sequence, '.mcap': _read_mcap}
 
 
 def _read_take(name: str, data):
-    from mcis_ros.core import paths
-    from mcis_ros.core.motion.dataset import DatasetError, load_motion_set
-    from mcis_ros.core.motion.sequence import from_take
     try:
         motion_set = load_motion_set(data or paths.find(paths.DEFAULT_DATA))
         take = motion_set.subset([name]).takes[0]
@@ -138,8 +139,6 @@ def _render(args) -> int:
         raise CliError(f'{out}: unknown output format {out.suffix or "(no suffix)"!r} '
                        f'(use {", ".join(OUTPUT_FORMATS)})')
     seq, title = _load(args)
-    from mcis_ros.core.config import ConfigError
-    from mcis_ros.viz.render import render, RenderConfig, RenderError
     options = {'render_fps': args.fps, 'colour': args.colour, 'virtual': args.virtual,
                'trail_s': args.trail_s, 'sheet_frames': args.sheet_frames}
     options = {k: v for k, v in options.items() if v is not None}

@@ -23,7 +23,9 @@ import time
 from mcis_ros.cli.common import CliError, non_negative_int, positive_float, positive_int
 from mcis_ros.core import paths
 from mcis_ros.core.config import (
-    ClipConfig, ConfigError, DiffusionConfig, LossConfig, ModelConfig, TrainConfig)
+    ClipConfig, ConfigError, DiffusionConfig, LossConfig, ModelConfig, PlannerConfig,
+    TrainConfig)
+from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
 
 
 def register(sub) -> None:
@@ -86,8 +88,7 @@ def _override(cfg, **values):
 
 def _train_model(args) -> int:
     t_start = time.monotonic()
-    from mcis_ros.core.model.train import Trainer, TrainSetup
-    from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
+    from mcis_ros.core.model.train import Trainer, TrainSetup  # torch: only when training
     try:
         setup = TrainSetup(
             model=_override(ModelConfig(), latent_dim=args.latent_dim,
@@ -130,7 +131,6 @@ def _train_model(args) -> int:
 
 def _train_planner(args) -> int:
     import torch
-    from mcis_ros.core.config import PlannerConfig
     from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
     from mcis_ros.core.planner.train import train_planner
     try:

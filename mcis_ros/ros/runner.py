@@ -17,7 +17,7 @@
 The scene runner: the live scene without ``ros2 launch`` (the pip path of ``mcis scene``).
 
 The four nodes (synthesis, clustering, planner, visualizer) run as child processes of this
-Python (``python -m mcis_ros.ros.runner NODE``), each with ``--ros-args --params-file
+Python (``python -m mcis_ros.ros.child NODE``), each with ``--ros-args --params-file
 <scene.yaml> --params-file <overrides> -r __ns:=/<namespace>``. The parameter file is the
 one ``ros2 launch`` uses (defaults live once); command-line options become a second file
 keyed by each node's full name, which rcl applies after the first (a plain ``-p
@@ -42,7 +42,6 @@ Rendering the recording is ``mcis scene``'s own (``mcis_ros/cli/scene.py``).
 """
 
 import faulthandler
-import importlib
 import os
 from pathlib import Path
 import signal
@@ -58,6 +57,7 @@ from mcis_ros.core.config import ConfigError
 from mcis_ros.core.errors import UserError
 from mcis_ros.core.node_params import (
     nest, node_defaults, PARAMS_KEY, read_params_file, resolve)
+from mcis_ros.ros.child import CHILD_MODULE, NODES, PARENT_ENV
 from mcis_ros.ros.qos import transport_environment
 from mcis_ros.ros.recorder import GraphRecorder, McapRecorder
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -69,7 +69,6 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 import yaml
 
-NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
 CONFIG_ERROR_EXIT = 2                       # a node's exit code for bad parameters
 CLEAN_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
 BACKOFF_S = (0.5, 8.0)                      # first and longest wait before a restart
@@ -81,7 +80,6 @@ STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
 SYNTHESIS_STATUS = 'mcis: synthesis'
 COUNTERS = ('underruns', 'late_frames', 'clips', 'cluster_fallbacks', 'undecided', 'ignored',
             'bad_messages')
-PARENT_ENV = 'MCIS_SCENE_PARENT'
 
 
 class RunnerError(UserError):
@@ -190,30 +188,6 @@ def write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str,
 
 
 # ---------------------------------------------------------------------- children
-def _die_with_parent() -> None:
-    """Ask Linux to SIGTERM this process when the runner dies (rclpy stops cleanly on it)."""
-    try:
-        import ctypes
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return
-    parent = os.environ.get(PARENT_ENV)
-    if parent and os.getppid() != int(parent):
-        sys.exit(0)  # the runner is already gone
-
-
-def child_main(argv: List[str]) -> int:
-    """Run one node (``argv[0]``) with the ROS arguments that follow; used by the runner."""
-    if not argv or argv[0] not in NODES:
-        print(f'usage: python -m mcis_ros.ros.runner {{{",".join(NODES)}}} --ros-args ...',
-              file=sys.stderr)
-        return 2
-    _die_with_parent()
-    module = importlib.import_module(f'mcis_ros.nodes.{argv[0]}')
-    sys.argv = [argv[0]] + argv[1:]
-    return int(module.main() or 0)
-
-
 class _Child:
     """One supervised node process."""
 
@@ -274,7 +248,7 @@ class SceneRunner:
         env[PARENT_ENV] = str(os.getpid())
         ros_args = ['--ros-args', '--params-file', str(params_file), '--params-file',
                     str(overrides_file), '-r', f'__ns:=/{self.namespace}']
-        self.children = {n: _Child(n, [sys.executable, '-m', 'mcis_ros.ros.runner', n]
+        self.children = {n: _Child(n, [sys.executable, '-m', CHILD_MODULE, n]
                                    + ros_args, env) for n in nodes}
         self.stop_event = threading.Event()
         self.stop_reason = ''
@@ -594,7 +568,3 @@ class SceneRunner:
             'tracked': self.tracked, 'joint_states': rates, 'diagnostics': self.statuses,
             'files': files,
         }
-
-
-if __name__ == '__main__':
-    sys.exit(child_main(sys.argv[1:]))
