@@ -35,6 +35,7 @@ from mcis_ros.cli.common import (
     CliError, existing_file, non_negative_int, positive_float, positive_int)
 from mcis_ros.core.config import PLANNER_POLICIES
 from mcis_ros.core.node_params import scene_yaml
+from mcis_ros.ros.child import NODES
 
 
 def register(sub) -> None:
@@ -159,7 +160,7 @@ def _scene(args) -> int:
         sys.stdout.write(scene_yaml())
         return 0
     # the runner loads rclpy and the message packages: imported when a scene runs
-    from mcis_ros.ros.runner import configure, NODES, SceneRunner, write_overrides
+    from mcis_ros.ros.runner import configure, SceneRunner, write_overrides
     duration = args.duration
     events = [(at, 'join', cid) for at, cid in args.join_at] + \
         [(at, 'leave', cid) for at, cid in args.leave_at]

@@ -18,7 +18,8 @@
 A killed synthesis node's ``add_character`` service stays matched until its participant's lease
 runs out; here that is a server node that is never spun (it never answers), beside which the
 "restarted" server appears only after the first request is out. The runner must ask again,
-and must take the answer "already exists" to a repeat as done.
+and must take the answer "already exists" to a repeat as done. Also the runner's public
+``on_message`` hook, which the live benchmark watches a run through.
 """
 
 import threading
@@ -26,11 +27,13 @@ import time
 from typing import List
 
 from conftest import Probe
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.ros import runner as scene_runner
 import pytest
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
+from rclpy.serialization import serialize_message
 
 NAMESPACE = '/mcis_replay'
 
@@ -132,3 +135,26 @@ def test_replay_gives_up_with_a_reason_when_no_server_answers(runner, monkeypatc
     assert not ok
     assert 'no answer from the synthesis node within 5 s' in said and 'attempts' in said, said
     assert time.monotonic() - t < 5.0 + scene_runner.REPLAY_ATTEMPT_S + 1.0
+
+
+def test_on_message_sees_every_message_after_the_runners_own_bookkeeping(tmp_path):
+    # The hook the live benchmark watches a run through (no subclass, no private method).
+    seen = []
+
+    def on_message(topic, type_name, data, t_ns):
+        seen.append((topic, type_name, t_ns, r.synthesis_status().get('underruns'), r.t0))
+
+    r = scene_runner.SceneRunner(tmp_path / 'p.yaml', tmp_path / 'o.yaml', NAMESPACE, (),
+                                 None, [], None, 10.0, 0, 30.0, on_message=on_message,
+                                 topic_filter=lambda topic: True)
+    status = DiagnosticStatus(name=scene_runner.SYNTHESIS_STATUS,
+                              values=[KeyValue(key='underruns', value='3')])
+    diagnostics = serialize_message(DiagnosticArray(status=[status]))
+    assert r.synthesis_status() == {} and r.elapsed() == 0.0 and r.node_pids() == {}
+    r._on_message('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', diagnostics, 5)
+    states = f'/{r.namespace}/characters/c0/joint_states'
+    r._on_message(states, 'sensor_msgs/msg/JointState', b'', 6)
+    assert seen[0] == ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 5, '3', None)
+    assert seen[1][:3] == (states, 'sensor_msgs/msg/JointState', 6)
+    assert seen[1][4] is not None  # the first joint state started the clock before the hook
+    assert r.joint_states['c0'][0] == 1
