@@ -605,14 +605,17 @@ class LiveConfig:
         check_fields(self)
 
 
+# The planner's re-grouping policies (the planner node, mcis generate/scene/bench --policy).
 PLANNER_POLICIES = ('learned', 'random', 'keep')
+_PLANNER_POLICIES_TEXT = (', '.join(f"'{p}'" for p in PLANNER_POLICIES[:-1])
+                          + f" or '{PLANNER_POLICIES[-1]}'")
 
 
 @dataclass(frozen=True)
 class PlannerNodeConfig:
     """The planner node: which policy decides the re-grouping of each cluster."""
 
-    policy: str = param('learned', "re-grouping policy: 'learned', 'random' or 'keep'",
+    policy: str = param('learned', f're-grouping policy: {_PLANNER_POLICIES_TEXT}',
                         choices=PLANNER_POLICIES, read_only=True)
     planner: str = param('', 'planner weights stem (empty: the shipped planner)', read_only=True)
     seed: int = param(0, 'seed of the random policy', ge=0, read_only=True)
