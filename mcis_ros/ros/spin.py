@@ -34,6 +34,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 InvalidHandle = _rclpy.InvalidHandle
+RCLError = _rclpy.RCLError
 
 
 def spin(executor: Executor, node, max_invalid: int = 1000,
@@ -49,7 +50,10 @@ def spin(executor: Executor, node, max_invalid: int = 1000,
     come and go. rclpy raises ``InvalidHandle`` ("destruction was requested") when an entity
     is destroyed by another thread while the executor is adding it to its wait set; the
     executor then only needs a new wait set, so the wait is retried instead of ending the
-    node. More than ``max_invalid`` such errors in a row are re-raised (a real fault).
+    node. More than ``max_invalid`` such errors in a row are re-raised (a real fault). An
+    ``RCLError`` once the context is no longer valid ends the loop: rclpy's SIGINT handler
+    shuts the context down from another thread, possibly after the loop checked it, and the
+    next wait then fails to set up ("the given context is not valid").
     """
     retried = streak = 0
     while executor.context.ok() and not stop():
@@ -58,6 +62,10 @@ def spin(executor: Executor, node, max_invalid: int = 1000,
             streak = 0
         except ExternalShutdownException:
             break
+        except RCLError:
+            if executor.context.ok():
+                raise
+            break  # SIGINT shut the context down between the check and the wait's set-up
         except InvalidHandle as exc:
             retried += 1
             streak += 1
@@ -117,12 +125,15 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
     ``rclpy.init(args)``, the node, an executor (``threads`` > 1: a multi-threaded one), then
     :func:`spin` until the context shuts down (SIGINT, SIGTERM). A ``ValueError`` (a bad
     parameter: ``ConfigError``; a missing model) prints ``<name>: error: <message>`` and
-    returns 2; otherwise 0. The teardown (destroy the node, shut rclpy down) runs under
-    :func:`teardown_guard`. ``switch_interval_s`` sets the interpreter's thread switch interval
-    first. ``own_signals``: the process handles SIGINT and SIGTERM itself, as a flag the spin
-    loop checks between callbacks (a node whose one thread also runs the callbacks, where an
-    exception raised by a handler would land inside one), and the executor is shut down
-    before the node is destroyed, so that the context is still valid for its last messages.
+    returns 2; otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor
+    down (callbacks in flight get 1 s; a multi-threaded executor's threads are joined: left to
+    the interpreter's exit, a worker sometimes kept a process that had been asked to stop
+    alive after the guard was cancelled), destroy the node, shut rclpy down.
+    ``switch_interval_s`` sets the interpreter's thread switch interval first.
+    ``own_signals``: the process handles SIGINT and SIGTERM itself, as a flag the spin loop
+    checks between callbacks (a node whose one thread also runs the callbacks, where an
+    exception raised by a handler would land inside one), so that the context is still valid
+    for the node's last messages.
     """
     if switch_interval_s is not None:
         sys.setswitchinterval(switch_interval_s)
@@ -147,7 +158,7 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
         return 2
     finally:
         guard = teardown_guard(name)
-        if own_signals and executor is not None:
+        if executor is not None:  # waits for callbacks in flight, joins executor threads
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()

@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 
-from mcis_ros.ros.spin import InvalidHandle, spin
+from mcis_ros.ros.spin import InvalidHandle, RCLError, spin
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -98,6 +98,41 @@ def test_a_persistent_fault_is_raised_not_hidden(ros_domain):
         node.destroy_node()
     with pytest.raises(KeyError):
         out['retried']
+
+
+class _LateShutdownExecutor(SingleThreadedExecutor):
+    """Shut the context down inside the wait, as rclpy's SIGINT handler may after the check."""
+
+    def spin_once(self, timeout_sec=None):
+        self.context.try_shutdown()
+        super().spin_once(timeout_sec=timeout_sec)  # RCLError: the context is not valid
+
+
+def test_a_context_shut_down_after_the_check_ends_the_spin(ros_domain):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('spin_probe', context=context)
+    executor = _LateShutdownExecutor(context=context)
+    executor.add_node(node)
+    try:
+        assert spin(executor, node) == 0
+    finally:
+        node.destroy_node()
+    live = rclpy.Context()
+    rclpy.init(context=live)
+    node = rclpy.create_node('spin_probe', context=live)
+
+    class _Broken(SingleThreadedExecutor):
+
+        def spin_once(self, timeout_sec=None):
+            raise RCLError('failed while the context is valid')
+
+    try:
+        with pytest.raises(RCLError):  # a real fault is not hidden
+            spin(_Broken(context=live), node)
+    finally:
+        node.destroy_node()
+        live.try_shutdown()
 
 
 def test_teardown_guard_ends_a_hung_teardown_and_cancels_cleanly():
