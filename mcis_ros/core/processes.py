@@ -13,20 +13,116 @@
 # limitations under the License.
 
 """
-Child processes of the live graph and their CPU scheduling (Linux policies).
+Child processes of the live graph, the clip pipe between them, and their CPU scheduling.
 
-The synthesis node runs two ``spawn``-ed children, the scene (generation) and the joint-state
-stream: :func:`start_child` starts one with a pipe and waits for its first message
-(``('ok', info)`` or ``('error', reason)``), :func:`stop_child` asks it to stop and then
-makes sure. :func:`set_fifo` and :func:`set_policy` change the calling thread's scheduling
-and return the refusal instead of raising, so a child can report it to its parent.
+The synthesis node runs two ``spawn``-ed children, the scene (generation) and the stream:
+:func:`start_child` starts one with a pipe and waits for its first message (``('ok', info)``
+or ``('error', reason)``), :func:`stop_child` asks it to stop and then makes sure (a child
+that a SIGSTOP holds is continued first, :func:`resume`). :func:`set_fifo` and
+:func:`set_policy` change the calling thread's scheduling and return the refusal instead of
+raising, so a child can report it to its parent.
+
+The clip pipe (:func:`clip_pipe`) carries each generated clip's joint values from the scene
+child straight to the stream child, which publishes everything on the frame grid: the node
+that created the pipe and handed one end to each child at spawn only gets metadata back. The
+stream child reads it without ever blocking (:class:`ClipReceiver`), so a sender that is
+stopped (generation_yield_ms), slow or gone in the middle of a clip never delays a frame.
+Both ends belong to children of the same node: nothing from outside is ever unpickled.
 """
 
+import fcntl
 import multiprocessing as mp
 import os
-from typing import Any, Callable, Dict, Optional, Tuple, Type
+import pickle
+import signal
+import struct
+import time
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple, Type
+
+import numpy as np
 
 POLICIES = {'batch': 'SCHED_BATCH', 'idle': 'SCHED_IDLE'}
+
+_LENGTH = struct.Struct('!Q')     # the clip pipe's frame header: payload bytes
+_PIPE_BYTES = 1 << 20             # pipe capacity asked for (Linux pipe-max-size default)
+
+
+class ClipValues(NamedTuple):
+    """One clip's joint values, as the scene child sends them to the stream child."""
+
+    index: int                       # the clip index
+    start: int                       # its first global frame
+    frames: int                      # its length (a clip of only virtual characters too)
+    values: Dict[str, np.ndarray]    # id -> (frames, 69) joint values, unwrapped over time
+    virtual: Dict[str, bool]         # id -> virtual flag, the same ids
+
+
+def clip_pipe() -> Tuple[Any, Any]:
+    """Return (receiving end, sending end) of a clip pipe; pass each to one spawned child."""
+    receiver, sender = mp.get_context('spawn').Pipe(duplex=False)
+    try:
+        fcntl.fcntl(sender.fileno(), fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+    except (AttributeError, OSError):  # not Linux, or above the limit: the default size
+        pass
+    return receiver, sender
+
+
+class ClipSender:
+    """The scene child's end of the clip pipe: whole messages, blocking while the pipe is full."""
+
+    def __init__(self, conn):
+        self.conn = conn  # the Connection from clip_pipe() (only its descriptor is used)
+
+    def send(self, clip: ClipValues) -> None:
+        """Send one clip (OSError when the stream child is gone)."""
+        data = pickle.dumps(clip, protocol=pickle.HIGHEST_PROTOCOL)
+        view = memoryview(_LENGTH.pack(len(data)) + data)
+        fd = self.conn.fileno()
+        while view:
+            view = view[os.write(fd, view):]
+
+    def close(self) -> None:
+        """Close this end (the receiver then sees the end of the pipe)."""
+        self.conn.close()
+
+
+class ClipReceiver:
+    """The stream child's end: reads what has arrived without blocking, returns whole clips."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        os.set_blocking(conn.fileno(), False)
+        self.buffer = bytearray()
+        self.closed = False  # the sender closed its end (or died)
+
+    def fileno(self) -> int:
+        """Return the descriptor (for select and multiprocessing.connection.wait)."""
+        return self.conn.fileno()
+
+    def read(self, until_ns: Optional[int] = None) -> List[ClipValues]:
+        """Take what is in the pipe (until ``until_ns`` wall time at most); the whole clips."""
+        while not self.closed and (until_ns is None or time.time_ns() < until_ns):
+            try:
+                chunk = os.read(self.conn.fileno(), _PIPE_BYTES)
+            except BlockingIOError:
+                break
+            if not chunk:
+                self.closed = True
+            self.buffer += chunk
+        clips = []
+        while len(self.buffer) >= _LENGTH.size:
+            (size,) = _LENGTH.unpack_from(self.buffer)
+            end = _LENGTH.size + size
+            if len(self.buffer) < end:
+                break
+            with memoryview(self.buffer)[_LENGTH.size:end] as view:
+                clips.append(pickle.loads(view))
+            del self.buffer[:end]
+        return clips
+
+    def close(self) -> None:
+        """Close this end."""
+        self.conn.close()
 
 
 def start_child(target: Callable, args: Tuple, name: str, timeout_s: float,
@@ -54,8 +150,14 @@ def start_child(target: Callable, args: Tuple, name: str, timeout_s: float,
 
 
 def stop_child(proc, conn, timeout_s: float = 5.0) -> None:
-    """Send ``('stop', ())``, wait ``timeout_s`` for the child to end, then terminate it."""
+    """
+    Send ``('stop', ())``, wait ``timeout_s`` for the child to end, then terminate it.
+
+    A child that a SIGSTOP holds (generation_yield_ms) is continued first, or it would never
+    answer.
+    """
     if proc.is_alive():
+        resume(proc.pid)
         try:
             conn.send(('stop', ()))
         except (OSError, BrokenPipeError):
@@ -65,6 +167,14 @@ def stop_child(proc, conn, timeout_s: float = 5.0) -> None:
         proc.terminate()
         proc.join(timeout=3.0)
     conn.close()
+
+
+def resume(pid: int) -> None:
+    """Continue process ``pid`` if a SIGSTOP holds it (harmless if it runs or is gone)."""
+    try:
+        os.kill(pid, signal.SIGCONT)
+    except OSError:
+        pass
 
 
 def set_fifo(priority: int) -> Optional[str]:

@@ -18,10 +18,11 @@ The planner node: decides a pairing for every 4-character cluster, once per clip
 Step 4 of the per-clip loop in docs/ros_interfaces.md. For each plan on the latched
 ``clusters`` topic (``clip`` = n) the node holds the last clip of every cluster member, from
 ``characters/<id>/trajectory`` (real) or ``virtual/<id>/trajectory`` (virtual) — subscriptions
-are created and destroyed by set difference as cluster membership changes. Which members are
-virtual comes from ``scene_state`` and the plan's spawned groups (an unknown id counts as
-real). A cluster is decided once all four members hold a trajectory of the same, newest clip
-(same ``header.stamp``) that is newer than the clip used for the previous plan:
+are created and destroyed as cluster membership changes (a ``CharacterRegistry``,
+mcis_ros/ros/registry.py). Which members are virtual comes from ``scene_state`` and the plan's
+spawned groups (an unknown id counts as real). A cluster is decided once all four members
+hold a trajectory of the same, newest clip (same ``header.stamp``) that is newer than the clip
+used for the previous plan:
 
 - ``learned``: ``LearnedPlanner.decide`` on the members' pelvis tracks (the shipped planner
   unless ``planner`` names one; the node does not start without a planner file);
@@ -51,6 +52,7 @@ from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.spin import teardown_guard
 import numpy as np
 import rclpy
@@ -72,6 +74,21 @@ class _Track:
     fps: float
     pelvis_xz: Optional[np.ndarray] = None   # (F, 2) motion frame, m (learned policy only)
     heading: Optional[np.ndarray] = None     # (F,) rad
+
+
+class _Member:
+    """The trajectory subscription of one cluster member."""
+
+    def __init__(self, node: 'PlannerNode', cid: str, virtual: bool):
+        self.node = node
+        self.topic = topics.character(cid, 'trajectory', virtual)
+        self.sub = node.create_subscription(
+            JointTrajectory, self.topic, functools.partial(node._on_trajectory, cid, self),
+            qos.events(2), event_callbacks=qos.quiet_subscription())
+
+    def close(self) -> None:
+        self.node.destroy_subscription(self.sub)
+        self.node.tracks.pop(self.topic, None)
 
 
 def load_learned(stem: str) -> LearnedPlanner:
@@ -124,8 +141,8 @@ class PlannerNode(Node):
         self.learned = load_learned(cfg.planner) if cfg.policy == 'learned' else None
         self.rng = np.random.default_rng(cfg.seed)
         self.virtual: Dict[str, bool] = {}
-        self.subs: Dict[str, object] = {}       # topic -> subscription
-        self.member_topic: Dict[str, str] = {}  # member -> its trajectory topic
+        self.members = CharacterRegistry(     # member -> its trajectory subscription
+            lambda cid, virtual: _Member(self, cid, virtual))
         self.tracks: Dict[str, _Track] = {}     # topic -> last clip received
         self.newest_ns = -1                     # newest clip stamp received
         self.floor_ns = -1                      # clip stamp used for the previous plan
@@ -193,9 +210,10 @@ class PlannerNode(Node):
         self.wait_timer.reset()
         self._try_decide()
 
-    def _on_trajectory(self, topic: str, msg: JointTrajectory) -> None:
-        if topic not in self.subs:
+    def _on_trajectory(self, cid: str, member: _Member, msg: JointTrajectory) -> None:
+        if self.members.get(cid) is not member:
             return  # destroyed in the meantime
+        topic = member.topic
         t0 = time.perf_counter()
         try:
             # The learned policy's features are taken here, off the plan -> decision path.
@@ -217,22 +235,18 @@ class PlannerNode(Node):
 
     def _sync_subscriptions(self) -> None:
         """Subscribe to the trajectories of the plan's cluster members, and only those."""
-        members = {c for m in self.plan.clusters.values() for c in m}
-        self.member_topic = {c: topics.character(c, 'trajectory', self.virtual.get(c, False))
-                             for c in members}
-        wanted = set(self.member_topic.values())
-        for topic in sorted(set(self.subs) - wanted):
-            self.destroy_subscription(self.subs.pop(topic))
-            self.tracks.pop(topic, None)
-        for topic in sorted(wanted - set(self.subs)):
-            self.subs[topic] = self.create_subscription(
-                JointTrajectory, topic, functools.partial(self._on_trajectory, topic),
-                qos.events(2), event_callbacks=qos.quiet_subscription())
+        self.members.sync({c: self.virtual.get(c, False)
+                           for m in self.plan.clusters.values() for c in m})
+
+    def _track(self, member: str) -> Optional[_Track]:
+        """Return the last clip received from ``member``'s trajectory topic, if any."""
+        sub = self.members.get(member)
+        return None if sub is None else self.tracks.get(sub.topic)
 
     # ------------------------------------------------------------------ decisions
     def _clip_of(self, members: Sequence[str]) -> Optional[List[_Track]]:
         """Return the members' tracks if all four hold the same, newest, fresh clip."""
-        tracks = [self.tracks.get(self.member_topic.get(c, '')) for c in members]
+        tracks = [self._track(c) for c in members]
         if any(t is None for t in tracks):
             return None
         stamp = tracks[0].stamp_ns
@@ -242,7 +256,7 @@ class PlannerNode(Node):
         return tracks
 
     def _fresh(self, member: str) -> bool:
-        track = self.tracks.get(self.member_topic.get(member, ''))
+        track = self._track(member)
         return track is not None and track.stamp_ns == self.newest_ns > self.floor_ns
 
     def _try_decide(self) -> None:
@@ -298,7 +312,7 @@ class PlannerNode(Node):
         track_ms = np.array(self.track_ms) if self.track_ms else np.zeros(1)
         values = dict(self.stats, policy=self.policy, clip=self.last['clip'],
                       clusters=self.last['clusters'], decisions_last=self.last['decisions'],
-                      missing_last=self.last['missing'], subscriptions=len(self.subs),
+                      missing_last=self.last['missing'], subscriptions=len(self.members),
                       act_ms_p50=round(float(np.percentile(ms, 50)), 3),
                       act_ms_p99=round(float(np.percentile(ms, 99)), 3),
                       act_ms_max=round(float(ms.max()), 3),

@@ -13,15 +13,19 @@
 # limitations under the License.
 
 """
-The synthesis node: owns the interaction scene and the model, streams every character.
+The synthesis node: owns the interaction scene and the model, and the graph's services.
 
-A worker thread generates clip n+1 while clip n plays (``lookahead_clips`` ahead), running the
-per-clip protocol of docs/ros_interfaces.md (scene state -> clusters -> decisions), and
-publishes each clip's trajectories. The stream process (mcis_ros/ros/stream.py, a child with
-its own ROS node ``<name>_stream``) sleeps until each frame is due on the wall clock and
-publishes every real character's frame as ``sensor_msgs/JointState``; a frame that is due but
-not generated is an underrun (counted, the schedule waits). Joins and leaves arrive as
-services and take effect from the next generated clip.
+A worker thread has clip n+1 generated while clip n plays (``lookahead_clips`` ahead), running
+the per-clip protocol of docs/ros_interfaces.md (scene state -> clusters -> decisions). Two
+child processes do the per-frame work: the scene process (mcis_ros/core/interaction/remote.py)
+generates each clip and sends its joint values straight to the stream process
+(mcis_ros/ros/stream.py, its own ROS node ``<name>_stream``) over a pipe this node creates,
+and the stream process publishes everything on the frame grid: every real character's
+``sensor_msgs/JointState`` when its frame is due (a frame that is due but not generated is an
+underrun: counted, the schedule waits), the tracked list and each clip's trajectories. This
+node only gets each clip's metadata back; it publishes the latched per-character
+``robot_description``, the scene state and (as a fallback) the clusters, and answers the join
+and leave services, which take effect from the next generated clip.
 """
 
 from collections import deque
@@ -33,19 +37,19 @@ from typing import Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core import paths
-from mcis_ros.core.config import LiveConfig, SceneConfig, TRAJECTORY_LEAD_MS
+from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
-from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
+from mcis_ros.core.interaction.remote import SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.motion.skeleton import Skeleton
-from mcis_ros.core.motion.urdf import character_urdf, joint_state_names
+from mcis_ros.core.motion.urdf import character_urdf
 from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.serialized import CharacterMessages
+from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.spin import spin, teardown_guard
-from mcis_ros.ros.stream import StreamProcess, StreamProcessError, time_to_open_ns
+from mcis_ros.ros.stream import start_children, StreamProcessError, StreamSettings
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -54,43 +58,31 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
-
-
-TRAJECTORY_BURST = 4         # trajectories published back to back ...
-TRAJECTORY_PAUSE_S = 0.004   # ... then a pause, so that the readers keep up
 
 
 @dataclass
 class _Queued:
     start: int                      # first global frame
     length: int
-    ids: frozenset                  # every character of the clip, real and virtual
+    virtual: Dict[str, bool]        # every character of the clip, real and virtual
 
 
-class _Publishers:
-    """Per-character trajectory and description publishers (joint states: the stream)."""
+class _Description:
+    """A character's latched URDF (``robot_description``) publisher."""
 
     def __init__(self, node: Node, cid: str, virtual: bool, urdf: str):
         self.node = node
-        self.virtual = virtual
-        self.names = joint_state_names(f'{cid}/')
-        quiet = qos.quiet_publisher()  # no QoS-event handlers (mcis_ros/ros/qos.py)
-        self.trajectory = node.create_publisher(
-            JointTrajectory, topics.character(cid, 'trajectory', virtual), qos.events(2),
-            event_callbacks=quiet)
-        self.description = node.create_publisher(
+        self.pub = node.create_publisher(
             String, topics.character(cid, 'robot_description', virtual), qos.latched(),
-            event_callbacks=quiet)
-        self.description.publish(conv.string(urdf))
-        # Pre-serialized messages refreshed in place (mcis_ros/ros/serialized.py): rclpy's
-        # field-by-field conversion of 30 points of 69 joints takes 5 times as long.
-        self.messages = CharacterMessages(self.names, lambda reason: node.get_logger().warn(
-            f'serialized fast path off ({reason}); plain messages', once=True))
+            event_callbacks=qos.quiet_publisher())  # no QoS-event handlers (ros/qos.py)
+        self.pub.publish(conv.string(urdf))
 
-    def destroy(self) -> None:
-        for pub in (self.trajectory, self.description):
-            self.node.destroy_publisher(pub)
+    def close(self) -> None:
+        self.node.destroy_publisher(self.pub)
+
+
+def _stream_settings(live: LiveConfig) -> StreamSettings:
+    return StreamSettings(live.frame_id, live.publish_virtual, live.trajectory_quiet_ms)
 
 
 class SynthesisNode(Node):
@@ -104,36 +96,18 @@ class SynthesisNode(Node):
             'generation_yield_ms'))
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
-        model = live.model or str(paths.find(paths.DEFAULT_MODEL))
-        # The scene and the model live in a child process: generation never holds this
-        # process's interpreter lock while the stream publishes (see core/interaction/remote).
-        try:
-            self.scene = SceneProcess(model, self.scene_params.config, live.seed,
-                                      live.sample_steps, live.threads,
-                                      niceness=live.generation_niceness,
-                                      policy=live.generation_policy,
-                                      backend=live.model_backend,
-                                      spacing=None if live.sample_spacing == 'model'
-                                      else live.sample_spacing)
-        except SceneProcessError as exc:
-            raise ValueError(str(exc)) from exc
-        if abs(self.scene.clip_cfg['fps'] - live.fps) > 1e-6:
-            self.scene.close()
-            raise ValueError(f'fps {live.fps} differs from the model frame rate '
-                             f'{self.scene.clip_cfg["fps"]}')
+        # Two children (mcis_ros/ros/stream.py, start_children): the scene process generates
+        # (never holding this process's interpreter lock) and sends each clip's joint values
+        # over a pipe to the stream process, which publishes everything on the frame grid.
+        self.scene, self.stream = start_children(
+            self.get_namespace(), f'{self.get_name()}_stream', live,
+            live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
+            _stream_settings(live))
         self.get_logger().info(f'denoiser on {self.scene.backend} '
                                f'(model_backend {live.model_backend})')
         if self.scene.policy_refused:
             self.get_logger().warn(f'generation_policy {self.scene.policy_refused}; the '
                                    'generation process runs with normal scheduling')
-        # The joint-state stream: a process of its own, so that a due frame never waits for
-        # this process's interpreter lock (mcis_ros/ros/stream.py).
-        try:
-            self.stream = StreamProcess(self.get_namespace(), f'{self.get_name()}_stream',
-                                        live.fps, live.stream_priority)
-        except StreamProcessError as exc:
-            self.scene.close()
-            raise ValueError(str(exc)) from exc
         if self.stream.fifo_refused:
             self.get_logger().warn(
                 f'stream_priority {live.stream_priority}: SCHED_FIFO refused '
@@ -142,19 +116,15 @@ class SynthesisNode(Node):
         elif live.stream_priority:
             self.get_logger().info(f'stream on SCHED_FIFO priority {live.stream_priority}')
         self.w = int(self.scene.clip_cfg['clip_frames'])
-        if live.generation_yield_ms > 0:
-            # While a whole clip is buffered, generation can spare a few ms of each frame.
-            self.stream.yield_to(self.scene.pid, live.generation_yield_ms, self.w)
         self.scene_params.on_change = self._on_scene_config
+        self.params.on_change = lambda cfg: self.stream.configure(_stream_settings(cfg))
         self.counts = (0, 0, 0)
         self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
-        self.queued: Deque[_Queued] = deque()  # clips handed to the stream, not yet over
-        self.pubs: Dict[str, _Publishers] = {}
-        self.pubs_lock = threading.Lock()
-        self.last_values: Dict[str, np.ndarray] = {}
+        self.queued: Deque[_Queued] = deque()  # clips sent to the stream, not yet over
+        self.descriptions = CharacterRegistry(self._description)  # the worker's only
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
-                      'bad_messages': 0, 'trajectory_holds': 0}
+                      'bad_messages': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
@@ -162,7 +132,6 @@ class SynthesisNode(Node):
         self.plan_event = threading.Event()
         self.decision_event = threading.Event()
         self.running = True
-        self.t0_ns: Optional[int] = None       # frame 0's wall time until the stream has it
 
         io_group = ReentrantCallbackGroup()
         self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
@@ -183,14 +152,15 @@ class SynthesisNode(Node):
     # ------------------------------------------------------------------ generation
     def _work(self) -> None:
         try:
-            with self.lock:
-                result = self.scene.reset(self.params.config.characters)
-                self.counts = tuple(result['counts'])
-            # Give a clustering node a moment to discover us (bounded; it is optional).
+            # Give a clustering node a moment to discover us (bounded; it is optional), before
+            # the first clip starts the stream's clock.
             deadline = time.monotonic() + 2.0
             while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
-            self._buffer_clip(result)
+            with self.lock:
+                result = self.scene.reset(self.params.config.characters)
+                self.counts = tuple(result['counts'])
+            self._queue_clip(result)
             while self.running and rclpy.ok():
                 target, deadline = self._planning_round()
                 self._wait_for_room()  # the planner decides meanwhile
@@ -207,7 +177,7 @@ class SynthesisNode(Node):
                     self.counts = tuple(result['counts'])
                 self.stats['undecided'] += result['undecided_clusters']
                 self.stats['ignored'] += result['ignored_decisions']
-                self._buffer_clip(result)
+                self._queue_clip(result)
         except Exception as exc:  # noqa: B902 - report and stop the worker, not the process
             if not (self.running and rclpy.ok()):
                 return  # shutting down: the context (or the scene process) went away
@@ -268,91 +238,43 @@ class SynthesisNode(Node):
         while self.running and rclpy.ok():
             if not self.stream.alive:
                 raise StreamProcessError('the stream process has stopped')
-            self._retire_publishers()
+            self._retire()
             end = self.queued[-1].start + self.queued[-1].length if self.queued else 0
             ahead = end - self.stream.next_frame
             if ahead <= self.params.config.lookahead_clips * self.w:
                 return
             time.sleep(0.005)
 
-    def _buffer_clip(self, result) -> None:
-        """Queue a generated clip (joint values from the scene process), publish trajectories."""
-        live = self.params.config
-        values: Dict[str, np.ndarray] = {}
+    def _queue_clip(self, result) -> None:
+        """Take a clip's metadata (its values went to the stream); sync the descriptions."""
         for cid, (offsets, hinges) in result['skeletons'].items():
             if cid not in self.skeletons:
                 self.skeletons[cid] = Skeleton(offsets, name=cid, hinge_axes=hinges)
-        for cid, v in result['values'].items():
-            values[cid] = conv.unwrap_continuous(v, self.last_values.get(cid))
-            self.last_values[cid] = values[cid][-1]
-        self.last_values = {c: v for c, v in self.last_values.items() if c in values}
-        self.skeletons = {c: sk for c, sk in self.skeletons.items() if c in values}
-        virtual = {c: bool(result['virtual'].get(c, False)) for c in values}
-        start, length = int(result['start_frame']), len(next(iter(values.values())))
-        self._sync_publishers(virtual, self.skeletons)
-        start_ns = self._frame_time_ns(start)
-        self.stream.queue(result['clip_index'], start, length, self.t0_ns,
-                          {c: v for c, v in values.items() if not virtual[c]}, live.frame_id)
-        self.queued.append(_Queued(start, length, frozenset(values)))
-        # Paced: a burst of every character's ~35 KB clip at once overflows Fast DDS's
-        # shared-memory segment under load, and lost samples are repaired only seconds later
-        # (see docs/ros_interfaces.md, "DDS transport").
-        # And held back around each due frame (trajectory_quiet_ms): readers take a core for a
-        # burst, which the frame's subscribers need then.
-        for n, (cid, v) in enumerate(values.items()):
-            if n and n % TRAJECTORY_BURST == 0:
-                time.sleep(TRAJECTORY_PAUSE_S)
-            if n % TRAJECTORY_BURST == 0:
-                self._hold_for_frame(live)
-            with self.pubs_lock:
-                pubs = self.pubs.get(cid)
-                if pubs is not None and (not virtual[cid] or live.publish_virtual):
-                    pubs.trajectory.publish(pubs.messages.joint_trajectory(
-                        v, start_ns, live.fps, live.frame_id))
+        self.skeletons = {c: sk for c, sk in self.skeletons.items() if c in result['ids']}
+        virtual = {c: bool(result['virtual'].get(c, False)) for c in result['ids']}
+        self.queued.append(_Queued(int(result['start_frame']), int(result['frames']), virtual))
+        self._sync_descriptions()
         self.stats['clips'] += 1
 
-    def _hold_for_frame(self, live: LiveConfig) -> None:
-        """Sleep while a due frame is near (``trajectory_quiet_ms``, LiveConfig)."""
-        hold = time_to_open_ns(time.time_ns(), self.stream.t0_ns, 1e9 / live.fps,
-                               TRAJECTORY_LEAD_MS * 1e6, live.trajectory_quiet_ms * 1e6)
-        if hold > 0:
-            self.stats['trajectory_holds'] += 1
-            time.sleep(hold / 1e9)
+    def _description(self, cid: str, virtual: bool) -> _Description:
+        urdf = character_urdf(f'{cid}/', self.skeletons[cid], self.params.config.frame_id)
+        return _Description(self, cid, virtual, urdf)
 
-    def _frame_time_ns(self, frame: int) -> int:
-        """Return the wall time (ns) a frame is due: the stream's schedule, after underruns."""
-        t0 = self.stream.t0_ns
-        if t0 is None:
-            if self.t0_ns is None:
-                # Start streaming a little after the first clip exists.
-                self.t0_ns = time.time_ns() + int(0.2e9)
-            t0 = self.t0_ns
-        return t0 + int(round(frame * 1e9 / self.params.config.fps))
+    def _sync_descriptions(self) -> None:
+        """Keep descriptions of the characters of the clips from the playing one on."""
+        wanted: Dict[str, bool] = {}
+        for clip in self.queued:  # the newest clip decides a character's topic
+            wanted.update(clip.virtual)
+        self.descriptions.sync(wanted)
 
-    def _sync_publishers(self, virtual: Dict[str, bool], chars) -> None:
-        """Create publishers for the characters of a clip before it streams."""
-        live = self.params.config
-        with self.pubs_lock:
-            for cid, is_virtual in virtual.items():
-                pubs = self.pubs.get(cid)
-                if pubs is None or pubs.virtual != is_virtual:
-                    if pubs is not None:
-                        pubs.destroy()
-                    urdf = character_urdf(f'{cid}/', chars[cid], live.frame_id)
-                    self.pubs[cid] = _Publishers(self, cid, is_virtual, urdf)
-
-    def _retire_publishers(self) -> None:
-        """Destroy the publishers of characters in no clip from the one now playing on."""
+    def _retire(self) -> None:
+        """Forget played clips; a character leaves when no clip from the playing one has it."""
         frame, played = self.stream.next_frame, False
         while len(self.queued) > 1 and self.queued[1].start <= frame:
             self.queued.popleft()
             played = True
-        if not played:
-            return  # the playing clip is the same as at the last call: nobody left since
-        keep = set().union(*(q.ids for q in self.queued))
-        with self.pubs_lock:
-            for cid in [c for c in self.pubs if c not in keep]:
-                self.pubs.pop(cid).destroy()
+        if played:  # else the playing clip is the same as at the last call: nobody left since
+            self._sync_descriptions()
 
     def _on_scene_config(self, cfg: SceneConfig) -> None:
         with self.lock:
@@ -428,10 +350,6 @@ class SynthesisNode(Node):
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
-        if not stream['stream_alive']:
-            # A stream that died while it held generation (yielding) would leave it stopped
-            # and the worker waiting on it; close() continues it as well.
-            self.scene.resume()
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if healthy and not stream['underruns']
             else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,
@@ -452,10 +370,8 @@ class SynthesisNode(Node):
             self.worker.join(timeout=5.0)
         self.stream.close()
         self.scene.close()
-        with self.pubs_lock:
-            for pubs in self.pubs.values():
-                pubs.destroy()
-            self.pubs.clear()
+        if not self.worker.is_alive():
+            self.descriptions.close_all()
         return super().destroy_node()
 
 

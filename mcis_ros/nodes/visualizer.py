@@ -21,7 +21,8 @@ not tracked, the virtual characters), and per character its latched ``robot_desc
 (the skeleton, via ``urdf.skeleton_from_urdf``) and its motion: by default the
 ``trajectory`` of each clip played by its stamps (one message per clip instead of 30 a
 second), or with ``source:=joint_states`` the stream of a real character. Per-character
-subscriptions are created and destroyed as characters come and go (set difference). The
+subscriptions are created and destroyed as characters come and go (a ``CharacterRegistry``,
+mcis_ros/ros/registry.py). The
 markers follow ``mcis_ros.viz.marker_layout``; anything that left gets a DELETE. Malformed
 messages are counted on ``/diagnostics`` and ignored.
 """
@@ -35,12 +36,13 @@ from typing import Deque, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core.config import VisualizerConfig
+from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.params import ConfigParameters
+from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.spin import spin, teardown_guard
-from mcis_ros.ros.stream import next_on_grid_ns
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
@@ -88,7 +90,7 @@ class _Character:
                     profile, event_callbacks=quiet))
             self.description_sub = self.subs[0]
         except Exception:  # noqa: B902 - leave nothing behind, then report
-            self.destroy()
+            self.close()
             raise
 
     def release_description(self) -> None:
@@ -105,7 +107,7 @@ class _Character:
         started = [t for t in self.tracks if t.start_ns <= now_ns]
         return started[-1].sample(now_ns) if started else None
 
-    def destroy(self) -> None:
+    def close(self) -> None:
         for sub in self.subs:
             self.node.destroy_subscription(sub)
         self.subs = []
@@ -121,7 +123,9 @@ class VisualizerNode(Node):
                                        read_only=('source',))
         self.source = self.params.config.source
         # Every callback runs on the executor's one thread (main): no state is shared.
-        self.chars: Dict[str, _Character] = {}
+        self.chars: CharacterRegistry[_Character] = CharacterRegistry(
+            lambda cid, virtual: _Character(self, cid, virtual),
+            on_error=lambda cid, exc: self._bad(f'character id {cid!r}', exc))
         self.slots: Dict[str, int] = {}
         self.tracked: List[str] = []
         self.plan: Optional[RebalancePlan] = None
@@ -132,7 +136,7 @@ class VisualizerNode(Node):
         self.published_ns: Deque[int] = deque(maxlen=50)
         # The stream's frame grid (a due time, the frame period in ns), from the trajectory
         # stamps; None until one arrives (and under simulated time, where it does not apply).
-        self.grid: Optional[Tuple[int, int]] = None
+        self.clock: Optional[FrameClock] = None
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         cfg = self.params.config
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
@@ -180,19 +184,11 @@ class VisualizerNode(Node):
         return wanted
 
     def _sync(self) -> None:
-        """Create and destroy per-character subscriptions by set difference."""
-        wanted = self._wanted()
-        current = set(self.chars)
-        changed = {c for c in current & set(wanted) if self.chars[c].virtual != wanted[c]}
-        for cid in sorted((current - set(wanted)) | changed):
-            self.chars.pop(cid).destroy()
+        """Create and destroy per-character subscriptions (a virtual flag that flips: both)."""
+        added, removed = self.chars.sync(self._wanted())
+        for cid in removed:
             self.slots.pop(cid, None)
-        for cid in sorted(set(wanted) - set(self.chars)):
-            try:
-                self.chars[cid] = _Character(self, cid, wanted[cid])
-            except Exception as exc:  # noqa: B902 - an id that makes no topic name
-                self._bad(f'character id {cid!r}', exc)
-                continue
+        for cid in added:
             used = set(self.slots.values())
             self.slots[cid] = next(i for i in range(len(used) + 1) if i not in used)
 
@@ -223,7 +219,7 @@ class VisualizerNode(Node):
             return
         ch.tracks.append(track)
         if len(track.times_ns) > 1 and track.times_ns[1] > track.times_ns[0]:
-            self.grid = (track.start_ns, int(track.times_ns[1] - track.times_ns[0]))
+            self.clock = FrameClock(track.start_ns, int(track.times_ns[1] - track.times_ns[0]))
 
     # ------------------------------------------------------------------ output
     def _snapshot(self, now_ns: int) -> Tuple:
@@ -284,14 +280,14 @@ class VisualizerNode(Node):
     def _aim(self, now_ns: int) -> None:
         """Set the timer's next call ``frame_offset_ms`` after a due frame, an interval on."""
         cfg = self.params.config
-        if self.grid is None or cfg.frame_offset_ms <= 0 or self.sim_time:
+        if self.clock is None or cfg.frame_offset_ms <= 0 or self.sim_time:
             return
-        due, period = self.grid
+        period = self.clock.period_ns  # whole ns, from the stamps
         offset = int(cfg.frame_offset_ms * 1e6) % period
         interval = int(round(1e9 / cfg.rate_hz))
         # the aligned instant nearest to one interval from now (and not before cpu_budget's)
         earliest = max(now_ns + interval - period // 2, self.next_ns)
-        target = next_on_grid_ns(earliest, due, period, offset)
+        target = self.clock.next_on_grid(earliest, offset)
         self.timer.timer_period_ns = max(1_000_000, target - now_ns)
         self.timer.reset()
 
@@ -328,9 +324,7 @@ class VisualizerNode(Node):
             self.marker_pub.wait_for_all_acked(Duration(seconds=CLEAR_ACK_S))
         except Exception:  # noqa: B902 - best effort while shutting down
             pass
-        for ch in self.chars.values():
-            ch.destroy()
-        self.chars.clear()
+        self.chars.close_all()
         return super().destroy_node()
 
 

@@ -109,16 +109,6 @@ def trajectory_values(msg: JointTrajectory) -> np.ndarray:
     return np.array([np.asarray(p.positions, dtype=np.float64) for p in msg.points])
 
 
-def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.ndarray:
-    """Unwrap revolute joint values over time (and from the previous clip's last row)."""
-    v = np.asarray(values, dtype=np.float64).copy()
-    rev = slice(3, None)  # the three prismatic root joints stay as they are
-    if previous is not None:
-        v = np.concatenate([previous[None], v])
-    v[:, rev] = np.unwrap(v[:, rev], axis=0)
-    return v[1:] if previous is not None else v
-
-
 def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """
     Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69).
@@ -213,4 +203,4 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
 
 __all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',
            'pelvis_track', 'joint_positions', 'string', 'decisions_json', 'parse_decisions',
-           'parameter_values', 'spawn_request', 'unwrap_continuous', 'time_msg', 'time_ns']
+           'parameter_values', 'spawn_request', 'time_msg', 'time_ns']

@@ -13,75 +13,90 @@
 # limitations under the License.
 
 """
-The joint-state stream in a process of its own: one thread, one interpreter lock, no waiting.
+The stream process: everything published on the frame grid, from one thread of its own.
 
-The synthesis node hands every generated clip (the real characters' joint values) to a
-``spawn``-ed child, which sleeps until each frame is due on the wall clock and publishes every
-real character's ``sensor_msgs/JointState`` from a ROS node of its own
-(``<synthesis node name>_stream``, same namespace), together with the tracked list at each
-clip change. Nothing else runs Python in that process, so a frame that is due never waits for
-the interpreter lock behind the synthesis node's worker and executor threads (measured: the
+A ``spawn``-ed child of the synthesis node with a ROS node of its own (``<synthesis node
+name>_stream``, same namespace). The scene child sends each generated clip's joint values
+straight to it over the clip pipe (``mcis_ros/core/processes.py``: the synthesis node made the
+pipe and handed one end to each child; it only gets the clip's metadata back). The stream
+process owns the frame clock (:class:`mcis_ros.core.frame_clock.FrameClock`, frame 0 due
+``start_delay_s`` after the first clip arrives) and publishes, in one thread:
+
+- at each due frame, every real character's ``sensor_msgs/JointState`` stamped with the due
+  time, and the tracked list at each clip change;
+- each clip's per-character ``JointTrajectory`` (``characters/<id>/trajectory``, virtual
+  ones on ``virtual/<id>/trajectory`` when ``publish_virtual``), stamped with the clip's first
+  due time, ``TRAJECTORY_BURST`` at a time with ``TRAJECTORY_PAUSE_NS`` between bursts and
+  only where the clock is open (held around each due frame for ``trajectory_quiet_ms``, each
+  hold counted as ``trajectory_holds``).
+
+Nothing else runs Python in that process, so a frame that is due never waits for the
+interpreter lock behind the synthesis node's worker and executor threads (measured: the
 wake-up p99 of the stream thread inside the node was 6-8 ms at 64 characters, see
-docs/performance.md). ``priority`` > 0 puts the streaming thread on ``SCHED_FIFO``.
+docs/performance.md). ``priority`` > 0 puts the streaming thread on ``SCHED_FIFO``. The
+stream also yields to generation: it stops the generation process (SIGSTOP) for
+``generation_yield_ms`` from each due frame while more than a clip is buffered, and is the one
+place that continues it (SIGCONT): when the window ends, when yielding changes or stops, when
+it closes, and (:attr:`StreamProcess.alive`, the node's side) when the stream process is gone.
 
 The child writes its progress and counters into a shared integer array that the node reads
-without a round trip (:class:`StreamProcess` properties). The pipe carries plain values and
-numpy arrays from the node that started the child: nothing from outside is ever unpickled.
+without a round trip (:class:`StreamProcess` properties). The node's pipe carries plain
+values (yielding, live settings, stop) from the node that started the child: nothing from
+outside is ever unpickled.
 """
 
 from collections import deque
-import math
+from dataclasses import dataclass
 import multiprocessing as mp
+from multiprocessing.connection import wait as wait_ready
 import os
 import signal
+import threading
 import time
-from typing import Deque, Dict, List, Optional
+from typing import Deque, Dict, List, Optional, Tuple
 
+from mcis_ros.core.config import LiveConfig, SceneConfig
+from mcis_ros.core.frame_clock import FrameClock
+from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.motion.urdf import joint_state_names
-from mcis_ros.core.processes import set_fifo, start_child, stop_child
+from mcis_ros.core.processes import clip_pipe, ClipReceiver, ClipValues, resume, set_fifo, \
+    start_child, stop_child
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.serialized import CharacterMessages
 import numpy as np
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
 # Slots of the shared int64 array (written by the child, read by the node).
 NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, FIFO, \
-    YIELDS, N_SLOTS = range(10)
+    YIELDS, HOLDS, N_SLOTS = range(11)
 
-# The child reads the pipe (a clip is about 1 MB at 64 characters) only while a frame is at
-# least this far from due, so that a transfer never delays a frame; the rest of the wait is a
-# time.sleep (precise; the pipe's poll timeout has millisecond granularity).
-_RECEIVE_BEFORE_S = 0.008
+# Per-clip trajectories go out this many back to back, then a pause: a burst of every
+# character's ~35 KB clip at once overflows Fast DDS's shared-memory segment under load, and
+# lost samples are repaired only seconds later (see docs/ros_interfaces.md, "DDS transport").
+TRAJECTORY_BURST = 4
+TRAJECTORY_PAUSE_NS = 4_000_000
+
+# The child reads its pipes (a clip is about 1 MB at 64 characters) and starts a burst of
+# trajectories only while a frame is at least this far from due, so that neither ever delays
+# a frame; the rest of the wait is a time.sleep (precise; a poll timeout has millisecond
+# granularity).
+_RECEIVE_BEFORE_NS = 8_000_000
+_POLL_MIN_NS = 2_000_000     # shorter waits sleep instead of polling
+_IDLE_NS = 50_000_000        # the longest poll (no clip yet)
 
 
-def next_on_grid_ns(t_ns: int, t0_ns: int, period_ns: float, phase_ns: float) -> int:
-    """
-    Return the first instant >= ``t_ns`` that lies ``phase_ns`` after a due frame.
+@dataclass(frozen=True)
+class StreamSettings:
+    """The live settings of the stream (LiveConfig parameters that may change at runtime)."""
 
-    The grid has due frames at ``t0_ns + k * period_ns`` (any integer k).
-    """
-    k = -((t0_ns + phase_ns - t_ns) // period_ns)   # ceil((t - t0 - phase) / period)
-    return t0_ns + int(math.ceil(k * period_ns + phase_ns))
-
-
-def time_to_open_ns(now_ns: int, t0_ns: Optional[int], period_ns: float, lead_ns: float,
-                    quiet_ns: float) -> int:
-    """
-    Return how long (ns) to wait until the frame grid is open to bulk traffic again.
-
-    The grid has due frames at ``t0_ns + k * period_ns``; it is closed from ``lead_ns`` before
-    each to ``quiet_ns`` after it. 0 when it is open now, or with no grid (``t0_ns`` None)
-    or no quiet time.
-    """
-    if t0_ns is None or quiet_ns <= 0:
-        return 0
-    phase = (now_ns - t0_ns) % period_ns   # since the last due frame
-    if quiet_ns <= phase <= period_ns - lead_ns:
-        return 0
-    return next_on_grid_ns(now_ns, t0_ns, period_ns, quiet_ns) - now_ns
+    frame_id: str = 'world'
+    publish_virtual: bool = True
+    trajectory_quiet_ms: float = 0.0
 
 
 class StreamProcessError(RuntimeError):
@@ -89,38 +104,63 @@ class StreamProcessError(RuntimeError):
 
 
 class _Clip:
-    __slots__ = ('index', 'start', 'length', 'values', 'frame_id')
+    __slots__ = ('index', 'start', 'length', 'real', 'virtual', 'frame_id')
 
-    def __init__(self, index: int, start: int, length: int, values: Dict[str, np.ndarray],
-                 frame_id: str):
-        self.index = index
-        self.start = start
-        self.length = length  # a clip of only virtual characters still takes its frames
-        self.values = values
+    def __init__(self, clip: ClipValues, frame_id: str):
+        self.index = int(clip.index)
+        self.start = int(clip.start)
+        self.length = int(clip.frames)  # a clip of only virtual characters still takes frames
+        self.virtual = {c: bool(clip.virtual.get(c, False)) for c in clip.values}
+        self.real = {c: v for c, v in clip.values.items() if not self.virtual[c]}
         self.frame_id = frame_id
 
 
-class _Streamer:
-    """The child's state: the clip buffer, the publishers, the schedule and its counters."""
+class _Publisher:
+    """One character's publisher of one message kind, with its pre-serialized messages."""
 
-    def __init__(self, node, shared, fps: float):
+    def __init__(self, node, msg_type, topic: str, profile, cid: str, fallback):
+        self.node = node
+        self.pub = node.create_publisher(msg_type, topic, profile,
+                                         event_callbacks=qos.quiet_publisher())
+        # Pre-serialized messages refreshed in place (mcis_ros/ros/serialized.py): rclpy's
+        # field-by-field conversion of 30 points of 69 joints takes 5 times as long.
+        self.messages = CharacterMessages(joint_state_names(f'{cid}/'), fallback)
+
+    def close(self) -> None:
+        self.node.destroy_publisher(self.pub)
+
+
+class _Streamer:
+    """The child's state: clip buffer, clock, publishers, trajectories to send, counters."""
+
+    def __init__(self, node, shared, fps: float, settings: StreamSettings,
+                 start_delay_s: float):
         self.node = node
         self.shared = shared
         self.fps = fps
-        self.period_ns = 1e9 / fps
+        self.settings = settings
+        self.start_delay_ns = int(start_delay_s * 1e9)
+        self.clock: Optional[FrameClock] = None  # from the first clip on
         self.buffer: Deque[_Clip] = deque()
-        self.pubs: Dict[str, tuple] = {}  # id -> (publisher, CharacterMessages)
+        # Joint states of the real characters; trajectories of every character (the key,
+        # the virtual flag, picks the topic).
+        self.states = CharacterRegistry(lambda cid, _: _Publisher(
+            node, JointState, topics.character(cid, 'joint_states'), qos.stream(), cid,
+            self._fallback))
+        self.trajectories = CharacterRegistry(lambda cid, virtual: _Publisher(
+            node, JointTrajectory, topics.character(cid, 'trajectory', virtual),
+            qos.events(2), cid, self._fallback))
+        self.pending: Deque[Tuple] = deque()  # (id, virtual, values, start_ns, frame_id)
+        self.burst_ns = 0                     # earliest start of the next burst
         self.playing = -1
         self.tracked: Optional[List[str]] = None
-        self.t0_ns: Optional[int] = None
         self.next_frame = 0
         self.wake_us: Deque[int] = deque(maxlen=3000)
         self.publish_us: Deque[int] = deque(maxlen=3000)
-        self._quiet = qos.quiet_publisher()
-        # Yielding: the generation process is stopped for yield_ns from each due frame while
-        # more than yield_ahead frames are buffered (see StreamProcess.yield_to).
+        # Yielding: the generation process is stopped for the clock's yield window from each
+        # due frame while more than yield_ahead frames are buffered (StreamProcess.yield_to).
         self.yield_pid: Optional[int] = None
-        self.yield_ns = 0
+        self.yield_ms = 0.0
         self.yield_ahead = 0
         self.resume_ns: Optional[int] = None  # set while the generation process is stopped
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
@@ -131,24 +171,51 @@ class _Streamer:
         kind = message[0]
         if kind == 'stop':
             return False
-        if kind == 'clip':
-            _, index, start, length, t0_ns, values, frame_id = message
-            if self.t0_ns is None:
-                self.t0_ns = int(t0_ns)
-                self.shared[T0_NS] = self.t0_ns
-            for cid in values:
-                if cid not in self.pubs:
-                    self._create(cid)
-            self.buffer.append(_Clip(int(index), int(start), int(length), values, frame_id))
-            self._check_yield_pid()
-        elif kind == 'yield':
+        if kind == 'yield':
             _, pid, window_ms, ahead = message
             self.resume()
             self.yield_pid = int(pid) if window_ms > 0 else None
-            self.yield_ns = int(window_ms * 1e6)
+            self.yield_ms = float(window_ms)
             self.yield_ahead = int(ahead)
             self._check_yield_pid()
+        elif kind == 'settings':
+            self.settings = message[1]
+        self._set_windows()
         return True
+
+    def _set_windows(self) -> None:
+        if self.clock is not None:
+            self.clock = self.clock.with_windows(self.settings.trajectory_quiet_ms,
+                                                 self.yield_ms)
+
+    def take_clip(self, clip: ClipValues) -> None:
+        """Buffer a clip from the scene process; queue its trajectories."""
+        if self.clock is None:
+            self.clock = FrameClock.at_fps(time.time_ns() + self.start_delay_ns, self.fps)
+            self._set_windows()
+            self.shared[T0_NS] = self.clock.t0_ns
+        settings = self.settings
+        entry = _Clip(clip, settings.frame_id)
+        self.buffer.append(entry)
+        self._sync()
+        start_ns = self.clock.due_ns(entry.start)
+        for cid, values in clip.values.items():
+            if settings.publish_virtual or not entry.virtual[cid]:
+                self.pending.append((cid, entry.virtual[cid], values, start_ns,
+                                     settings.frame_id))
+        self._check_yield_pid()
+
+    def _sync(self) -> None:
+        """Keep publishers for the characters of the clips from the playing one on, only those."""
+        self.states.sync({c: None for clip in self.buffer for c in clip.real})
+        virtual: Dict[str, bool] = {}
+        for clip in self.buffer:  # the newest clip decides a character's topic
+            virtual.update(clip.virtual)
+        self.trajectories.sync(virtual)
+
+    def _fallback(self, reason: str) -> None:
+        self.node.get_logger().warn(f'serialized fast path off ({reason}); plain messages',
+                                    once=True)
 
     # ------------------------------------------------------------------ yielding
     def _ahead(self) -> int:
@@ -169,8 +236,8 @@ class _Streamer:
                                         'is no longer a child of the synthesis node')
             self.yield_pid = None
 
-    def _pause(self, due: int) -> None:
-        """Stop the generation process until ``due`` + yield_ns if enough is buffered."""
+    def _pause(self, frame: int) -> None:
+        """Stop the generation process for the yield window of ``frame`` if enough is buffered."""
         if self.yield_pid is None or self.resume_ns is not None or \
                 self._ahead() <= self.yield_ahead:
             return
@@ -180,7 +247,7 @@ class _Streamer:
             self.node.get_logger().warn(f'generation_yield_ms off: {exc}')
             self.yield_pid = None
             return
-        self.resume_ns = due + self.yield_ns
+        self.resume_ns = self.clock.yield_window(frame)[1]
         self.shared[YIELDS] += 1
 
     def resume(self) -> None:
@@ -188,74 +255,85 @@ class _Streamer:
         if self.resume_ns is None:
             return
         self.resume_ns = None
-        try:
-            os.kill(self.yield_pid, signal.SIGCONT)
-        except OSError:
-            pass
-
-    def _create(self, cid: str) -> None:
-        pub = self.node.create_publisher(JointState, topics.character(cid, 'joint_states'),
-                                         qos.stream(), event_callbacks=self._quiet)
-        self.pubs[cid] = (pub, CharacterMessages(joint_state_names(f'{cid}/'), self._fallback))
-
-    def _fallback(self, reason: str) -> None:
-        self.node.get_logger().warn(f'serialized fast path off ({reason}); plain messages',
-                                    once=True)
-
-    def _retire(self) -> None:
-        """Destroy the publishers of characters in no clip from the playing one on."""
-        keep = {c for clip in self.buffer for c in clip.values}
-        for cid in [c for c in self.pubs if c not in keep]:
-            self.node.destroy_publisher(self.pubs.pop(cid)[0])
+        resume(self.yield_pid)
 
     # ------------------------------------------------------------------ schedule
-    def due_ns(self, frame: int) -> int:
-        return self.t0_ns + int(round(frame * self.period_ns))
+    def next_due_ns(self) -> Optional[int]:
+        """Return the due time of the next frame (None before the first clip)."""
+        return None if self.clock is None else self.clock.due_ns(self.next_frame)
 
     def stream(self, now_ns: int) -> None:
         """Publish the frame that is due (``now_ns`` >= its due time); count underruns."""
         f = self.next_frame
-        due = self.due_ns(f)
+        due = self.clock.due_ns(f)
         while self.buffer and self.buffer[0].start + self.buffer[0].length <= f:
             self.buffer.popleft()
         clip = self.buffer[0] if self.buffer and self.buffer[0].start <= f else None
         if clip is None:
             self.shared[UNDERRUNS] += 1
-            self.t0_ns += int(round(self.period_ns))  # the stream waits
-            self.shared[T0_NS] = self.t0_ns
+            self.clock = self.clock.delayed()  # the stream waits
+            self.shared[T0_NS] = self.clock.t0_ns
             return
-        self._pause(due)
+        self._pause(f)
         self.wake_us.append((now_ns - due) // 1000)
-        if now_ns - due > 0.5 * self.period_ns:
+        if now_ns - due > 0.5 * self.clock.period_ns:
             self.shared[LATE_FRAMES] += 1
         start = time.monotonic_ns()
         new_clip = clip.index != self.playing
         if new_clip:
             self.playing = clip.index
-            real = sorted(clip.values)
+            real = sorted(clip.real)
             if real != self.tracked:  # the tracked list changes with the clip's first frame
                 self.tracked = real
                 self.tracked_pub.publish(String(data=' '.join(real)))
         i = f - clip.start
-        for cid, values in clip.values.items():
-            entry = self.pubs.get(cid)
+        for cid, values in clip.real.items():
+            entry = self.states.get(cid)
             if entry is not None:
-                entry[0].publish(entry[1].joint_state(values[i], due, clip.frame_id))
+                entry.pub.publish(entry.messages.joint_state(values[i], due, clip.frame_id))
         self.publish_us.append((time.monotonic_ns() - start) // 1000)
         self.next_frame = f + 1
         self.shared[NEXT_FRAME] = self.next_frame
         self.shared[FRAMES] += 1
         if new_clip:
-            self._retire()  # after the frame: destroying publishers never delays it
+            self._sync()  # after the frame: destroying publishers never delays it
         if self.next_frame % int(self.fps) == 0:
             self.shared[WAKE_P99_US] = _p99(self.wake_us)
             self.shared[PUBLISH_P99_US] = _p99(self.publish_us)
 
+    def burst(self, now_ns: int, due_ns: Optional[int]) -> Optional[int]:
+        """
+        Publish the next burst of trajectories if it may go now.
+
+        Return when to look again (ns; None while none wait). A burst waits for the pause
+        after the last one and for the clock to open (a hold, counted); like a pipe read, it
+        never starts within ``_RECEIVE_BEFORE_NS`` of a due frame (the clock's lead at
+        least), so that it never delays the frame.
+        """
+        if not self.pending:
+            return None
+        if now_ns < self.burst_ns:
+            return self.burst_ns
+        hold = self.clock.time_to_open(now_ns)
+        if hold > 0:
+            self.shared[HOLDS] += 1
+            self.burst_ns = now_ns + hold
+            return self.burst_ns
+        if due_ns is not None and due_ns - now_ns < max(self.clock.lead_ns, _RECEIVE_BEFORE_NS):
+            return due_ns
+        for _ in range(min(TRAJECTORY_BURST, len(self.pending))):
+            cid, virtual, values, start_ns, frame_id = self.pending.popleft()
+            entry = self.trajectories.get(cid)
+            if entry is not None and self.trajectories.key(cid) == virtual:
+                entry.pub.publish(entry.messages.joint_trajectory(values, start_ns, self.fps,
+                                                                  frame_id))
+        self.burst_ns = time.time_ns() + TRAJECTORY_PAUSE_NS
+        return self.burst_ns if self.pending else None
+
     def close(self) -> None:
         self.resume()
-        for entry in self.pubs.values():
-            self.node.destroy_publisher(entry[0])
-        self.pubs.clear()
+        self.states.close_all()
+        self.trajectories.close_all()
 
 
 def _sibling(pid: int) -> bool:
@@ -274,15 +352,48 @@ def _p99(values) -> int:
     return int(np.percentile(np.fromiter(values, np.int64), 99)) if values else 0
 
 
-def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -> None:
-    """Child main loop (see the module docstring)."""
+def _run(conn, receiver: Optional[ClipReceiver], streamer: _Streamer) -> None:
+    """Run the child's loop: frames when due, then resumes, bursts, and the pipes between."""
+    ready_from = [conn] + ([receiver] if receiver is not None else [])
+    while True:
+        now = time.time_ns()
+        due = streamer.next_due_ns()
+        if due is not None and now >= due:
+            streamer.stream(now)
+            continue
+        if streamer.resume_ns is not None and now >= streamer.resume_ns:
+            streamer.resume()
+            continue
+        retry = streamer.burst(now, due)
+        now = time.time_ns()
+        wake = min([t for t in (due, streamer.resume_ns, retry) if t is not None],
+                   default=now + _IDLE_NS)
+        receive_until = wake if due is None else min(wake, due - _RECEIVE_BEFORE_NS)
+        if streamer.resume_ns is not None or receive_until - now < _POLL_MIN_NS:
+            time.sleep(max(0, wake - now) / 1e9)  # precise: a frame or a resume is near
+            continue
+        for source in wait_ready(ready_from, min(receive_until - now, _IDLE_NS) / 1e9):
+            if source is conn:
+                if not streamer.take(conn.recv()):
+                    return
+            else:
+                for clip in receiver.read(until_ns=receive_until):
+                    streamer.take_clip(clip)
+                if receiver.closed:  # the scene process is gone: stream what is buffered
+                    ready_from.remove(receiver)
+
+
+def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int, clips,
+           settings: StreamSettings, start_delay_s: float) -> None:
+    """Child main: the ROS node, then the loop (see the module docstring)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when we stop
     try:
+        receiver = ClipReceiver(clips) if clips is not None else None
         context = rclpy.Context()
         rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(name, namespace=namespace, context=context,
                                  start_parameter_services=False, use_global_arguments=False)
-        streamer = _Streamer(node, shared, fps)
+        streamer = _Streamer(node, shared, fps, settings, start_delay_s)
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
@@ -292,25 +403,7 @@ def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -
     shared[FIFO] = priority if priority > 0 and refusal is None else 0
     conn.send(('ok', {'pid': os.getpid(), 'fifo_refused': refusal}))
     try:
-        running = True
-        while running:
-            if streamer.t0_ns is None:
-                wait_s = 0.05
-            else:
-                wait_s = (streamer.due_ns(streamer.next_frame) - time.time_ns()) / 1e9
-            if streamer.resume_ns is not None:
-                until_s = (streamer.resume_ns - time.time_ns()) / 1e9
-                if until_s < wait_s:  # the resume comes before the next frame
-                    time.sleep(max(0.0, until_s))
-                    streamer.resume()
-                    continue
-            if wait_s > _RECEIVE_BEFORE_S:
-                if conn.poll(min(wait_s - _RECEIVE_BEFORE_S, 0.05)):
-                    running = streamer.take(conn.recv())
-                continue
-            if wait_s > 0:
-                time.sleep(wait_s)
-            streamer.stream(time.time_ns())
+        _run(conn, receiver, streamer)
     except (EOFError, OSError):
         pass  # the node went away
     finally:
@@ -325,14 +418,36 @@ def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int) -
 class StreamProcess:
     """Handle of the stream child (see the module docstring)."""
 
-    def __init__(self, namespace: str, name: str, fps: float, priority: int = 0,
+    def __init__(self, namespace: str, name: str, fps: float, clips=None, priority: int = 0,
+                 settings: Optional[StreamSettings] = None, start_delay_s: float = 0.2,
                  start_timeout_s: float = 60.0):
+        """
+        Start the child; ``clips`` is the receiving end of a clip pipe (core/processes.py).
+
+        The child takes that end over: this process's copy is closed once it runs. Frame 0
+        is due ``start_delay_s`` after the first clip arrives.
+        """
         self.shared = mp.get_context('spawn').RawArray('q', N_SLOTS)
-        self.proc, self.conn, value = start_child(
-            _serve, (self.shared, namespace, name, float(fps), int(priority)), 'stream',
-            start_timeout_s, StreamProcessError)
+        self.settings = settings = settings or StreamSettings()
+        self._lock = threading.Lock()          # the pipe to the child, from several threads
+        self._held: Optional[int] = None       # the process the stream yields to
+        try:
+            self.proc, self.conn, value = start_child(
+                _serve, (self.shared, namespace, name, float(fps), int(priority), clips,
+                         settings, float(start_delay_s)),
+                'stream', start_timeout_s, StreamProcessError)
+        finally:
+            if clips is not None:
+                clips.close()
         self.pid = value['pid']
         self.fifo_refused: Optional[str] = value['fifo_refused']
+
+    def _send(self, message) -> None:
+        try:
+            with self._lock:
+                self.conn.send(message)
+        except (OSError, BrokenPipeError) as exc:
+            raise StreamProcessError(f'the stream process stopped ({exc})') from exc
 
     def yield_to(self, pid: int, window_ms: float, ahead_frames: int) -> None:
         """
@@ -340,27 +455,26 @@ class StreamProcess:
 
         Only while more than ``ahead_frames`` frames are buffered, so a process that is behind
         is never held up; 0 ms turns it off. The subscribers of the frame then get the cores
-        it would hold. The stream always continues a process it stopped (when it closes,
-        too); :meth:`close` of the node's side should still send SIGCONT in case the stream
-        process was killed.
+        it would hold. The stream always continues a process it stopped: when it closes, and
+        from this side when the stream process is found gone (:attr:`alive`, :meth:`close`).
         """
-        self.conn.send(('yield', int(pid), float(window_ms), int(ahead_frames)))
+        self._held = int(pid) if window_ms > 0 else None
+        self._send(('yield', int(pid), float(window_ms), int(ahead_frames)))
 
-    def queue(self, index: int, start: int, length: int, t0_ns: int,
-              values: Dict[str, np.ndarray], frame_id: str) -> None:
-        """Hand a clip (``length`` frames from ``start``; real characters' values) over."""
-        if not self.proc.is_alive():
-            raise StreamProcessError('the stream process has stopped')
-        try:
-            self.conn.send(('clip', int(index), int(start), int(length), int(t0_ns),
-                            dict(values), str(frame_id)))
-        except (OSError, BrokenPipeError) as exc:
-            raise StreamProcessError(f'the stream process stopped ({exc})') from exc
+    def configure(self, settings: StreamSettings) -> None:
+        """Use new live settings from the next clip (frame id, publish_virtual) or burst on."""
+        if settings != self.settings:
+            self.settings = settings
+            self._send(('settings', settings))
 
     @property
     def alive(self) -> bool:
-        """Return whether the child runs."""
-        return self.proc.is_alive()
+        """Return whether the child runs (a process it held is continued once it does not)."""
+        alive = self.proc.is_alive()
+        if not alive and self._held is not None:
+            resume(self._held)  # a stream that died while it held generation
+            self._held = None
+        return alive
 
     @property
     def next_frame(self) -> int:
@@ -380,8 +494,49 @@ class StreamProcess:
                 'publish_delay_ms_p99': round(s[WAKE_P99_US] / 1000.0, 3),
                 'stream_publish_ms_p99': round(s[PUBLISH_P99_US] / 1000.0, 3),
                 'stream_fifo_priority': int(s[FIFO]), 'generation_yields': int(s[YIELDS]),
-                'stream_alive': self.alive}
+                'trajectory_holds': int(s[HOLDS]), 'stream_alive': self.alive}
 
     def close(self) -> None:
-        """Stop the child (politely, then for good)."""
+        """Stop the child (politely, then for good); continue a process it held."""
         stop_child(self.proc, self.conn)
+        if self._held is not None:
+            resume(self._held)
+            self._held = None
+
+
+def start_children(namespace: str, name: str, live: LiveConfig, model: str,
+                   scene_cfg: SceneConfig, settings: StreamSettings
+                   ) -> Tuple[SceneProcess, StreamProcess]:
+    """
+    Start the synthesis node's scene process and stream process (``name``), joined by a pipe.
+
+    The scene process sends each clip's joint values over the pipe, the stream yields to it
+    (``generation_yield_ms``, while a whole clip is buffered). ValueError if either fails or
+    the model's frame rate is not ``live.fps``.
+    """
+    receiver, sender = clip_pipe()
+    try:
+        scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
+                             niceness=live.generation_niceness, policy=live.generation_policy,
+                             backend=live.model_backend,
+                             spacing=None if live.sample_spacing == 'model'
+                             else live.sample_spacing, clips=sender)
+    except SceneProcessError as exc:
+        receiver.close()
+        raise ValueError(str(exc)) from exc
+    try:
+        if abs(scene.clip_cfg['fps'] - live.fps) > 1e-6:
+            raise ValueError(f'fps {live.fps} differs from the model frame rate '
+                             f'{scene.clip_cfg["fps"]}')
+        try:
+            stream = StreamProcess(namespace, name, live.fps, receiver, live.stream_priority,
+                                   settings)
+        except StreamProcessError as exc:
+            raise ValueError(str(exc)) from exc
+    except ValueError:
+        receiver.close()
+        scene.close()
+        raise
+    if live.generation_yield_ms > 0:
+        stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']))
+    return scene, stream

@@ -103,7 +103,7 @@ def test_the_scene_process_reports_its_backend():
                          threads=1, backend='onnxruntime')
     try:
         assert scene.backend == 'onnxruntime'
-        assert sorted(scene.reset(2)['values'])
+        assert sorted(scene.reset(2)['ids'])
     finally:
         scene.close()
 

@@ -14,6 +14,7 @@
 
 """The generation child process: lower CPU priority than the streams, same clips."""
 
+from multiprocessing.connection import wait
 import os
 import signal
 import time
@@ -21,26 +22,51 @@ import time
 from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError, LiveConfig, SceneConfig
 from mcis_ros.core.interaction.remote import SceneProcess
+from mcis_ros.core.processes import clip_pipe, ClipReceiver
 import numpy as np
 import pytest
 
 
+def _receive(receiver: ClipReceiver, timeout_s: float = 60.0):
+    """Return the next clip from the pipe (as the stream process reads it)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        wait([receiver], deadline - time.monotonic())
+        clips = receiver.read()
+        if clips:
+            assert len(clips) == 1
+            return clips[0]
+    raise AssertionError('no clip')
+
+
 def test_generation_runs_niced_and_continues_each_character(shipped_bundle):
+    end, sender = clip_pipe()
+    receiver = ClipReceiver(end)
     scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
-                         threads=1, niceness=7)
+                         threads=1, niceness=7, clips=sender)
     try:
         assert os.getpriority(os.PRIO_PROCESS, scene.pid) == min(19, os.nice(0) + 7)
         first = scene.reset(4)
+        values0 = _receive(receiver)
         scene.apply_rebalance(scene.rebalance())
         nxt = scene.step({}, 4)
-        assert sorted(nxt['values']) == sorted(first['values'])
-        for cid, values in nxt['values'].items():
-            assert values.shape == (30, 69)
+        values1 = _receive(receiver)
+        # The node gets the metadata, the stream the values (of the same clips).
+        assert 'values' not in first and sorted(nxt['ids']) == sorted(first['ids'])
+        assert (values0.index, values0.start, values0.frames) == \
+            (first['clip_index'], first['start_frame'], first['frames'])
+        assert (values1.index, values1.start) == (nxt['clip_index'], nxt['start_frame'])
+        assert sorted(values1.values) == sorted(nxt['ids']) == sorted(values1.virtual)
+        for cid, values in values1.values.items():
+            assert values.shape == (30, 69) and values1.virtual[cid] == nxt['virtual'][cid]
             # Root position continues from the last frame of the first clip (< 10 cm/frame).
-            jump = np.abs(values[0, :3] - first['values'][cid][-1, :3]).max()
+            jump = np.abs(values[0, :3] - values0.values[cid][-1, :3]).max()
             assert jump < 0.1, (cid, jump)
+            # Revolute joints are unwrapped across the clip boundary (no 2 pi jumps).
+            assert np.abs(values[0, 3:] - values0.values[cid][-1, 3:]).max() < np.pi
     finally:
         scene.close()
+        receiver.close()
 
 
 @pytest.mark.parametrize('field, value', [('generation_niceness', -1),
@@ -88,7 +114,7 @@ def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):
     try:
         assert scene.policy_refused is None
         assert os.sched_getscheduler(scene.pid) == os.SCHED_IDLE
-        assert sorted(scene.reset(2)['values'])  # and it generates
+        assert sorted(scene.reset(2)['ids'])  # and it generates
     finally:
         scene.close()
 

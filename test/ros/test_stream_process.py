@@ -12,86 +12,103 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The stream process: frames on the wall-clock schedule, publishers follow the clips."""
+"""The stream process: frames and trajectories on the wall-clock grid, publishers follow clips."""
 
 import subprocess
 import sys
 import time
 
 from mcis_ros.core.motion.urdf import joint_state_names
+from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues
+from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.stream import StreamProcess, time_to_open_ns
+from mcis_ros.ros.stream import StreamProcess, StreamSettings
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
 FPS = 30.0
 FRAMES = 6
 
 
-def _clip(ids, start, rng):
-    return {c: rng.normal(size=(FRAMES, 69)) for c in ids}
+def _clip(ids, rng, frames=FRAMES):
+    return {c: rng.normal(size=(frames, 69)) for c in ids}
 
 
-def test_time_to_open_waits_past_the_closed_part_of_each_frame():
-    period, lead, quiet = 1e9 / 30.0, 3e6, 6e6
-    t0 = 1_000_000_000
-    ms = 1_000_000
-    assert time_to_open_ns(t0, t0, period, lead, quiet) == 6 * ms          # at a due frame
-    assert time_to_open_ns(t0 + 2 * ms, t0, period, lead, quiet) == 4 * ms
-    assert time_to_open_ns(t0 + 6 * ms, t0, period, lead, quiet) == 0      # open from here
-    assert time_to_open_ns(t0 + 30 * ms, t0, period, lead, quiet) == 0     # until 3 ms ahead
-    wait = time_to_open_ns(t0 + 31 * ms, t0, period, lead, quiet)          # of the next
-    assert abs(wait - (period - 31 * ms + quiet)) <= 1
-    assert time_to_open_ns(t0 + 5 * ms, None, period, lead, quiet) == 0    # no grid yet
-    assert time_to_open_ns(t0 + 5 * ms, t0, period, lead, 0.0) == 0        # no quiet time
-    # From any instant, the wait ends in the open part of a frame.
-    rng = np.random.default_rng(0)
-    for now in t0 + rng.integers(0, int(10 * period), 500):
-        end = int(now) + time_to_open_ns(int(now), t0, period, lead, quiet)
-        assert quiet - 1 <= (end - t0) % period <= period - lead + 1
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
 
 
-def test_frames_stamps_values_tracked_and_retired_publishers(probe):
+def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe):
     rng = np.random.default_rng(0)
     states = {c: probe.collect(JointState, topics.character(c, 'joint_states'),
-                               qos.stream(depth=100)) for c in ('a', 'b')}
+                               qos.stream(depth=100)) for c in ('a', 'b', 'v')}
+    tracks = {c: probe.collect(JointTrajectory, topics.character(c, 'trajectory', c > 'u'),
+                               qos.events(10)) for c in ('a', 'b', 'v', 'w')}
     tracked = probe.collect(String, topics.TRACKED, qos.latched())
-    stream = StreamProcess(probe.node.get_namespace(), 'stream_under_test', FPS)
+    receiver, sender = clip_pipe()
+    clips = ClipSender(sender)
+    # Frame 0 due 3 s after the first clip: time for discovery, so that no frame is lost.
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_under_test', FPS, receiver,
+                           start_delay_s=3.0)
+    period = 1e9 / FPS
+    real_v = {'a': False, 'b': False, 'v': True}
+    values = [_clip(('a', 'b', 'v'), rng), _clip(('a', 'v'), rng), _clip(('a', 'w'), rng), {}]
     try:
         assert stream.t0_ns is None and stream.next_frame == 0
-        first, second = _clip(('a', 'b'), 0, rng), _clip(('a',), FRAMES, rng)
-        topic_b = probe.node.resolve_topic_name(topics.character('b', 'joint_states'))
-        # Frame 0 due in 3 s: time for discovery, so that no frame is lost before matching.
-        t0 = time.time_ns() + int(3e9)
-        stream.queue(0, 0, FRAMES, t0, first, 'world')
-        assert probe.spin_until(lambda: probe.node.count_publishers(topic_b) == 1, 20.0)
-        stream.queue(1, FRAMES, FRAMES, 0, second, 'world')  # t0 of later clips is ignored
+        topic_v = probe.node.resolve_topic_name(topics.character('v', 'trajectory', True))
+        sent = time.time_ns()
+        clips.send(ClipValues(0, 0, FRAMES, values[0], real_v))
+        # (the first trajectories of a new character may go out before anyone matched)
+        assert probe.spin_until(lambda: probe.node.count_publishers(topic_v) == 1, 20.0)
+        probe.spin_for(0.5)
+        t0 = stream.t0_ns
+        assert t0 is not None and 2.9e9 < t0 - sent < 4e9
+        clips.send(ClipValues(1, FRAMES, FRAMES, values[1], real_v))
+        assert probe.spin_until(lambda: tracks['v'], 10.0)
+        # A settings change: later clips' virtual characters get no trajectory.
+        stream.configure(StreamSettings(publish_virtual=False))
+        probe.spin_for(0.3)
+        clips.send(ClipValues(2, 2 * FRAMES, FRAMES, values[2], {'a': False, 'w': True}))
         # A clip without real characters takes its frames (no underruns, nothing published).
-        stream.queue(2, 2 * FRAMES, FRAMES, 0, {}, 'world')
+        clips.send(ClipValues(3, 3 * FRAMES, FRAMES, values[3], {}))
         assert probe.spin_until(lambda: stream.counters()['underruns'] >= 3, 20.0)
         probe.spin_for(0.5)
         counters = stream.counters()
-        assert stream.t0_ns == t0 + counters['underruns'] * int(round(1e9 / FPS))
+        assert stream.t0_ns == t0 + counters['underruns'] * int(round(period))
         next_frame = stream.next_frame
+        # v's trajectory publisher went with the clips that have v
+        assert probe.node.count_publishers(topic_v) == 0
     finally:
         stream.close()
+        clips.close()
     assert not stream.alive
-    assert next_frame == 3 * FRAMES and counters['frames_streamed'] == 3 * FRAMES
+    assert next_frame == 4 * FRAMES and counters['frames_streamed'] == 4 * FRAMES
     # Every frame of the real characters, stamped with its due time, values as given.
     a, b = states['a'], states['b']
-    assert len(a) == 2 * FRAMES and len(b) == FRAMES
+    assert len(a) == 3 * FRAMES and len(b) == FRAMES and not states['v']
     names = joint_state_names('a/')
     for f, msg in enumerate(a):
-        stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
-        assert stamp == t0 + int(round(f * 1e9 / FPS))
+        assert _stamp(msg) == t0 + int(round(f * period))
         assert list(msg.name) == names and msg.header.frame_id == 'world'
-        values = first['a'][f] if f < FRAMES else second['a'][f - FRAMES]
-        np.testing.assert_array_equal(np.array(msg.position), values)
-    np.testing.assert_array_equal(np.array(b[-1].position), first['b'][-1])
+        np.testing.assert_array_equal(np.array(msg.position), values[f // FRAMES]['a'][f % FRAMES])
+    np.testing.assert_array_equal(np.array(b[-1].position), values[0]['b'][-1])
     # b's publisher went with the clip that no longer has b, the tracked list followed (and
     # is empty for the clip without real characters).
     assert [m.data for m in tracked][-3:] == ['a b', 'a', '']
+    # One trajectory per character and clip (virtual ones under virtual/ while
+    # publish_virtual), stamped with the clip's first due time, the clip's values at 1/fps.
+    starts = {t0 + int(round(k * FRAMES * period)): k for k in range(4)}
+    assert [starts[_stamp(m)] for m in tracks['a']][-2:] == [1, 2]
+    assert [starts[_stamp(m)] for m in tracks['v']][-1:] == [1] and not tracks['w']
+    for cid, msgs in tracks.items():
+        for msg in msgs:
+            assert list(msg.joint_names) == joint_state_names(f'{cid}/')
+            assert msg.header.frame_id == 'world' and len(msg.points) == FRAMES
+            assert conv.time_ns(msg.points[1].time_from_start) == int(round(period))
+            np.testing.assert_array_equal(conv.trajectory_values(msg),
+                                          values[starts[_stamp(msg)]][cid])
 
 
 def test_bad_priority_is_refused_or_applied(probe):
@@ -122,13 +139,15 @@ def test_yielding_stops_the_generation_process_only_while_clips_are_buffered(pro
 
 
 def _yield_to_spinner(probe, rng, pid: int) -> None:
-    stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_test', FPS)
+    receiver, sender = clip_pipe()
+    clips = ClipSender(sender)
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_test', FPS, receiver,
+                           start_delay_s=0.5)
     frames = 60  # 2 s of frames per clip
     try:
         stream.yield_to(pid, 10.0, frames)
-        t0 = time.time_ns() + int(0.5e9)
         # One clip buffered: never more than `frames` ahead, so no yield.
-        stream.queue(0, 0, frames, t0, {'a': rng.normal(size=(frames, 69))}, 'world')
+        clips.send(ClipValues(0, 0, frames, _clip('a', rng, frames), {'a': False}))
         seen = []
         while stream.next_frame < frames // 2:
             seen.append(_state(pid))
@@ -136,8 +155,7 @@ def _yield_to_spinner(probe, rng, pid: int) -> None:
         assert stream.counters()['generation_yields'] == 0 and 'T' not in seen
         # Two more clips: from now on more than a clip is ahead, each frame stops the spinner.
         for i in (1, 2):
-            stream.queue(i, i * frames, frames, 0, {'a': rng.normal(size=(frames, 69))},
-                         'world')
+            clips.send(ClipValues(i, i * frames, frames, _clip('a', rng, frames), {'a': False}))
         before = stream.next_frame
         seen = []
         while stream.next_frame < before + 30:
@@ -148,6 +166,7 @@ def _yield_to_spinner(probe, rng, pid: int) -> None:
         assert yields >= 25 and 0.1 < seen.count('T') / len(seen) < 0.6
     finally:
         stream.close()
+        clips.close()
     time.sleep(0.1)
     assert _state(pid) != 'T'  # a stream that closes lets the process run
 
@@ -166,12 +185,14 @@ def test_yielding_never_stops_a_process_of_another_parent(probe):
             pid = int(out[0]) if out else None
             time.sleep(0.05)
         assert pid is not None
-        stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_other', FPS)
+        receiver, sender = clip_pipe()
+        clips = ClipSender(sender)
+        stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_other', FPS, receiver,
+                               start_delay_s=0.3)
         try:
             stream.yield_to(pid, 10.0, 30)
-            t0 = time.time_ns() + int(0.3e9)
             for i in range(3):
-                stream.queue(i, i * 30, 30, t0, {'a': rng.normal(size=(30, 69))}, 'world')
+                clips.send(ClipValues(i, i * 30, 30, _clip('a', rng, 30), {'a': False}))
             seen = []
             while stream.next_frame < 20:
                 seen.append(_state(pid))
@@ -179,6 +200,7 @@ def test_yielding_never_stops_a_process_of_another_parent(probe):
             assert stream.counters()['generation_yields'] == 0 and 'T' not in seen
         finally:
             stream.close()
+            clips.close()
     finally:
         subprocess.run(['pkill', '-P', str(shell.pid)])
         shell.kill()

@@ -19,8 +19,11 @@ The live synthesis node streams 30 frames a second for every character while the
 is being generated; both in one Python process means the stream waits for the interpreter lock
 between the model's small tensor operations, and the model waits for the stream.
 :class:`SceneProcess` runs an :class:`InteractionScene` in a ``spawn``-ed child and offers the
-calls the node needs over a pipe. The child also does the batched IK, so a step returns the
-joint values of every character ready to publish.
+calls the node needs over a pipe. The child also does the batched IK and unwraps the joint
+values over time (it keeps each character's last row), and sends each clip's values straight
+to the stream process over the clip pipe (``mcis_ros/core/processes.py``) when it has one:
+``reset`` and ``step`` return only the clip's metadata (index, start frame, ids, virtual
+flags, skeletons for the URDFs, counts, timings), so no process relays values it does not use.
 
 The pipe carries plain Python values and numpy arrays between this process and the child it
 started itself (multiprocessing pickles them): nothing from outside is ever unpickled.
@@ -35,7 +38,7 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.scene import SceneError
-from mcis_ros.core.processes import set_policy, start_child, stop_child
+from mcis_ros.core.processes import ClipSender, ClipValues, set_policy, start_child, stop_child
 import numpy as np
 
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
@@ -46,22 +49,41 @@ class SceneProcessError(RuntimeError):
     """The child process failed or stopped answering."""
 
 
-def _clip_values(scene, result) -> Dict[str, Any]:
-    """Return a step result as plain data, with joint values from one batched IK."""
-    from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
-    from mcis_ros.core.motion.urdf import pose_to_joint_positions
-    ids = [c for c in result.positions if c in scene.characters]
-    t0 = time.perf_counter()
-    root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
-                                         np.stack([result.positions[c] for c in ids]))
-    values = pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
-    out = {k: getattr(result, k) for k in _STEP_KEYS}
-    out['values'] = {c: values[n] for n, c in enumerate(ids)}
-    out['skeletons'] = {c: (scene.characters[c].skeleton.offsets_m,
-                            scene.characters[c].skeleton.hinge_axes) for c in ids}
-    out['ik_seconds'] = time.perf_counter() - t0
-    out['counts'] = _counts(scene)
-    return out
+class _ClipOutput:
+    """Joint values of each clip to the stream process; the metadata to the node."""
+
+    def __init__(self, clips):
+        self.sender = ClipSender(clips) if clips is not None else None
+        self.last: Dict[str, np.ndarray] = {}  # id -> last row sent (to unwrap the next clip)
+
+    def clip_values(self, scene, result) -> Dict[str, Any]:
+        """Send a step result's joint values (one batched IK); return its metadata."""
+        from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
+        from mcis_ros.core.motion.urdf import pose_to_joint_positions, unwrap_continuous
+        ids = [c for c in result.positions if c in scene.characters]
+        t0 = time.perf_counter()
+        root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
+                                             np.stack([result.positions[c] for c in ids]))
+        rows = pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
+        values = {c: unwrap_continuous(rows[n], self.last.get(c)) for n, c in enumerate(ids)}
+        self.last = {c: v[-1] for c, v in values.items()}
+        out = {k: getattr(result, k) for k in _STEP_KEYS}
+        out['ids'] = ids
+        out['frames'] = int(rows.shape[1])
+        out['skeletons'] = {c: (scene.characters[c].skeleton.offsets_m,
+                                scene.characters[c].skeleton.hinge_axes) for c in ids}
+        out['ik_seconds'] = time.perf_counter() - t0
+        out['counts'] = _counts(scene)
+        t0 = time.perf_counter()
+        if self.sender is not None:
+            virtual = {c: bool(result.virtual.get(c, False)) for c in ids}
+            try:
+                self.sender.send(ClipValues(int(result.clip_index), int(result.start_frame),
+                                            out['frames'], values, virtual))
+            except OSError:  # the stream process is gone (the node finds out and stops)
+                self.sender = None
+        out['send_seconds'] = time.perf_counter() - t0
+        return out
 
 
 def _counts(scene) -> Tuple[int, int, int]:
@@ -71,7 +93,7 @@ def _counts(scene) -> Tuple[int, int, int]:
 
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
            threads: int, niceness: int = 0, spacing: Optional[str] = None,
-           policy: str = 'other', backend: str = 'torch') -> None:
+           policy: str = 'other', backend: str = 'torch', clips=None) -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
     if niceness > 0:
@@ -97,6 +119,8 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
+
+    _clip_values = _ClipOutput(clips).clip_values
 
     def reset(n):
         return _clip_values(scene, scene.reset(n))
@@ -139,11 +163,22 @@ class SceneProcess:
 
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
-                 spacing: Optional[str] = None, policy: str = 'other', backend: str = 'torch'):
-        self.proc, self.conn, value = start_child(
-            _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing, policy,
-                     backend),
-            'scene', start_timeout_s, SceneProcessError)
+                 spacing: Optional[str] = None, policy: str = 'other', backend: str = 'torch',
+                 clips=None):
+        """
+        Start the child; ``clips``: the sending end of a clip pipe (core/processes.py).
+
+        The child takes that end over (this process's copy is closed once it runs); without
+        one the clips' values go nowhere (``reset`` and ``step`` return metadata only).
+        """
+        try:
+            self.proc, self.conn, value = start_child(
+                _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing,
+                         policy, backend, clips),
+                'scene', start_timeout_s, SceneProcessError)
+        finally:
+            if clips is not None:
+                clips.close()
         self.cfg = scene_cfg
         self.clip_cfg = value['clip']
         self.pid = value['pid']
@@ -165,11 +200,11 @@ class SceneProcess:
         return value
 
     def reset(self, n: int) -> Dict[str, Any]:
-        """Start the scene; return the first clip as data (see ``_clip_values``)."""
+        """Start the scene; return the first clip's metadata (see ``_ClipOutput``)."""
         return self._call('reset', int(n))
 
     def step(self, plan: Dict[int, int], steps: int) -> Dict[str, Any]:
-        """Generate the next clip (no rebalance) with ``steps`` DDIM steps."""
+        """Generate the next clip (no rebalance) with ``steps`` DDIM steps; its metadata."""
         return self._call('step', dict(plan), int(steps))
 
     def snapshot(self) -> SceneSnapshot:
@@ -201,15 +236,6 @@ class SceneProcess:
         self._call('set_config', to_dict(cfg))
         self.cfg = dataclasses.replace(cfg)
 
-    def resume(self) -> None:
-        """Continue the child if a SIGSTOP holds it (generation_yield_ms); harmless if not."""
-        if self.proc.is_alive():
-            try:
-                os.kill(self.pid, signal.SIGCONT)
-            except OSError:
-                pass
-
     def close(self) -> None:
-        """Stop the child (politely, then for good); a stopped child is continued first."""
-        self.resume()
+        """Stop the child (politely, then for good; a stopped child is continued first)."""
         stop_child(self.proc, self.conn)

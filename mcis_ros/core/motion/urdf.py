@@ -55,7 +55,7 @@ At gimbal lock ``rotations.matrix_to_euler`` gives the first angle the whole rot
 the shared axis and the last angle zero; the pose is still reproduced exactly.
 """
 
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ET
 
 from mcis_ros.core.motion.frames import (
@@ -141,6 +141,16 @@ def pose_to_joint_positions(skeleton: Skeleton, root_pos: np.ndarray,
     for j in range(1, NUM_JOINTS):
         values.append(matrix_to_euler(rot[..., j, :, :], BALL_ORDERS[JOINT_NAMES[j]]))
     return np.concatenate(values, axis=-1)
+
+
+def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.ndarray:
+    """Unwrap revolute joint values (F, 69) over time (and from the previous clip's last row)."""
+    v = np.asarray(values, dtype=np.float64).copy()
+    rev = slice(3, None)  # the three prismatic root joints stay as they are
+    if previous is not None:
+        v = np.concatenate([previous[None], v])
+    v[:, rev] = np.unwrap(v[:, rev], axis=0)
+    return v[1:] if previous is not None else v
 
 
 def positions_to_joint_positions(skeleton: Skeleton, positions: np.ndarray) -> np.ndarray:
