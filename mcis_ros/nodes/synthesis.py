@@ -47,7 +47,7 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.registry import CharacterRegistry
+from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import spin, teardown_guard
 from mcis_ros.ros.stream import start_children, StreamProcessError, StreamSettings
 import numpy as np
@@ -70,12 +70,13 @@ class _Queued:
 class _Description:
     """A character's latched URDF (``robot_description``) publisher."""
 
-    def __init__(self, node: Node, cid: str, virtual: bool, urdf: str):
+    def __init__(self, node: 'SynthesisNode', cid: str, virtual: bool):
         self.node = node
         self.pub = node.create_publisher(
             String, topics.character(cid, 'robot_description', virtual), qos.latched(),
             event_callbacks=qos.quiet_publisher())  # no QoS-event handlers (ros/qos.py)
-        self.pub.publish(conv.string(urdf))
+        self.pub.publish(conv.string(character_urdf(f'{cid}/', node.skeletons[cid],
+                                                    node.params.config.frame_id)))
 
     def close(self) -> None:
         self.node.destroy_publisher(self.pub)
@@ -122,7 +123,8 @@ class SynthesisNode(Node):
         self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
         self.queued: Deque[_Queued] = deque()  # clips sent to the stream, not yet over
-        self.descriptions = CharacterRegistry(self._description)  # the worker's only
+        self.descriptions = CharacterRegistry(  # the worker's only
+            lambda cid, virtual: _Description(self, cid, virtual))
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
                       'bad_messages': 0}
         self.clip_ms: Deque[float] = deque(maxlen=200)
@@ -247,25 +249,16 @@ class SynthesisNode(Node):
 
     def _queue_clip(self, result) -> None:
         """Take a clip's metadata (its values went to the stream); sync the descriptions."""
-        for cid, (offsets, hinges) in result['skeletons'].items():
-            if cid not in self.skeletons:
-                self.skeletons[cid] = Skeleton(offsets, name=cid, hinge_axes=hinges)
-        self.skeletons = {c: sk for c, sk in self.skeletons.items() if c in result['ids']}
+        self.skeletons = {c: self.skeletons.get(c) or Skeleton(offsets, name=c, hinge_axes=hinges)
+                          for c, (offsets, hinges) in result['skeletons'].items()}
         virtual = {c: bool(result['virtual'].get(c, False)) for c in result['ids']}
         self.queued.append(_Queued(int(result['start_frame']), int(result['frames']), virtual))
         self._sync_descriptions()
         self.stats['clips'] += 1
 
-    def _description(self, cid: str, virtual: bool) -> _Description:
-        urdf = character_urdf(f'{cid}/', self.skeletons[cid], self.params.config.frame_id)
-        return _Description(self, cid, virtual, urdf)
-
     def _sync_descriptions(self) -> None:
         """Keep descriptions of the characters of the clips from the playing one on."""
-        wanted: Dict[str, bool] = {}
-        for clip in self.queued:  # the newest clip decides a character's topic
-            wanted.update(clip.virtual)
-        self.descriptions.sync(wanted)
+        self.descriptions.sync(newest_keys(clip.virtual for clip in self.queued))
 
     def _retire(self) -> None:
         """Forget played clips; a character leaves when no clip from the playing one has it."""
@@ -309,32 +302,29 @@ class SynthesisNode(Node):
         return response
 
     def _on_add(self, request, response):
-        try:
-            cid, pose = conv.spawn_request(conv.parameter_values(request.parameters))
-            with self.lock:
-                new_id = self.scene.add_character(cid, pose)
-                plan = self.scene.rebalance()
-                self.counts = self.scene.counts()
-        except (ValueError, SceneError, SceneProcessError) as exc:
-            return self._reply(response, False, str(exc))
-        self.cluster_pub.publish(conv.string(plan.to_json()))
-        self.get_logger().info(f'character {new_id} joins')
-        return self._reply(response, True, f'id={new_id}')
+        def add() -> str:
+            return self.scene.add_character(
+                *conv.spawn_request(conv.parameter_values(request.parameters)))
+        return self._change(response, add, 'joins')
 
     def _on_remove(self, request, response):
         values = conv.parameter_values(request.parameters)
         cid = values.get('id')
         if set(values) != {'id'} or not isinstance(cid, str):
             return self._reply(response, False, 'remove_character needs one string parameter id')
+        return self._change(response, lambda: self.scene.remove_character(cid) or cid, 'leaves')
+
+    def _change(self, response, change, verb: str):
+        """Join or leave (``change()`` returns the id), rebalance; answer the service call."""
         try:
             with self.lock:
-                self.scene.remove_character(cid)
+                cid = change()
                 plan = self.scene.rebalance()
                 self.counts = self.scene.counts()
-        except (SceneError, SceneProcessError) as exc:
+        except (ValueError, SceneError, SceneProcessError) as exc:
             return self._reply(response, False, str(exc))
         self.cluster_pub.publish(conv.string(plan.to_json()))
-        self.get_logger().info(f'character {cid} leaves')
+        self.get_logger().info(f'character {cid} {verb}')
         return self._reply(response, True, f'id={cid}')
 
     # ------------------------------------------------------------------ diagnostics

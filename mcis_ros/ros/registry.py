@@ -23,10 +23,23 @@ treats a changed key as a leave plus a join. Leaves go first, so that a topic is
 twice. As ROS4HRI's ``_update_trackers``; teardown proven in test/ros/test_registry.py.
 """
 
-from typing import Callable, Dict, Generic, Hashable, Iterator, List, Mapping, Optional, \
-    Tuple, TypeVar
+from typing import Callable, Dict, Generic, Hashable, Iterable, Iterator, List, Mapping, \
+    Optional, Tuple, TypeVar
 
 H = TypeVar('H')
+
+
+def newest_keys(clips: Iterable[Mapping[str, Hashable]]) -> Dict[str, Hashable]:
+    """
+    Return ``{id: key}`` of every character of ``clips`` (oldest first).
+
+    The newest clip that has a character decides its key: the wanted set of a node that keeps
+    something per character while the clips from the playing one on are queued.
+    """
+    wanted: Dict[str, Hashable] = {}
+    for clip in clips:
+        wanted.update(clip)
+    return wanted
 
 
 class CharacterRegistry(Generic[H]):

@@ -62,7 +62,7 @@ from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import clip_pipe, ClipReceiver, ClipValues, resume, set_fifo, \
     start_child, stop_child
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.registry import CharacterRegistry
+from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.serialized import CharacterMessages
 import numpy as np
 import rclpy
@@ -208,10 +208,7 @@ class _Streamer:
     def _sync(self) -> None:
         """Keep publishers for the characters of the clips from the playing one on, only those."""
         self.states.sync({c: None for clip in self.buffer for c in clip.real})
-        virtual: Dict[str, bool] = {}
-        for clip in self.buffer:  # the newest clip decides a character's topic
-            virtual.update(clip.virtual)
-        self.trajectories.sync(virtual)
+        self.trajectories.sync(newest_keys(clip.virtual for clip in self.buffer))
 
     def _fallback(self, reason: str) -> None:
         self.node.get_logger().warn(f'serialized fast path off ({reason}); plain messages',
