@@ -255,6 +255,12 @@ class SynthesisNode(Node):
         self.queued.append(_Queued(int(result['start_frame']), int(result['frames']), virtual))
         self._sync_descriptions()
         self.stats['clips'] += 1
+        # The planner decides on this clip's trajectories: they go out before the next round
+        # (within a clip's duration).
+        deadline = time.monotonic() + self.w / self.params.config.fps
+        while self.stream.trajectories_sent <= result['clip_index'] and \
+                time.monotonic() < deadline and self.running and self.stream.alive:
+            time.sleep(0.005)
 
     def _sync_descriptions(self) -> None:
         """Keep descriptions of the characters of the clips from the playing one on."""

@@ -73,7 +73,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 # Slots of the shared int64 array (written by the child, read by the node).
 NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, FIFO, \
-    YIELDS, HOLDS, N_SLOTS = range(11)
+    YIELDS, HOLDS, SENT, N_SLOTS = range(12)
 
 # Per-clip trajectories go out this many back to back, then a pause: a burst of every
 # character's ~35 KB clip at once overflows Fast DDS's shared-memory segment under load, and
@@ -150,9 +150,10 @@ class _Streamer:
         self.trajectories = CharacterRegistry(lambda cid, virtual: _Publisher(
             node, JointTrajectory, topics.character(cid, 'trajectory', virtual),
             qos.events(2), cid, self._fallback))
-        self.pending: Deque[Tuple] = deque()  # (id, virtual, values, start_ns, frame_id)
+        self.pending: Deque[Tuple] = deque()  # (id, virtual, values, start_ns, frame_id, clip)
         self.burst_ns = 0                     # earliest start of the next burst
         self.playing = -1
+        self.last_clip = -1                   # the newest clip received
         self.tracked: Optional[List[str]] = None
         self.next_frame = 0
         self.wake_us: Deque[int] = deque(maxlen=3000)
@@ -202,8 +203,14 @@ class _Streamer:
         for cid, values in clip.values.items():
             if settings.publish_virtual or not entry.virtual[cid]:
                 self.pending.append((cid, entry.virtual[cid], values, start_ns,
-                                     settings.frame_id))
+                                     settings.frame_id, entry.index))
+        self.last_clip = entry.index
+        self._count_sent()
         self._check_yield_pid()
+
+    def _count_sent(self) -> None:
+        """Tell the node up to which clip every trajectory is out (it waits for them)."""
+        self.shared[SENT] = self.pending[0][5] if self.pending else self.last_clip + 1
 
     def _sync(self) -> None:
         """Keep publishers for the characters of the clips from the playing one on, only those."""
@@ -319,11 +326,12 @@ class _Streamer:
         if due_ns is not None and due_ns - now_ns < max(self.clock.lead_ns, _RECEIVE_BEFORE_NS):
             return due_ns
         for _ in range(min(TRAJECTORY_BURST, len(self.pending))):
-            cid, virtual, values, start_ns, frame_id = self.pending.popleft()
+            cid, virtual, values, start_ns, frame_id, _ = self.pending.popleft()
             entry = self.trajectories.get(cid)
             if entry is not None and self.trajectories.key(cid) == virtual:
                 entry.pub.publish(entry.messages.joint_trajectory(values, start_ns, self.fps,
                                                                   frame_id))
+        self._count_sent()
         self.burst_ns = time.time_ns() + TRAJECTORY_PAUSE_NS
         return self.burst_ns if self.pending else None
 
@@ -477,6 +485,11 @@ class StreamProcess:
     def next_frame(self) -> int:
         """Return the next frame the stream will publish."""
         return int(self.shared[NEXT_FRAME])
+
+    @property
+    def trajectories_sent(self) -> int:
+        """Return the index of the last clip whose trajectories are all published, plus one."""
+        return int(self.shared[SENT])
 
     @property
     def t0_ns(self) -> Optional[int]:

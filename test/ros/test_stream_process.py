@@ -78,6 +78,8 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
         counters = stream.counters()
         assert stream.t0_ns == t0 + counters['underruns'] * int(round(period))
         next_frame = stream.next_frame
+        # every clip's trajectories are out (the node waits for them before the next round)
+        assert stream.trajectories_sent == 4
         # v's trajectory publisher went with the clips that have v
         assert probe.node.count_publishers(topic_v) == 0
     finally:
