@@ -107,16 +107,6 @@ def trajectory_values(msg: JointTrajectory) -> np.ndarray:
     return np.array([np.asarray(p.positions, dtype=np.float64) for p in msg.points])
 
 
-def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.ndarray:
-    """Unwrap revolute joint values over time (and from the previous clip's last row)."""
-    v = np.asarray(values, dtype=np.float64).copy()
-    rev = slice(3, None)  # the three prismatic root joints stay as they are
-    if previous is not None:
-        v = np.concatenate([previous[None], v])
-    v[:, rev] = np.unwrap(v[:, rev], axis=0)
-    return v[1:] if previous is not None else v
-
-
 def joint_positions(skeleton: Skeleton, values: np.ndarray) -> np.ndarray:
     """Return world joint positions (..., 22, 3) in the MOTION frame from joint values."""
     root, rot = joint_positions_to_pose(values)
@@ -196,4 +186,4 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
 
 __all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',
            'joint_positions', 'string', 'decisions_json', 'parse_decisions',
-           'parameter_values', 'spawn_request', 'unwrap_continuous', 'time_msg', 'time_ns']
+           'parameter_values', 'spawn_request', 'time_msg', 'time_ns']
