@@ -64,6 +64,16 @@ class FrameClock:
         k = -((self.t0_ns + phase_ns - t_ns) // self.period_ns)   # ceil((t - t0 - phase) / T)
         return self.t0_ns + int(math.ceil(k * self.period_ns + phase_ns))
 
+    def aim(self, now_ns: int, interval_ns: int, offset_ns: float, not_before_ns: int = 0) -> int:
+        """
+        Return the instant ``offset_ns`` after a due frame nearest to one interval from now.
+
+        A periodic task (the visualizer's marker timer) that calls this at each run keeps its
+        runs that far after a due frame; never before ``not_before_ns``.
+        """
+        earliest = max(now_ns + interval_ns - int(self.period_ns) // 2, not_before_ns)
+        return self.next_on_grid(earliest, offset_ns)
+
     def quiet_window(self, frame: int) -> Tuple[int, int]:
         """Return [start, end) of the closed part around ``frame`` (empty without quiet_ns)."""
         due = self.due_ns(frame)

@@ -276,12 +276,9 @@ class VisualizerNode(Node):
         cfg = self.params.config
         if self.clock is None or cfg.frame_offset_ms <= 0 or self.sim_time:
             return
-        period = self.clock.period_ns  # whole ns, from the stamps
-        offset = int(cfg.frame_offset_ms * 1e6) % period
-        interval = int(round(1e9 / cfg.rate_hz))
+        offset = int(cfg.frame_offset_ms * 1e6) % self.clock.period_ns  # whole ns (stamps)
         # the aligned instant nearest to one interval from now (and not before cpu_budget's)
-        earliest = max(now_ns + interval - period // 2, self.next_ns)
-        target = self.clock.next_on_grid(earliest, offset)
+        target = self.clock.aim(now_ns, int(round(1e9 / cfg.rate_hz)), offset, self.next_ns)
         self.timer.timer_period_ns = max(1_000_000, target - now_ns)
         self.timer.reset()
 

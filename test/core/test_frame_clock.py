@@ -97,3 +97,34 @@ def test_windows_agree_with_is_open_and_yield_runs_from_each_due_frame():
     assert quiet_off.yield_window(3) == (quiet_off.due_ns(3),) * 2
     # generation_yield_ms as the stream always took it: whole ns, truncated
     assert FrameClock.at_fps(T0, 30.0, yield_ms=2.5000001).yield_ns == 2_500_000
+
+
+def test_aim_keeps_a_periodic_task_at_its_offset_after_a_due_frame():
+    """The visualizer's marker timer: each run is aimed offset after a due frame."""
+    clock = FrameClock(T0, 33_333_333)   # whole ns, as the visualizer takes it from stamps
+    interval, offset = int(round(1e9 / 7.0)), 8 * MS
+    rng = np.random.default_rng(1)
+    for now in T0 + rng.integers(0, int(3e9), 300):
+        target = clock.aim(int(now), interval, offset)
+        assert (target - T0) % clock.period_ns == offset        # on the grid, offset after
+        # the aligned instant nearest to one interval on: within half a frame of it
+        assert abs(target - (int(now) + interval)) <= clock.period_ns // 2 + offset
+        assert target > now
+    # never before not_before (the cpu_budget's rest), and still on the grid
+    late = T0 + 10 * interval
+    target = clock.aim(T0, interval, offset, not_before_ns=late)
+    assert target >= late and (target - T0) % clock.period_ns == offset
+    assert target - late < clock.period_ns
+
+
+def test_aim_free_of_drift_where_a_free_running_timer_drifts():
+    """7 Hz against 30 fps: aimed runs keep one phase; a free-running timer's phase moves."""
+    clock = FrameClock(T0, 33_333_333)
+    interval, offset = int(round(1e9 / 7.0)), 8 * MS
+    now, aimed = T0, []
+    for _ in range(20):
+        now = clock.aim(now, interval, offset)
+        aimed.append((now - T0) % clock.period_ns)
+    free = [(k * interval) % clock.period_ns for k in range(20)]
+    assert set(aimed) == {offset}
+    assert max(free) - min(free) > 15 * MS

@@ -226,53 +226,6 @@ def test_sigterm_clears_the_markers_and_exits_cleanly(start_node, probe):
         m.action for m in arrays[-1].markers] == [Marker.DELETEALL], TIMEOUT_S)
 
 
-def _marker_phases_ms(start_node, probe, offset_ms: float) -> list:
-    """Run the visualizer on trajectories of 30 fps frames; return its updates' phases (ms)."""
-    node = start_node('visualizer', {'rate_hz': 7.0, 'frame_offset_ms': offset_ms})
-    arrays = probe.collect(MarkerArray, topics.MARKERS, qos.stream())
-    tracked = probe.node.create_publisher(String, topics.TRACKED, qos.latched())
-    description = probe.node.create_publisher(
-        String, topics.character('c0', 'robot_description'), qos.latched())
-    motion = probe.node.create_publisher(JointTrajectory, topics.character('c0', 'trajectory'),
-                                         qos.events(2))
-    assert probe.spin_until(lambda: tracked.get_subscription_count() >= 1, TIMEOUT_S), \
-        node.output()
-    tracked.publish(String(data='c0'))
-    description.publish(String(data=character_urdf('c0/', SKELETON)))
-    assert probe.spin_until(lambda: motion.get_subscription_count() >= 1, TIMEOUT_S)
-    # The stream's frame grid: frame 0 due 0.2 s from now, then every 1/30 s (3 s of clips).
-    due0 = probe.node.get_clock().now().nanoseconds + 200_000_000
-    period = 1e9 / 30.0
-    values = np.repeat(_values('c0')[None], 30, axis=0)
-    for clip in range(3):
-        motion.publish(conv.joint_trajectory(joint_state_names('c0/'), values,
-                                             due0 + int(clip * 1e9), 30.0, 'world'))
-    assert probe.spin_until(lambda: len(_late(arrays, due0 + 1e9)) >= 12, TIMEOUT_S), \
-        node.output()
-    return [((stamp - due0) % period) / 1e6 for stamp in _late(arrays, due0 + 1e9)]
-
-
-def _late(arrays, after_ns) -> list:
-    """Return the stamps (ns) of the marker updates drawn after ``after_ns``."""
-    out = []
-    for a in arrays:
-        drawn = _drawn(a)
-        if 'c0' in drawn:
-            s = drawn['c0'].header.stamp
-            if s.sec * 10 ** 9 + s.nanosec > after_ns:
-                out.append(s.sec * 10 ** 9 + s.nanosec)
-    return out
-
-
-def test_marker_updates_follow_the_frame_grid_after_the_offset(start_node, probe):
-    """frame_offset_ms: each update starts that long after a frame's due time."""
-    phases = _marker_phases_ms(start_node, probe, 8.0)
-    # a timer callback starts a little late, never early
-    inside = [p for p in phases if 7.5 <= p <= 15.0]
-    assert len(inside) >= 0.8 * len(phases), phases
-
-
-def test_a_free_running_marker_timer_drifts_across_the_frame(start_node, probe):
-    """frame_offset_ms 0: 7 Hz against 30 fps, the phase moves over the whole frame."""
-    phases = _marker_phases_ms(start_node, probe, 0.0)
-    assert max(phases) - min(phases) > 15.0, phases
+# The phase of the marker updates on the frame grid (frame_offset_ms) is arithmetic of
+# FrameClock.aim, tested in test/core/test_frame_clock.py; where the updates land on a real
+# host is a timing of that host, so no test asserts it (make test never depends on speed).
