@@ -61,6 +61,15 @@ def _either(names: Sequence[str]) -> str:
     return quoted[0] if len(quoted) == 1 else ', '.join(quoted[:-1]) + ' or ' + quoted[-1]
 
 
+def _bound(inclusive: Optional['Bound'], exclusive: Optional['Bound'],
+           cfg: Any) -> Optional[Tuple[float, bool]]:
+    """Return ``(bound, inclusive)`` of a field's bounds on one side, or None."""
+    for bound, closed in ((inclusive, True), (exclusive, False)):
+        if bound is not None:
+            return (bound(cfg) if callable(bound) else bound), closed
+    return None
+
+
 @dataclass(frozen=True)
 class FieldSpec:
     """
@@ -88,19 +97,11 @@ class FieldSpec:
 
     def lower(self, cfg: Any) -> Optional[Tuple[float, bool]]:
         """Return ``(bound, inclusive)`` of the smallest value for ``cfg``, or None."""
-        if self.ge is not None:
-            return (self.ge(cfg) if callable(self.ge) else self.ge), True
-        if self.gt is not None:
-            return (self.gt(cfg) if callable(self.gt) else self.gt), False
-        return None
+        return _bound(self.ge, self.gt, cfg)
 
     def upper(self, cfg: Any) -> Optional[Tuple[float, bool]]:
         """Return ``(bound, inclusive)`` of the largest value for ``cfg``, or None."""
-        if self.le is not None:
-            return (self.le(cfg) if callable(self.le) else self.le), True
-        if self.lt is not None:
-            return (self.lt(cfg) if callable(self.lt) else self.lt), False
-        return None
+        return _bound(self.le, self.lt, cfg)
 
     def rule(self, kind: type, cfg: Any) -> str:
         """Return what the field accepts in words (``must be <rule>`` refuses a value)."""

@@ -44,12 +44,11 @@ import time
 from typing import Deque, Dict, FrozenSet, List, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from mcis_ros.core import paths
 from mcis_ros.core.config import PlannerNodeConfig
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.clustering import pairing_index
 from mcis_ros.core.motion.urdf import pelvis_track
-from mcis_ros.core.planner.policy import LearnedPlanner, load_planner
+from mcis_ros.core.planner.policy import load_learned
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import ConfigParameters
@@ -90,19 +89,6 @@ class _Member:
         self.node.tracks.pop(self.topic, None)
 
 
-def load_learned(stem: str) -> LearnedPlanner:
-    """Load the planner at ``stem`` (empty: the shipped one); ValueError saying what to do."""
-    if not stem:
-        try:
-            stem = str(paths.find(paths.DEFAULT_PLANNER))
-        except FileNotFoundError as exc:
-            raise ValueError(
-                f"policy 'learned' needs planner weights, but {exc}. Train them with "
-                "'mcis train planner', pass -p planner:=<stem>, or use -p policy:=random "
-                'or -p policy:=keep') from exc
-    return load_planner(stem)  # PlannerLoadError is a ValueError naming the file
-
-
 def check_plan(plan: RebalancePlan) -> None:
     """Raise ValueError unless every cluster is four distinct ids forming two plan groups."""
     for k, members in plan.clusters.items():
@@ -136,7 +122,9 @@ class PlannerNode(Node):
         self.params = ConfigParameters(self, PlannerNodeConfig())
         cfg = self.params.config
         self.policy = cfg.policy
-        self.learned = load_learned(cfg.planner) if cfg.policy == 'learned' else None
+        self.learned = load_learned(cfg.planner, how=(
+            'pass -p planner:=<stem>, or use -p policy:=random or -p policy:=keep')) \
+            if cfg.policy == 'learned' else None
         self.rng = np.random.default_rng(cfg.seed)
         self.virtual: Dict[str, bool] = {}
         self.members = CharacterRegistry(     # member -> its trajectory subscription

@@ -45,10 +45,11 @@ from mcis_ros.core.motion.urdf import character_urdf
 from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.children import start_children
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import run_node
-from mcis_ros.ros.stream import start_children, StreamProcessError, StreamSettings
+from mcis_ros.ros.stream import StreamProcessError, StreamSettings
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
@@ -172,6 +173,7 @@ class SynthesisNode(Node):
                     result = self.scene.step(plan, steps)
                     self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
                     self.counts = tuple(result['counts'])
+                self.steps_now = int(result['steps'])  # the count the clip was made with
                 self.stats['undecided'] += result['undecided_clusters']
                 self.stats['ignored'] += result['ignored_decisions']
                 self._queue_clip(result)

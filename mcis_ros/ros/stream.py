@@ -55,11 +55,9 @@ import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
 
-from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
 from mcis_ros.core.frame_clock import FrameClock
-from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.motion.urdf import joint_state_names
-from mcis_ros.core.processes import clip_pipe, ClipReceiver, ClipValues, resume, set_fifo, \
+from mcis_ros.core.processes import ClipReceiver, ClipValues, resume, set_fifo, \
     start_child, stop_child
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
@@ -512,40 +510,3 @@ class StreamProcess:
         if self._held is not None:
             resume(self._held)
             self._held = None
-
-
-def start_children(namespace: str, name: str, live: LiveConfig, model: str,
-                   scene_cfg: SceneConfig, settings: StreamSettings
-                   ) -> Tuple[SceneProcess, StreamProcess]:
-    """
-    Start the synthesis node's scene process and stream process (``name``), joined by a pipe.
-
-    The scene process sends each clip's joint values over the pipe, the stream yields to it
-    (``generation_yield_ms``, while a whole clip is buffered). ValueError if either fails or
-    the model's frame rate is not ``live.fps``.
-    """
-    receiver, sender = clip_pipe()
-    try:
-        scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
-                             niceness=live.generation_niceness, policy=live.generation_policy,
-                             backend=live.model_backend,
-                             spacing=sampler_spacing(live.sample_spacing), clips=sender)
-    except SceneProcessError as exc:
-        receiver.close()
-        raise ValueError(str(exc)) from exc
-    try:
-        if abs(scene.clip_cfg['fps'] - live.fps) > 1e-6:
-            raise ValueError(f'fps {live.fps} differs from the model frame rate '
-                             f'{scene.clip_cfg["fps"]}')
-        try:
-            stream = StreamProcess(namespace, name, live.fps, receiver, live.stream_priority,
-                                   settings)
-        except StreamProcessError as exc:
-            raise ValueError(str(exc)) from exc
-    except ValueError:
-        receiver.close()
-        scene.close()
-        raise
-    if live.generation_yield_ms > 0:
-        stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']))
-    return scene, stream

@@ -33,7 +33,7 @@ from mcis_ros.core.interaction.scene import (
     InteractionScene, plan_keep, plan_random, SceneError)
 from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle
 from mcis_ros.core.model.onnx_backend import BackendError
-from mcis_ros.core.planner.policy import load_planner
+from mcis_ros.core.planner.policy import load_learned
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 
@@ -47,8 +47,8 @@ class FactoryError(UserError, ValueError):
 def build_scene(model: Optional[Union[str, Path]] = None, *, steps: Optional[int] = None,
                 spacing: Optional[str] = None, generation: Optional[str] = None,
                 guidance: bool = True, mode: str = 'space', seed: int = 0, threads: int = 0,
-                backend: str = 'torch',
-                scene_cfg: Optional[SceneConfig] = None) -> InteractionScene:
+                backend: str = 'torch', scene_cfg: Optional[SceneConfig] = None,
+                record: bool = True) -> InteractionScene:
     """
     Return an InteractionScene of the model ``model`` (default: the shipped one).
 
@@ -56,7 +56,9 @@ def build_scene(model: Optional[Union[str, Path]] = None, *, steps: Optional[int
     generation order; ``guidance=False`` switches guidance off. ``mode`` 'space' lays the
     characters out on a grid; 'intergen' (the seed's baseline) places every pair at the
     origin, without guidance. ``steps``, ``spacing``, ``threads``
-    and ``backend`` configure the sampler (None: the model's own). Raises FactoryError.
+    and ``backend`` configure the sampler (None: the model's own; ``threads`` 0 leaves
+    torch's thread count as it is). ``record=False`` keeps no clips (the live scene
+    process). Raises FactoryError.
     """
     try:
         bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
@@ -76,7 +78,7 @@ def build_scene(model: Optional[Union[str, Path]] = None, *, steps: Optional[int
     except (BackendError, ValueError) as exc:
         raise FactoryError(str(exc)) from exc
     return InteractionScene(sampler, cfg, seed=seed,
-                            layout='origin' if mode == 'intergen' else 'grid')
+                            layout='origin' if mode == 'intergen' else 'grid', record=record)
 
 
 def make_policy(name: str, seed: int = 0,
@@ -89,10 +91,9 @@ def make_policy(name: str, seed: int = 0,
         return lambda scene: plan_random(scene, rng)
     if name == 'learned':
         try:
-            policy = load_planner(planner or paths.find(paths.DEFAULT_PLANNER))
-        except (OSError, ValueError) as exc:
+            return load_learned(planner).plan
+        except (OSError, ValueError) as exc:  # PlannerLoadError is a ValueError
             raise FactoryError(str(exc)) from exc
-        return policy.plan
     raise FactoryError(f'unknown policy {name!r} (use {", ".join(PLANNER_POLICIES)})')
 
 

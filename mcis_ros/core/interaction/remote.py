@@ -104,17 +104,14 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     # another policy that wakes preempts the model at once (unprivileged on Linux).
     refused = set_policy(policy) if policy != 'other' else None
     import torch
-    from mcis_ros.core import paths
-    from mcis_ros.core.interaction.scene import InteractionScene
-    from mcis_ros.core.model.checkpoint import load_bundle
-    from mcis_ros.core.sampler.clips import PairClipSampler
+    from mcis_ros.core.interaction.factory import build_scene
     try:
         torch.set_num_threads(threads)
-        bundle = load_bundle(model or paths.find(paths.DEFAULT_MODEL))
-        sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, backend=backend)
-        scene = InteractionScene(sampler, from_dict(SceneConfig, scene_cfg), seed=seed,
-                                 record=False)
-        conn.send(('ok', {'clip': to_dict(bundle.clip_cfg), 'pid': os.getpid(),
+        scene = build_scene(model or None, steps=steps, spacing=spacing, seed=seed,
+                            backend=backend, scene_cfg=from_dict(SceneConfig, scene_cfg),
+                            record=False)
+        sampler = scene.sampler
+        conn.send(('ok', {'clip': to_dict(sampler.bundle.clip_cfg), 'pid': os.getpid(),
                           'policy_refused': refused, 'backend': sampler.backend}))
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))

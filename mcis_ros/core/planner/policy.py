@@ -26,6 +26,7 @@ import json
 from pathlib import Path
 from typing import Dict, List, Mapping, Sequence, Union
 
+from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError, from_dict, PlannerConfig, to_dict
 from mcis_ros.core.planner import features
 import numpy as np
@@ -149,3 +150,21 @@ def load_planner(path: Union[str, Path]) -> LearnedPlanner:
         raise PlannerLoadError(f'{stem}: layer shapes do not match the configured network '
                                f'{dims}')
     return LearnedPlanner(MlpActor(weights, biases), cfg, doc.get('meta', {}))
+
+
+def load_learned(stem: Union[str, Path, None] = None,
+                 how: str = "pass a planner stem, or use the policy 'random' or 'keep'"
+                 ) -> LearnedPlanner:
+    """
+    Return the learned planner at ``stem`` (None or empty: the shipped one).
+
+    PlannerLoadError (a ValueError) names the file, or says how to go on without one
+    (``how``: in the words of the caller's command line).
+    """
+    if not stem:
+        try:
+            stem = paths.find(paths.DEFAULT_PLANNER)
+        except FileNotFoundError as exc:
+            raise PlannerLoadError(f"policy 'learned' needs planner weights, but {exc}. "
+                                   f"Train them with 'mcis train planner', {how}") from exc
+    return load_planner(stem)

@@ -1,0 +1,65 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The synthesis node's two child processes, started together and joined by the clip pipe.
+
+Kept apart from :mod:`mcis_ros.ros.stream` so that the stream process, which imports that
+module when it starts, never loads the model's libraries (torch) that the scene process
+needs: the stream stays a small process (about 90 MB resident).
+"""
+
+from typing import Tuple
+
+from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
+from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
+from mcis_ros.core.processes import clip_pipe
+from mcis_ros.ros.stream import StreamProcess, StreamProcessError, StreamSettings
+
+
+def start_children(namespace: str, name: str, live: LiveConfig, model: str,
+                   scene_cfg: SceneConfig, settings: StreamSettings
+                   ) -> Tuple[SceneProcess, StreamProcess]:
+    """
+    Start the synthesis node's scene process and stream process (``name``), joined by a pipe.
+
+    The scene process sends each clip's joint values over the pipe, the stream yields to it
+    (``generation_yield_ms``, while a whole clip is buffered). ValueError if either fails or
+    the model's frame rate is not ``live.fps``.
+    """
+    receiver, sender = clip_pipe()
+    try:
+        scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
+                             niceness=live.generation_niceness, policy=live.generation_policy,
+                             backend=live.model_backend,
+                             spacing=sampler_spacing(live.sample_spacing), clips=sender)
+    except SceneProcessError as exc:
+        receiver.close()
+        raise ValueError(str(exc)) from exc
+    try:
+        if abs(scene.clip_cfg['fps'] - live.fps) > 1e-6:
+            raise ValueError(f'fps {live.fps} differs from the model frame rate '
+                             f'{scene.clip_cfg["fps"]}')
+        try:
+            stream = StreamProcess(namespace, name, live.fps, receiver, live.stream_priority,
+                                   settings)
+        except StreamProcessError as exc:
+            raise ValueError(str(exc)) from exc
+    except ValueError:
+        receiver.close()
+        scene.close()
+        raise
+    if live.generation_yield_ms > 0:
+        stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']))
+    return scene, stream
