@@ -45,7 +45,7 @@ from mcis_ros.core.motion.urdf import character_urdf
 from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.children import start_children
+from mcis_ros.ros.children import start_children, startup_notes
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import run_node
@@ -81,6 +81,11 @@ class _Description:
         self.node.destroy_publisher(self.pub)
 
 
+def _reply(response, ok: bool, reason: str):
+    response.results = [SetParametersResult(successful=ok, reason=reason)]
+    return response
+
+
 def _stream_settings(live: LiveConfig) -> StreamSettings:
     return StreamSettings(live.frame_id, live.publish_virtual, live.trajectory_quiet_ms)
 
@@ -100,18 +105,8 @@ class SynthesisNode(Node):
             self.get_namespace(), f'{self.get_name()}_stream', live,
             live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
             _stream_settings(live))
-        self.get_logger().info(f'denoiser on {self.scene.backend} '
-                               f'(model_backend {live.model_backend})')
-        if self.scene.policy_refused:
-            self.get_logger().warn(f'generation_policy {self.scene.policy_refused}; the '
-                                   'generation process runs with normal scheduling')
-        if self.stream.fifo_refused:
-            self.get_logger().warn(
-                f'stream_priority {live.stream_priority}: SCHED_FIFO refused '
-                f'({self.stream.fifo_refused}); the stream runs with normal scheduling '
-                '(docs/ros_interfaces.md, "Stream timing")')
-        elif live.stream_priority:
-            self.get_logger().info(f'stream on SCHED_FIFO priority {live.stream_priority}')
+        for level, text in startup_notes(self.scene, self.stream, live):
+            getattr(self.get_logger(), level)(text)
         self.w = int(self.scene.clip_cfg['clip_frames'])
         self.scene_params.on_change = self._on_scene_config
         self.params.on_change = lambda cfg: self.stream.configure(_stream_settings(cfg))
@@ -300,10 +295,6 @@ class SynthesisNode(Node):
             del self.decisions[old]
         self.decision_event.set()
 
-    def _reply(self, response, ok: bool, reason: str):
-        response.results = [SetParametersResult(successful=ok, reason=reason)]
-        return response
-
     def _on_add(self, request, response):
         def add() -> str:
             return self.scene.add_character(
@@ -314,7 +305,7 @@ class SynthesisNode(Node):
         values = conv.parameter_values(request.parameters)
         cid = values.get('id')
         if set(values) != {'id'} or not isinstance(cid, str):
-            return self._reply(response, False, 'remove_character needs one string parameter id')
+            return _reply(response, False, 'remove_character needs one string parameter id')
         return self._change(response, lambda: self.scene.remove_character(cid) or cid, 'leaves')
 
     def _change(self, response, change, verb: str):
@@ -325,10 +316,10 @@ class SynthesisNode(Node):
                 plan = self.scene.rebalance()
                 self.counts = self.scene.counts()
         except (ValueError, SceneError, SceneProcessError) as exc:
-            return self._reply(response, False, str(exc))
+            return _reply(response, False, str(exc))
         self.cluster_pub.publish(conv.string(plan.to_json()))
         self.get_logger().info(f'character {cid} {verb}')
-        return self._reply(response, True, f'id={cid}')
+        return _reply(response, True, f'id={cid}')
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:

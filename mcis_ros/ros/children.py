@@ -20,7 +20,7 @@ module when it starts, never loads the model's libraries (torch) that the scene 
 needs: the stream stays a small process (about 90 MB resident).
 """
 
-from typing import Tuple
+from typing import List, Tuple
 
 from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
@@ -63,3 +63,19 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
     if live.generation_yield_ms > 0:
         stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']))
     return scene, stream
+
+
+def startup_notes(scene: SceneProcess, stream: StreamProcess,
+                  live: LiveConfig) -> List[Tuple[str, str]]:
+    """Return what the node logs once its children run: ``(level, text)`` pairs."""
+    notes = [('info', f'denoiser on {scene.backend} (model_backend {live.model_backend})')]
+    if scene.policy_refused:
+        notes.append(('warn', f'generation_policy {scene.policy_refused}; the generation '
+                              'process runs with normal scheduling'))
+    if stream.fifo_refused:
+        notes.append(('warn', f'stream_priority {live.stream_priority}: SCHED_FIFO refused '
+                              f'({stream.fifo_refused}); the stream runs with normal '
+                              'scheduling (docs/ros_interfaces.md, "Stream timing")'))
+    elif live.stream_priority:
+        notes.append(('info', f'stream on SCHED_FIFO priority {live.stream_priority}'))
+    return notes

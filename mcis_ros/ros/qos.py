@@ -60,10 +60,10 @@ def quiet_subscription() -> SubscriptionEventCallbacks:
 # Transport settings the graph's processes get where the user set none: none today, Fast DDS's
 # default transports (shared memory on the host, UDP beyond). The per-clip trajectory bursts
 # (one ~35 KB JointTrajectory per character) fit its 512 KB shared-memory segment because the
-# synthesis node paces them (TRAJECTORY_BURST). LARGE_DATA (TCP + shared memory) was the
-# setting before: its TCP transport deadlocked in Fast DDS 3.2's participant teardown
-# (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once, holding
-# the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
+# stream process paces them (TRAJECTORY_BURST, ros/stream.py). LARGE_DATA (TCP + shared
+# memory) was the setting before: its TCP transport deadlocked in Fast DDS 3.2's participant
+# teardown (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once,
+# holding the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
 TRANSPORT_ENV: dict = {}
 
 
