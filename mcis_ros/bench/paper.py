@@ -46,7 +46,8 @@ def _paper_row(name: str, runs: List[Dict[str, object]], seeds: List[int],
         return (float(v.mean()), float(v.std())) if v.size else (None, None)
     row = {'row': name, 'seeds': seeds, 'note': note}
     for key, out in (('ts', 'ts'), ('hd', 'hd'), ('penetration_rate', 'penetration_rate'),
-                     ('ts_regroup', 'ts_regroup'), ('foot_skate', 'foot_skate')):
+                     ('ts_regroup', 'ts_regroup'), ('foot_skate', 'foot_skate'),
+                     ('regroup_rate', 'regroup_rate')):
         mean, std = ms(key)
         row[out] = mean
         row[f'{out}_std'] = std
@@ -184,11 +185,12 @@ def _fmt(row, key):
 
 def _write_results(out: Path, seeds: int, clips: int, large: int,
                    planner_run: Optional[Path], rows, m, seconds, training=None) -> None:
-    t1 = ['| method | TS (m/frame^3) ↓ | HD (m^2) | penetration rate | TS at re-groupings |',
-          '|---|---|---|---|---|']
+    t1 = ['| method | TS (m/frame^3) ↓ | HD (m^2) | penetration rate | TS at re-groupings | '
+          're-grouping rate |', '|---|---|---|---|---|---|']
     for r in rows[:3]:
         t1.append(f"| {r['row']} | {_fmt(r, 'ts')} | {_fmt(r, 'hd')} | "
-                  f"{_fmt(r, 'penetration_rate')} | {_fmt(r, 'ts_regroup')} |")
+                  f"{_fmt(r, 'penetration_rate')} | {_fmt(r, 'ts_regroup')} | "
+                  f"{_fmt(r, 'regroup_rate')} |")
     t2 = ['| application | TS (m/frame^3) | HD (m^2) | penetration rate | setting |',
           '|---|---|---|---|---|']
     for r in rows[3:]:

@@ -18,7 +18,7 @@
 import json
 from pathlib import Path
 import time
-from typing import Optional
+from typing import Dict, Optional
 
 from mcis_ros.bench import SIZES
 from mcis_ros.bench.live import live_bench, with_stream_priority
@@ -30,6 +30,12 @@ from mcis_ros.bench.timing import (
 from mcis_ros.core.config import LiveConfig, sampler_spacing
 from mcis_ros.ros.sched_trace import perf_missing
 import torch
+
+
+def _roof(backends: Dict, threads: int) -> object:
+    """Return the matmul GFLOP/s that ``mcis bench backends`` measured on ``threads``."""
+    rates = [r['matmul_gflop_per_s'] for r in backends['rows'] if r['threads'] == threads]
+    return rates[0] if rates else 'n/a'
 
 
 def run_all(out: Path, live_seconds: int = 30, long_seconds: int = 600, repeats: int = 3,
@@ -169,7 +175,9 @@ Written by `make bench` (`mcis bench all`) on {m.get('cpu')}, {m['cpus']} cores,
 {m.get('memory_gb')} GB, torch {m['torch']} (CPU), {time.strftime('%Y-%m-%d')}, in
 {seconds / 60:.0f} min. Model `{display_path(stem)}`. Timings are medians (scene:
 {repeats} repeats); this is a shared 2-core machine, so read ratios rather than
-absolute milliseconds.
+absolute milliseconds. The host's speed, to read every timing here against: a 2-thread fp32
+1024 x 1024 matmul ran at {_roof(backends, 2)} GFLOP/s in this run (1 thread:
+{_roof(backends, 1)}; "The denoiser's forward" below).
 
 ## One pair (`mcis bench model`)
 

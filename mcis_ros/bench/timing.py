@@ -56,10 +56,21 @@ from torch.utils.flop_counter import FlopCounterMode
 
 
 def machine() -> Dict[str, object]:
-    """Return a description of this machine for benchmark reports."""
+    """
+    Return a description of this machine for benchmark reports.
+
+    With its speed: ``matmul_gflop_per_s_2threads``, a 2-thread fp32 1024 x 1024 matmul
+    measured now, the figure to read every timing of the report against (hosts differ by 3x).
+    """
     info = {'cpus': os.cpu_count(), 'platform': platform.platform(),
             'python': platform.python_version(), 'torch': torch.__version__,
             'torch_threads': torch.get_num_threads()}
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        info['matmul_gflop_per_s_2threads'] = matmul_rate()
+    finally:
+        torch.set_num_threads(threads)
     try:
         with open('/proc/cpuinfo') as fh:
             for line in fh:
@@ -303,7 +314,10 @@ def profile_step(n: int = 64, clips: int = 2) -> str:
     start = next(i for i, ln in enumerate(lines) if ln.strip().startswith('ncalls'))
     keep = []
     for ln in lines[start:start + 19]:
-        keep.append(ln.replace(str(Path.cwd()) + '/', '').rstrip())
+        # relative paths only: the package's from the working folder, libraries' from the
+        # environment (sys.prefix: a venv anywhere on this machine)
+        keep.append(ln.replace(str(Path.cwd()) + '/', '')
+                    .replace(str(Path(sys.prefix)) + '/', '<env>/').rstrip())
     return '\n'.join(keep)
 
 

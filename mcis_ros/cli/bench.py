@@ -175,11 +175,15 @@ def _priority_args(parser, stream: Optional[int], probe: int) -> None:
                              f'{probe}; 0: no second probe)')
 
 
-def _emit(out: Dict[str, object], pretty: bool) -> None:
+def _emit(out: Dict[str, object], pretty: bool) -> int:
+    """Print a benchmark's record with the machine it ran on (its speed included)."""
+    from mcis_ros.bench.timing import machine
+    out.setdefault('machine', machine())
     if pretty:
         print_json(out)
     else:
         print(json.dumps(out))
+    return 0
 
 
 def _bench_model(args) -> int:
@@ -190,9 +194,8 @@ def _bench_model(args) -> int:
     if not args.table:
         out = timing.model_timing(bundle, args.steps, args.clips, args.warmup, args.spacing,
                                   timing.concrete_backend(args.backend))
-        out.update(model=stem, machine=timing.machine())
-        _emit(out, args.json)
-        return 0
+        out['model'] = stem
+        return _emit(out, args.json)
     rows = timing.model_table(bundle, args.clips, args.warmup, args.threads, args.spacing)
     out = {'model': stem, 'machine': timing.machine(), 'rows': rows}
     if args.json:
@@ -202,10 +205,7 @@ def _bench_model(args) -> int:
 
 def _bench_train(args) -> int:
     from mcis_ros.bench import timing
-    out = timing.train_timing(args.iterations, args.threads)
-    out['machine'] = timing.machine()
-    _emit(out, args.json)
-    return 0
+    return _emit(timing.train_timing(args.iterations, args.threads), args.json)
 
 
 def _bench_live(args) -> int:
@@ -217,22 +217,14 @@ def _bench_live(args) -> int:
         if why:
             raise CliError(f'--sched-trace: {why}')
     from mcis_ros.bench.live import live_bench, with_stream_priority
-    from mcis_ros.bench.timing import machine
-    out = live_bench(args.characters, args.duration, args.warmup, args.policy, args.model,
-                     with_stream_priority(args.param, args.stream_priority),
-                     args.rt_probe_priority, args.sched_trace)
-    out['machine'] = machine()
-    _emit(out, args.json)
-    return 0
+    return _emit(live_bench(args.characters, args.duration, args.warmup, args.policy,
+                            args.model, with_stream_priority(args.param, args.stream_priority),
+                            args.rt_probe_priority, args.sched_trace), args.json)
 
 
 def _bench_messages(args) -> int:
     from mcis_ros.bench.messages import message_timing
-    from mcis_ros.bench.timing import machine
-    out = message_timing(args.repeats)
-    out['machine'] = machine()
-    _emit(out, args.json)
-    return 0
+    return _emit(message_timing(args.repeats), args.json)
 
 
 def _bench_backends(args) -> int:
@@ -240,17 +232,13 @@ def _bench_backends(args) -> int:
     bundle, stem = timing.load_model(None)
     out = timing.backend_timing(bundle, tuple(args.pairs or BACKEND_PAIRS),
                                 tuple(args.threads or (1, 2)), args.repeats)
-    out.update(model=stem, machine=timing.machine())
-    _emit(out, args.json)
-    return 0
+    out['model'] = stem
+    return _emit(out, args.json)
 
 
 def _bench_planner(args) -> int:
     from mcis_ros.bench import timing
-    out = timing.planner_timing(args.planner, args.repeats)
-    out['machine'] = timing.machine()
-    _emit(out, args.json)
-    return 0
+    return _emit(timing.planner_timing(args.planner, args.repeats), args.json)
 
 
 def _bench_scene(args) -> int:

@@ -130,6 +130,8 @@ reported):
   penetration_rate  fraction of (frame, pair in different groups) with pelvises < 0.3 m
   foot_skate    mean horizontal foot speed in contact (m/s)
   transitions   number of clip boundaries; regroupings: boundaries with a partner change
+  regroup_rate  partner changes per real character per clip boundary (of the characters
+                present on both sides)
 """
 
 

@@ -16,7 +16,7 @@
 
 from pathlib import Path
 
-from mcis_ros.cli.common import CliError, non_negative_int, positive_int
+from mcis_ros.cli.common import CliError, non_negative_int, positive_int, unit_float
 from mcis_ros.core.config import PLANNER_POLICIES, SPACINGS
 
 MODES = ('space', 'intergen')
@@ -36,6 +36,10 @@ def register(sub) -> None:
                    help='clips after the first (each clip_frames long)')
     p.add_argument('--policy', choices=PLANNER_POLICIES, default='random',
                    help='re-grouping policy per cluster (default: random)')
+    p.add_argument('--regroup-rate', type=unit_float, default=None, metavar='R',
+                   help='with --policy random: each cluster changes its pairing with '
+                        'probability R per clip, to one of the other two uniformly '
+                        '(default: a uniform pairing among the three, R = 2/3 in effect)')
     p.add_argument('--mode', choices=MODES, default='space')
     p.add_argument('--seed', type=non_negative_int, default=0)
     p.add_argument('--generation', choices=('batched', 'sequential'), default=None,
@@ -57,15 +61,18 @@ def _generate(args) -> int:
     if args.mode == 'intergen' and args.policy != 'keep':
         print('note: --mode intergen has no re-grouping; using --policy keep')
         args.policy = 'keep'
+    if args.regroup_rate is not None and args.policy != 'random':
+        raise CliError(f'--regroup-rate is for --policy random, not {args.policy}')
     if args.out.suffix != '.npz':
         raise CliError(f'{args.out}: the output must be a .npz sequence file')
     scene = build_scene(args.model, steps=args.steps, spacing=args.spacing,
                         generation=args.generation, guidance=not args.no_guidance,
                         mode=args.mode, seed=args.seed)
-    plan_fn = make_policy(args.policy, args.seed, args.planner)
+    plan_fn = make_policy(args.policy, args.seed, args.planner, args.regroup_rate)
     seconds = run_scene(scene, args.characters, args.clips, plan_fn)
     meta = {'generator': 'mcis generate', 'characters': args.characters, 'clips': args.clips,
-            'policy': args.policy, 'mode': args.mode, 'seed': args.seed,
+            'policy': args.policy, 'regroup_rate': args.regroup_rate,
+            'mode': args.mode, 'seed': args.seed,
             'generation': scene.cfg.generation, 'guidance': scene.cfg.guidance.enabled,
             'steps': scene.sampler.steps, 'spacing': scene.sampler.spacing,
             'wall_seconds': round(seconds, 2),

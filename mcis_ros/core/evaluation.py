@@ -65,6 +65,8 @@ def scene_metrics(seq) -> Dict[str, object]:
         'foot_skate': finite(metrics.foot_skate(pos, seq.fps)),
         'transitions': len(bounds),
         'regroupings': int(changed.any(axis=1).sum()) if bounds else 0,
+        # partner changes per real character per clip boundary (of those on both sides)
+        'regroup_rate': finite(changed.sum() / both.sum()) if bounds and both.any() else None,
         'characters': int(real.sum()),
         'frames': frames,
     }

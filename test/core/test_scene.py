@@ -307,3 +307,33 @@ def test_calibrated_few_step_guidance_keeps_groups_further_apart(sampler):
              for cal in (8, 0)}
     # measured: 0.29 vs 0.44 (each seed lower)
     assert means[8] < 0.85 * means[0], means
+
+
+def test_random_plans_change_pairings_at_the_asked_rate(sampler):
+    """plan_random(rate=R): a cluster changes with probability R, to the other two alike."""
+    scene = _scene(sampler, seed=3)
+    scene.reset(16)
+    now = {k: scene.current_pairing(k) for k in scene.clusters}
+    for rate in (0.0, 0.25, 1.0):
+        rng = np.random.default_rng(11)
+        draws = [plan_random(scene, rng, rate) for _ in range(1000)]
+        changes = [(k, p[k]) for p in draws for k in p if p[k] != now[k]]
+        assert len(changes) / (1000 * len(now)) == pytest.approx(rate, abs=0.03), rate
+        if rate:
+            to_next = sum(p == (now[k] + 1) % 3 for k, p in changes) / len(changes)
+            assert to_next == pytest.approx(0.5, abs=0.05), to_next
+    with pytest.raises(ValueError, match='regroup rate'):
+        plan_random(scene, np.random.default_rng(0), 1.5)
+
+
+def test_regroup_rate_counts_partner_changes_per_character_and_boundary(sampler):
+    """Keep: no partner ever changes (0); rate 1 with four real characters: all, always (1)."""
+    rates = {}
+    for rate in (None, 1.0):
+        scene = _scene(sampler, seed=4)
+        scene.reset(4)
+        rng = np.random.default_rng(5)
+        for _ in range(3):
+            scene.step(plan_keep(scene) if rate is None else plan_random(scene, rng, rate))
+        rates[rate] = scene_metrics(scene.to_sequence())['regroup_rate']
+    assert rates == {None: 0.0, 1.0: 1.0}, rates

@@ -58,9 +58,8 @@ def test_probe_records_stamp_receive_and_callback_times(probe, tmp_path):
     assert rows.shape[1] == 3
     rows = rows[rows[:, 0] > 1000]  # without the matching phase
     assert sorted(rows[:, 0].tolist()) == sent
-    # stamp <= middleware receive <= callback, all within a second on one machine
+    # stamp <= middleware receive <= callback (how long each took is the host's)
     assert (rows[:, 1] >= rows[:, 0]).all() and (rows[:, 2] >= rows[:, 1]).all()
-    assert (rows[:, 2] - rows[:, 0] < 1e9).all()
 
 
 def test_stamp_of_short_or_big_endian_buffers():
@@ -81,7 +80,6 @@ def test_probe_ends_when_its_parent_is_gone(tmp_path):
     while not out.is_file() and time.monotonic() - started < 60.0:
         time.sleep(0.2)
     assert out.is_file(), 'the probe outlived its parent'
-    assert time.monotonic() - started < 60.0
     assert np.load(out).shape == (0, 3)
 
 

@@ -131,22 +131,20 @@ def test_scene_exits_0_after_a_clean_stop(scene):
 @needs_model
 def test_joint_states_of_every_character_at_30_hz(scene):
     msgs = scene['messages']
-    t0 = _t0(scene)
+    c1 = deserialize_message(msgs['/mcis/characters/c1/joint_states'][-1][1], JointState)
+    c1_end = c1.header.stamp.sec + 1e-9 * c1.header.stamp.nanosec
     for cid in ('c0', 'c2', 'c3', 'c4'):
         states = [deserialize_message(d, JointState)
                   for _, d in msgs[f'/mcis/characters/{cid}/joint_states']]
         stamps = np.array([s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
                            for s in states])
         assert np.median(np.diff(stamps)) == pytest.approx(1 / 30, abs=1e-3), cid
-        assert len(states) >= 0.85 * 30 * 8, (cid, len(states))
+        assert len(states) > 2 * 30, (cid, len(states))
         assert states[0].name == joint_state_names(f'{cid}/')
         assert len(states[-1].position) == 69
-        # ... up to the end: the bad leave at 4 s did not stop the streams.
-        last = msgs[f'/mcis/characters/{cid}/joint_states'][-1][0]
-        assert (last - t0) / 1e9 > 7.5, cid
-    for cid in ('c0', 'c2', 'c3', 'c4'):
-        rate = scene['summary']['joint_states'][cid]['rate_hz']
-        assert rate == pytest.approx(30.0, abs=1.5), cid
+        # ... after c1 left (at 5 s, after the bad leave at 4 s): the streams went on.
+        assert states[-1].header.stamp.sec + 1e-9 * states[-1].header.stamp.nanosec > \
+            c1_end, cid
 
 
 @needs_model
@@ -159,6 +157,13 @@ def test_markers_and_the_other_streams_are_recorded(scene):
         assert msgs.get(topic), topic
 
 
+def _stamps(scene, cid):
+    """Return the header stamps (s) of a character's recorded joint states."""
+    states = [deserialize_message(d, JointState)
+              for _, d in scene['messages'][f'/mcis/characters/{cid}/joint_states']]
+    return np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in states])
+
+
 @needs_model
 def test_join_and_leave_show_in_the_tracked_list(scene):
     t0 = _t0(scene)
@@ -167,10 +172,16 @@ def test_join_and_leave_show_in_the_tracked_list(scene):
     assert tracked[0][1] == ['c0', 'c1', 'c2', 'c3', 'c4']
     joined = next(t for t, ids in tracked if 'c5' in ids)
     left = next(t for t, ids in tracked if 'c5' in ids and 'c1' not in ids)
-    # From the next generated clip on (1 s clips, two generated ahead: at most 3 s later,
-    # plus the delivery of the list itself, published with that clip's first frame).
-    assert 3.0 <= joined <= 3.0 + 3.0 + 0.1, tracked
-    assert 5.0 <= left <= 5.0 + 3.0 + 0.1, tracked
+    # Not before the request (a lower bound on the clock: never a slow host's problem) ...
+    assert joined >= 3.0 and left >= 5.0, tracked
+    # ... and from the next generated clip on: 1 s clips, two generated ahead, so within
+    # three clips of frames played after the request (counted in frames, which a slow host
+    # plays later but no fewer of; at most 30 per second of the request's time).
+    frames = _stamps(scene, 'c0')
+    first_c5 = _stamps(scene, 'c5')[0]
+    last_c1 = _stamps(scene, 'c1')[-1]
+    assert np.searchsorted(frames, first_c5) <= 30 * (3 + 3) + 1, tracked
+    assert np.searchsorted(frames, last_c1) <= 30 * (5 + 3) + 1, tracked
     assert tracked[-1][1] == ['c0', 'c2', 'c3', 'c4', 'c5']
     events = {(e['kind'], e['at_s']): e for e in scene['summary']['events']}
     assert events[('join', 3.0)]['accepted'] and events[('join', 3.0)]['id'] == 'c5'

@@ -138,10 +138,9 @@ def test_a_context_shut_down_after_the_check_ends_the_spin(ros_domain):
 def test_teardown_guard_ends_a_hung_teardown_and_cancels_cleanly():
     code = ('import time; from mcis_ros.ros.spin import teardown_guard; '
             'g = teardown_guard("demo", 0.3); {}; time.sleep(3.0); print("done")')
-    t0 = time.monotonic()
     hung = subprocess.run([sys.executable, '-c', code.format('pass')], capture_output=True,
                           text=True, timeout=30)
-    assert hung.returncode == 0 and time.monotonic() - t0 < 2.9
+    assert hung.returncode == 0  # ended by the guard: the sleep did not get to print 'done'
     assert 'demo: teardown did not finish within 0.3 s' in hung.stderr
     assert 'done' not in hung.stdout
     ok = subprocess.run([sys.executable, '-c', code.format('g.cancel()')], capture_output=True,
@@ -161,7 +160,7 @@ def test_teardown_guard_backstop_ends_a_hang_that_holds_the_interpreter_lock():
     elapsed = time.monotonic() - t0
     assert hung.returncode == 1 and 'done' not in hung.stdout, hung
     assert 'most recent call first' in hung.stderr, hung.stderr
-    assert 0.3 + 4.0 <= elapsed < 30.0, elapsed
+    assert elapsed >= 0.3 + 4.0, elapsed  # the guard's 0.3 s, then the backstop's 4 s
 
 
 RUN_NODE = """

@@ -64,7 +64,9 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
         assert probe.spin_until(lambda: probe.node.count_publishers(topic_v) == 1, 20.0)
         probe.spin_for(0.5)
         t0 = stream.t0_ns
-        assert t0 is not None and 2.9e9 < t0 - sent < 4e9
+        # frame 0 is due start_delay_s after the clip arrived (how soon it arrived is the
+        # host's: the upper bound only guards against a clock that ignores the delay)
+        assert t0 is not None and 2.9e9 < t0 - sent < 3e9 + 30e9
         clips.send(ClipValues(1, FRAMES, FRAMES, values[1], real_v))
         assert probe.spin_until(lambda: tracks['v'], 10.0)
         # A settings change: later clips' virtual characters get no trajectory.

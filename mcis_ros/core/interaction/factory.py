@@ -81,14 +81,23 @@ def build_scene(model: Optional[Union[str, Path]] = None, *, steps: Optional[int
                             layout='origin' if mode == 'intergen' else 'grid', record=record)
 
 
-def make_policy(name: str, seed: int = 0,
-                planner: Optional[Union[str, Path]] = None) -> PlanFn:
-    """Return ``plan(scene) -> {cluster: pairing}`` for a policy of PLANNER_POLICIES."""
+def make_policy(name: str, seed: int = 0, planner: Optional[Union[str, Path]] = None,
+                regroup_rate: Optional[float] = None) -> PlanFn:
+    """
+    Return ``plan(scene) -> {cluster: pairing}`` for a policy of PLANNER_POLICIES.
+
+    ``regroup_rate`` (random only): the probability that a cluster changes its pairing per
+    clip (``plan_random``); None: a uniform pairing among the three.
+    """
+    if regroup_rate is not None and name != 'random':
+        raise FactoryError(f'a regroup rate is for the policy random, not {name!r}')
+    if regroup_rate is not None and not 0.0 <= regroup_rate <= 1.0:
+        raise FactoryError(f'regroup rate must be in [0, 1], got {regroup_rate!r}')
     if name == 'keep':
         return plan_keep
     if name == 'random':
         rng = np.random.default_rng(seed + 7919)
-        return lambda scene: plan_random(scene, rng)
+        return lambda scene: plan_random(scene, rng, regroup_rate)
     if name == 'learned':
         try:
             return load_learned(planner).plan

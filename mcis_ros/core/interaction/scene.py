@@ -508,9 +508,25 @@ def plan_keep(scene: InteractionScene) -> Dict[int, int]:
     return {k: scene.current_pairing(k) for k in scene.clusters}
 
 
-def plan_random(scene: InteractionScene, rng: np.random.Generator) -> Dict[int, int]:
-    """Return a plan with a uniformly random pairing per cluster (the seed's InterGen-dagger)."""
-    return {k: int(rng.integers(0, 3)) for k in scene.clusters}
+def plan_random(scene: InteractionScene, rng: np.random.Generator,
+                rate: Optional[float] = None) -> Dict[int, int]:
+    """
+    Return a random plan per cluster (the seed's InterGen-dagger).
+
+    Without ``rate``, each cluster's pairing is uniform among the three (so it changes with
+    probability 2/3); with ``rate`` R in [0, 1], it changes with probability R, to one of the
+    other two pairings uniformly, and keeps the current one otherwise.
+    """
+    if rate is None:
+        return {k: int(rng.integers(0, 3)) for k in scene.clusters}
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f'regroup rate must be in [0, 1], got {rate!r}')
+    plan = {}
+    for k in scene.clusters:
+        now = scene.current_pairing(k)
+        change, other = rng.random() < rate, int(rng.integers(1, 3))
+        plan[k] = (now + other) % 3 if change else now
+    return plan
 
 
 def members_frozen(clusters: Mapping[int, Members]) -> Dict[int, FrozenSet[str]]:

@@ -1,0 +1,48 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""`mcis generate` end to end: a scene file that `mcis eval scene` reads, and bad flags."""
+
+import json
+
+from mcis_ros.cli.main import main
+import pytest
+
+
+def _generate(tmp_path, *argv) -> int:
+    return main(['generate', '--characters', '4', '--clips', '3', '--steps', '2', '--seed', '1',
+                 '--out', str(tmp_path / 'scene.npz'), *argv])
+
+
+def test_regroup_rate_reaches_the_scene_and_its_metrics(tmp_path, capsys):
+    rates = {}
+    for rate in ('0', '1'):
+        assert _generate(tmp_path, '--policy', 'random', '--regroup-rate', rate) == 0
+        capsys.readouterr()
+        assert main(['eval', 'scene', str(tmp_path / 'scene.npz'), '--json']) == 0
+        rates[rate] = json.loads(capsys.readouterr().out)['regroup_rate']
+    # four real characters, one cluster: at rate 1 every partner changes at every boundary
+    assert rates == {'0': 0.0, '1': 1.0}, rates
+
+
+def test_bad_regroup_rates_are_refused_with_the_reason(tmp_path, capsys):
+    for bad in ('1.5', '-0.1', 'x', 'nan'):
+        with pytest.raises(SystemExit) as exc:
+            _generate(tmp_path, '--regroup-rate', bad)
+        assert exc.value.code == 2
+        assert '--regroup-rate' in capsys.readouterr().err
+    assert _generate(tmp_path, '--policy', 'keep', '--regroup-rate', '0.5') == 2
+    assert '--regroup-rate is for --policy random, not keep' in capsys.readouterr().err
+    assert not (tmp_path / 'scene.npz').exists()
