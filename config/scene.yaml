@@ -109,6 +109,9 @@
     # fraction of a clip duration that generating it may take
     # accepts: a number in (0, 1]
     step_budget: 0.7
+    # refuse joins once this many real characters stream ("at capacity"; 0: once the last clips took longer than their duration at min_sample_steps, i.e. generation cannot keep up; docs/ros_interfaces.md)
+    # accepts: an integer >= 0
+    capacity_characters: 0
     # DDIM timestep spacing of the live clips: 'quadratic' keeps clips at the few steps the graph runs under load as smooth as the full-step reference (docs/performance.md); 'trailing', 'leading', or 'model' (the model's own)
     # accepts: 'quadratic', 'trailing', 'leading' or 'model'; read-only while the node runs
     sample_spacing: 'quadratic'

@@ -550,6 +550,10 @@ class LiveConfig:
                                      'sample_steps)', ge=1)
     step_budget: float = param(0.7, 'fraction of a clip duration that generating it may take',
                                gt=0.0, le=1.0)
+    capacity_characters: int = param(
+        0, 'refuse joins once this many real characters stream ("at capacity"; 0: once the '
+           'last clips took longer than their duration at min_sample_steps, i.e. generation '
+           'cannot keep up; docs/ros_interfaces.md)', ge=0)
     sample_spacing: str = param('quadratic', 'DDIM timestep spacing of the live clips: '
                                              "'quadratic' keeps clips at the few steps the graph "
                                              'runs under load as smooth as the full-step '

@@ -42,7 +42,7 @@ from mcis_ros.core.interaction.remote import SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
-from mcis_ros.core.sampler.clips import adapt_steps
+from mcis_ros.core.sampler.clips import adapt_steps, capacity_refusal
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.children import start_children, startup_notes
@@ -295,7 +295,19 @@ class SynthesisNode(Node):
             del self.decisions[old]
         self.decision_event.set()
 
+    def _capacity(self) -> Optional[str]:
+        """Return why joins are refused now (capacity_refusal), or None."""
+        live = self.params.config
+        fewest = min(live.min_sample_steps, live.sample_steps) if live.adaptive_steps \
+            else live.sample_steps
+        return capacity_refusal(self.counts[0], live.capacity_characters, self.steps_now,
+                                fewest, list(self.clip_ms), 1000.0 * self.w / live.fps)
+
     def _on_add(self, request, response):
+        refused = self._capacity()
+        if refused:
+            return _reply(response, False, refused)
+
         def add() -> str:
             return self.scene.add_character(
                 *conv.spawn_request(conv.parameter_values(request.parameters)))
@@ -325,8 +337,9 @@ class SynthesisNode(Node):
     def _diagnostics(self) -> None:
         ms = np.array(self.clip_ms) if self.clip_ms else np.zeros(1)
         real, virtual, _ = self.counts
-        stream = self.stream.counters()
+        stream, full = self.stream.counters(), self._capacity()
         values = dict(self.stats, **stream, characters=real, virtual=virtual,
+                      at_capacity=full or '',
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
@@ -339,7 +352,8 @@ class SynthesisNode(Node):
             else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,
             name='mcis: synthesis', hardware_id='mcis_ros',
             message=f'{real} characters, {stream["underruns"]} underruns'
-            + ('' if stream['stream_alive'] else ', stream process stopped'),
+            + ('' if stream['stream_alive'] else ', stream process stopped')
+            + (f', {full}' if full else ''),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

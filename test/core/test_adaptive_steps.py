@@ -14,7 +14,7 @@
 
 """The live step controller: fewer DDIM steps under load, back up when there is room."""
 
-from mcis_ros.core.sampler.clips import adapt_steps
+from mcis_ros.core.sampler.clips import adapt_steps, capacity_refusal
 
 
 def test_steps_drop_one_at_a_time_while_over_budget_and_stop_at_the_floor():
@@ -39,3 +39,20 @@ def test_floor_is_capped_by_the_configured_most():
     # sample_steps 2 with min_sample_steps 4: the controller stays at 2
     assert adapt_steps(2, 5000.0, 700.0, 4, 2) == 2
     assert adapt_steps(2, 1.0, 700.0, 4, 2) == 2
+
+
+def test_capacity_is_forced_by_the_parameter_or_measured_at_the_fewest_steps():
+    clip = 1000.0
+    # forced: refused from the capacity on, whatever the clips took
+    assert capacity_refusal(3, 4, 8, 4, [10.0] * 3, clip) is None
+    assert capacity_refusal(4, 4, 8, 4, [10.0] * 3, clip) == \
+        'at capacity: 4 characters (capacity_characters 4)'
+    # measured: only at the fewest steps, and only when each of the last 3 clips ran over
+    slow = [1100.0, 1300.0, 1200.0]
+    assert capacity_refusal(64, 0, 4, 4, slow, clip) == \
+        'at capacity: 64 characters (the last clips took 1100-1300 ms of their 1000 ms at ' \
+        '4 DDIM steps)'
+    assert capacity_refusal(64, 0, 5, 4, slow, clip) is None       # steps left to give
+    assert capacity_refusal(64, 0, 4, 4, slow[:2], clip) is None   # too few clips yet
+    assert capacity_refusal(64, 0, 4, 4, [900.0] + slow[1:], clip) is None  # one in time
+    assert capacity_refusal(64, 0, 4, 4, [900.0] + slow, clip) is not None  # the last 3

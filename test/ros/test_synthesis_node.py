@@ -207,3 +207,25 @@ def test_without_a_quiet_time_no_burst_is_held(start_node, probe):
     """trajectory_quiet_ms 0: every burst goes out as soon as its clip is ready."""
     phases, holds = _trajectory_phases_ms(start_node, probe, 0.0)
     assert holds == 0 and phases
+
+
+def test_joins_are_refused_at_capacity_and_diagnostics_say_so(start_node, probe):
+    """capacity_characters forces the capacity: joins refused with the reason, until raised."""
+    diags = probe.watch_diagnostics()
+    start_node('synthesis', {'model': loop_model(), 'characters': 4, 'threads': 1,
+                             'capacity_characters': 4})
+    add = Client(probe, topics.ADD_CHARACTER)
+    assert probe.spin_until(lambda: diags.get('mcis: synthesis', {}).get('characters') == '4',
+                            90.0), diags  # the scene is up
+    ok, reason = add()
+    assert not ok and reason.startswith('at capacity: 4 characters'), reason
+    assert probe.spin_until(
+        lambda: diags.get('mcis: synthesis', {}).get('at_capacity', '').startswith(
+            'at capacity: 4 characters'), 30.0), diags
+    assert diags['mcis: synthesis']['characters'] == '4'  # nobody joined
+    params = Client(probe, '/mcis/synthesis/set_parameters')
+    assert params(capacity_characters=5) == (True, '')
+    ok, reason = add()
+    assert ok, reason
+    ok, reason = add()
+    assert not ok and reason.startswith('at capacity: 5 characters'), reason

@@ -29,7 +29,7 @@ callback finds the count it runs under in its :class:`ClipContext`.
 """
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 from mcis_ros.core.model.checkpoint import ModelBundle
 from mcis_ros.core.model.onnx_backend import backend_name, inference_model
@@ -183,6 +183,25 @@ def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips:
         nxt = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen)
         feats = np.concatenate([feats, nxt], axis=1)
     return feats
+
+
+def capacity_refusal(real: int, capacity: int, steps: int, fewest: int,
+                     recent_ms: Sequence[float], clip_ms: float) -> Optional[str]:
+    """
+    Return why a join is refused at capacity, or None while one more character fits.
+
+    At capacity: ``capacity`` > 0 and ``real`` characters reach it; or (``capacity`` 0) the
+    steps are down to ``fewest`` and each of the last three clips took longer than a clip's
+    duration ``clip_ms``: generation falls behind the stream, and one more would make it worse.
+    """
+    if capacity > 0:
+        return (f'at capacity: {real} characters (capacity_characters {capacity})'
+                if real >= capacity else None)
+    last = list(recent_ms)[-3:]
+    if steps <= fewest and len(last) == 3 and min(last) > clip_ms:
+        return (f'at capacity: {real} characters (the last clips took {min(last):.0f}-'
+                f'{max(last):.0f} ms of their {clip_ms:.0f} ms at {steps} DDIM steps)')
+    return None
 
 
 def adapt_steps(steps: int, last_ms: float, budget_ms: float, fewest: int, most: int) -> int:
