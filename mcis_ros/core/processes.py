@@ -18,7 +18,9 @@ Child processes of the live graph, the clip pipe between them, and their CPU sch
 The synthesis node runs two ``spawn``-ed children, the scene (generation) and the stream:
 :func:`start_child` starts one with a pipe and waits for its first message (``('ok', info)``
 or ``('error', reason)``), :func:`stop_child` asks it to stop and then makes sure (a child
-that a SIGSTOP holds is continued first, :func:`resume`). :func:`set_fifo` and
+that a SIGSTOP holds is continued first, :func:`resume`). A child ignores SIGINT
+(:func:`ignore_interrupts`): Ctrl-C reaches the whole process group, and the parent stops
+its children itself. :func:`set_fifo` and
 :func:`set_policy` change the calling thread's scheduling and return the refusal instead of
 raising, so a child can report it to its parent.
 
@@ -125,19 +127,41 @@ class ClipReceiver:
         self.conn.close()
 
 
+def ignore_interrupts() -> None:
+    """
+    In a child of :func:`start_child`, first thing: ignore SIGINT; its parent stops it.
+
+    Ctrl-C sends SIGINT to the whole process group, children included: a child that took it
+    would end with a ``KeyboardInterrupt`` traceback wherever it was, while its parent still
+    needs it for an orderly stop. The child started with SIGINT blocked (so that one arriving
+    while it imports its modules waits); ignored, a pending one is discarded when it is
+    unblocked here.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def start_child(target: Callable, args: Tuple, name: str, timeout_s: float,
                 error: Type[Exception]) -> Tuple[Any, Any, Dict[str, Any]]:
     """
     Start ``target(conn, *args)`` in a spawned daemon child; return (process, conn, info).
 
     The child sends ``('ok', info)`` when it is ready; anything else, or nothing within
-    ``timeout_s``, stops it and raises ``error`` with the reason.
+    ``timeout_s``, stops it and raises ``error`` with the reason. The child starts with
+    SIGINT blocked (the mask is inherited through the spawn's exec) and ``target`` must call
+    :func:`ignore_interrupts` first.
     """
     ctx = mp.get_context('spawn')
     conn, child = ctx.Pipe()
     proc = ctx.Process(target=target, name=f'mcis-{name}', args=(child,) + tuple(args),
                        daemon=True)
-    proc.start()
+    # Blocked in this thread only (another thread, or this one afterwards, takes a SIGINT
+    # meant for this process), around the fork and exec that the child inherits it from.
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        proc.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     child.close()
     if not conn.poll(timeout_s):
         stop_child(proc, conn)

@@ -17,6 +17,14 @@ Running a node: one ``main()`` for all, a spin loop, the watchdogs of the teardo
 
 :func:`run_node` is every node's ``main()``; :func:`spin` survives entities destroyed while the
 executor waits; :func:`teardown_guard` ends a teardown that hangs.
+
+Signals: Ctrl-C in a terminal sends SIGINT to the whole process group, and ``ros2 launch``
+forwards it to each node again, so a node often gets a second SIGINT while it shuts down.
+Python's own SIGINT handler raises ``KeyboardInterrupt`` wherever the main thread happens to
+be (in a callback, in the teardown, in the interpreter's exit), which ended nodes with a
+traceback and exit code -2. :func:`run_node` therefore makes every SIGINT and SIGTERM only
+set a flag (rclpy's handlers, where installed, chain to it and shut the context down), and
+ignores both once the node is torn down.
 """
 
 import faulthandler
@@ -116,6 +124,45 @@ def teardown_guard(name: str, timeout_s: float = TEARDOWN_TIMEOUT_S) -> Teardown
     return TeardownGuard(name, timeout_s)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopFlag:
+    """
+    Set by SIGINT and SIGTERM (``install()``); true once the node is asked to stop.
+
+    A plain attribute, no lock: a handler runs on the main thread between two bytecodes, also
+    in the middle of another handler or of code that holds a lock, so it must take none.
+    """
+
+    def __init__(self):
+        self.raised = False
+
+    def __call__(self) -> bool:
+        """Return whether a stop signal has arrived."""
+        return self.raised
+
+    def _handle(self, signum, frame) -> None:
+        self.raised = True
+
+    def install(self) -> None:
+        """Make SIGINT and SIGTERM set the flag, and do nothing else, from now on."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self._handle)
+
+
+def ignore_stop_signals() -> None:
+    """
+    Ignore SIGINT and SIGTERM from now on (a node process that is done and about to exit).
+
+    Late in the interpreter's exit Python puts every signal that has a Python handler back to
+    its default action, which would end the process with -2 or -15 on one more signal;
+    an ignored signal stays ignored.
+    """
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
 def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
              switch_interval_s: Optional[float] = None, own_signals: bool = False,
              args: Optional[List[str]] = None) -> int:
@@ -123,39 +170,45 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
     Run the node ``factory()`` makes until shut down; return the exit code (every node's main).
 
     ``rclpy.init(args)``, the node, an executor (``threads`` > 1: a multi-threaded one), then
-    :func:`spin` until the context shuts down (SIGINT, SIGTERM). A ``ValueError`` (a bad
-    parameter: ``ConfigError``; a missing model) prints ``<name>: error: <message>`` and
-    returns 2; otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor
-    down (callbacks in flight get 1 s; a multi-threaded executor's threads are joined: left to
-    the interpreter's exit, a worker sometimes kept a process that had been asked to stop
-    alive after the guard was cancelled), destroy the node, shut rclpy down.
-    ``switch_interval_s`` sets the interpreter's thread switch interval first.
-    ``own_signals``: the process handles SIGINT and SIGTERM itself, as a flag the spin loop
-    checks between callbacks (a node whose one thread also runs the callbacks, where an
-    exception raised by a handler would land inside one), so that the context is still valid
-    for the node's last messages.
+    :func:`spin` until the context shuts down or a stop signal arrives (SIGINT, SIGTERM). A
+    ``ValueError`` (a bad parameter: ``ConfigError``; a missing model) prints ``<name>: error:
+    <message>`` and returns 2; any other exception of a node that was asked to stop while it
+    started (the context went away under the factory) returns 0; otherwise 0. The teardown
+    runs under :func:`teardown_guard`: shut the executor down (callbacks in flight get 1 s; a
+    multi-threaded executor's threads are joined: left to the interpreter's exit, a worker
+    sometimes kept a process that had been asked to stop alive after the guard was
+    cancelled), destroy the node, shut rclpy down. ``switch_interval_s`` sets the
+    interpreter's thread switch interval first.
+
+    Signals (see the module docstring): from the start every SIGINT and SIGTERM only sets a
+    flag that the spin loop checks, however many arrive and wherever the main thread is; rclpy's
+    handlers chain to it and shut the context down, which wakes the executor at once. After the
+    teardown both signals are ignored: call this last in a process, as every ``main()`` does.
+    ``own_signals``: no rclpy handlers, the flag alone ends the spin (between callbacks, within
+    half a second), so that the context is still valid for the node's last messages (a node
+    whose one thread also runs the callbacks).
     """
     if switch_interval_s is not None:
         sys.setswitchinterval(switch_interval_s)
-    stopping = threading.Event()
-    if own_signals:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stopping.set())
-    else:
-        rclpy.init(args=args)
+    stopping = StopFlag()
+    stopping.install()  # before rclpy.init, so that rclpy's handlers chain to it
+    rclpy.init(args=args,
+               signal_handler_options=SignalHandlerOptions.NO if own_signals else None)
     node = executor = None
     try:
         node = factory()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 \
             else SingleThreadedExecutor()
         executor.add_node(node)
-        spin(executor, node, stop=stopping.is_set)
+        spin(executor, node, stop=stopping)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
         print(f'{name}: error: {exc}')
         return 2
+    except Exception:  # noqa: B902 - asked to stop while starting: not an error
+        if not stopping():
+            raise
     finally:
         guard = teardown_guard(name)
         if executor is not None:  # waits for callbacks in flight, joins executor threads
@@ -165,4 +218,5 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
         if rclpy.ok():
             rclpy.shutdown()
         guard.cancel()
+        ignore_stop_signals()
     return 0

@@ -57,8 +57,8 @@ from typing import Deque, Dict, List, Optional, Tuple
 
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.motion.urdf import joint_state_names
-from mcis_ros.core.processes import ClipReceiver, ClipValues, resume, set_fifo, \
-    start_child, stop_child
+from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts, resume, \
+    set_fifo, start_child, stop_child
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.serialized import CharacterMessages
@@ -389,7 +389,7 @@ def _run(conn, receiver: Optional[ClipReceiver], streamer: _Streamer) -> None:
 def _serve(conn, shared, namespace: str, name: str, fps: float, priority: int, clips,
            settings: StreamSettings, start_delay_s: float) -> None:
     """Child main: the ROS node, then the loop (see the module docstring)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when we stop
+    ignore_interrupts()  # the parent decides when we stop (Ctrl-C reaches us too)
     try:
         receiver = ClipReceiver(clips) if clips is not None else None
         context = rclpy.Context()

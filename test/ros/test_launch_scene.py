@@ -27,7 +27,6 @@ import atexit
 from contextlib import contextmanager
 import os
 from pathlib import Path
-import signal
 import tempfile
 import time
 import unittest
@@ -177,6 +176,7 @@ class TestSceneShutdown(unittest.TestCase):
         if MODEL is None:
             self.skipTest(NO_MODEL)
         self.assertEqual(len(proc_info.process_names()), len(NODES))
-        # 0: rclpy's shutdown on SIGINT; -SIGINT: interrupted before rclpy took the signal.
+        # 0 only: a node that took a second SIGINT while it shut down (Ctrl-C reaches the
+        # process group, launch forwards it again) still exits cleanly (ros/spin.py).
         launch_testing.asserts.assertExitCodes(
-            proc_info, allowable_exit_codes=[launch_testing.asserts.EXIT_OK, -signal.SIGINT])
+            proc_info, allowable_exit_codes=[launch_testing.asserts.EXIT_OK])

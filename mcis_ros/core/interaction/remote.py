@@ -31,14 +31,14 @@ started itself (multiprocessing pickles them): nothing from outside is ever unpi
 
 import dataclasses
 import os
-import signal
 import time
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.scene import SceneError
-from mcis_ros.core.processes import ClipSender, ClipValues, set_policy, start_child, stop_child
+from mcis_ros.core.processes import (
+    ClipSender, ClipValues, ignore_interrupts, set_policy, start_child, stop_child)
 import numpy as np
 
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
@@ -95,7 +95,7 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
            threads: int, niceness: int = 0, spacing: Optional[str] = None,
            policy: str = 'other', backend: str = 'torch', clips=None) -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    ignore_interrupts()  # the parent decides when we stop (Ctrl-C reaches us too)
     if niceness > 0:
         # Generation is throughput work with a second of slack; the streams of the parent
         # and the other nodes must get a core within a millisecond when they wake.
