@@ -44,8 +44,11 @@ URDF_DESCRIPTION = """\
 Write the URDF of one character for robot_state_publisher and RViz's RobotModel.
 
 The model is in REP-103 (x forward, y left, z up). The pelvis hangs from --parent-frame by
-three prismatic and three revolute joints, and every other joint is three revolute joints,
+three prismatic and three rotary joints, and every other joint is three rotary joints,
 so a sensor_msgs/JointState alone (69 values, see --list-joints) poses the whole character.
+Of every three rotary joints the first and the last are continuous (their values are
+unwrapped over time: a character that keeps turning has a root yaw beyond +-pi) and the
+middle one is revolute within +-pi/2; the prismatic joints are limited to +-1000 m.
 Every link and joint name starts with --prefix, e.g. a/pelvis, a/left_knee_y.
 """
 

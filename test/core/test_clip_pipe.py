@@ -17,7 +17,7 @@
 import threading
 import time
 
-from mcis_ros.core.motion.urdf import unwrap_continuous
+from mcis_ros.core.motion.urdf import continuous_joints, unwrap_continuous
 from mcis_ros.core.processes import clip_pipe, ClipReceiver, ClipSender, ClipValues
 import numpy as np
 
@@ -65,12 +65,16 @@ def test_a_read_stops_at_its_deadline_and_goes_on_later():
 
 def test_unwrap_continuous_removes_2pi_jumps_within_and_across_clips():
     t = np.linspace(0.0, 6.0, 30)
+    cont = continuous_joints()
+    assert cont.sum() == 2 * 22 and not cont[:3].any()     # first and last of every three
     clip = np.zeros((30, 69))
-    clip[:, :3] = t[:, None] * 5.0                           # prismatic: left alone
-    clip[:, 3:] = np.angle(np.exp(1j * t))[:, None]         # wrapped to (-pi, pi]
+    clip[:, :] = t[:, None] * 5.0                            # prismatic and middle: left alone
+    clip[:, cont] = np.angle(np.exp(1j * t))[:, None]       # wrapped to (-pi, pi]
     out = unwrap_continuous(clip, None)
-    np.testing.assert_allclose(out[:, 3:], np.repeat(t[:, None], 66, axis=1), atol=1e-9)
-    np.testing.assert_array_equal(out[:, :3], clip[:, :3])
+    np.testing.assert_allclose(out[:, cont], np.repeat(t[:, None], cont.sum(), axis=1),
+                               atol=1e-9)
+    np.testing.assert_array_equal(out[:, ~cont], clip[:, ~cont])
     nxt = unwrap_continuous(clip, out[-1])                  # continues from the last row
-    assert np.abs(nxt[0, 3:] - out[-1, 3:]).max() < np.pi
-    np.testing.assert_allclose(nxt[:, 3:] - out[:, 3:], 2 * np.pi, atol=1e-9)
+    assert np.abs(nxt[0, cont] - out[-1, cont]).max() < np.pi
+    np.testing.assert_allclose(nxt[:, cont] - out[:, cont], 2 * np.pi, atol=1e-9)
+    np.testing.assert_array_equal(nxt[:, ~cont], clip[:, ~cont])

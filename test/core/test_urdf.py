@@ -28,8 +28,8 @@ from mcis_ros.core.motion.kinematics import global_from_local
 from mcis_ros.core.motion.rotations import euler_to_matrix
 from mcis_ros.core.motion.skeleton import default_offsets_m, JOINT_NAMES, NUM_JOINTS, Skeleton
 from mcis_ros.core.motion.urdf import (
-    BALL_ORDERS, character_urdf, joint_state_names, NUM_JOINT_STATES, pose_to_joint_positions,
-    positions_to_joint_positions)
+    BALL_ORDERS, character_urdf, continuous_joints, joint_state_names, NUM_JOINT_STATES,
+    pose_to_joint_positions, positions_to_joint_positions, unwrap_continuous)
 import numpy as np
 import pytest
 
@@ -202,3 +202,59 @@ def test_pelvis_track_is_the_pelvis_and_heading_of_the_posed_joints(take):
     np.testing.assert_allclose(xz, pos[:, 0, [0, 2]], atol=1e-9)
     turn = np.angle(np.exp(1j * (heading - heading_of(pos))))
     assert np.abs(turn).max() < 1e-6
+
+
+def urdf_limits(text):
+    """Return {joint name: (type, lower or None, upper or None)} of the movable joints."""
+    out = {}
+    for j in ET.fromstring(text).findall('joint'):
+        if j.get('type') == 'fixed':
+            continue
+        limit = j.find('limit')
+        bounds = [None if limit is None or limit.get(b) is None else float(limit.get(b))
+                  for b in ('lower', 'upper')]
+        out[j.get('name')] = (j.get('type'), *bounds)
+    return out
+
+
+def test_every_joint_value_of_a_long_turn_lies_within_its_urdf_limits(take):
+    # A data take turned about the vertical by four whole turns over its length, as the
+    # scene process makes joint values: IK, joint values and unwrapping clip by clip.
+    sk = take.skeletons[0]
+    pos = take.positions[0, :600]
+    yaw = np.linspace(0.0, 8.0 * np.pi, len(pos))
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.zeros((len(pos), 3, 3))  # about +Y (the data frame's up)
+    turn[:, 0, 0], turn[:, 0, 2], turn[:, 1, 1], turn[:, 2, 0], turn[:, 2, 2] = c, s, 1, -s, c
+    pos = pos @ np.swapaxes(turn, -1, -2)
+    clips, last = [], None
+    for start in range(0, len(pos), 30):
+        clip = unwrap_continuous(positions_to_joint_positions(sk, pos[start:start + 30]), last)
+        last = clip[-1]
+        clips.append(clip)
+    values = np.concatenate(clips)                                  # (F, 69)
+    names = joint_state_names('c0/')
+    assert np.abs(values[:, names.index('c0/pelvis_z')]).max() > 6.0 * np.pi  # unwrapped
+    limits = urdf_limits(character_urdf('c0/', sk))
+    assert sorted(limits) == sorted(names)
+    cont = continuous_joints()
+    outside = []
+    for n, name in enumerate(names):
+        kind, lower, upper = limits[name]
+        assert (kind == 'continuous') == cont[n], name
+        if kind == 'continuous':
+            assert lower is None and upper is None, name  # no position limits
+            continue
+        assert lower is not None and upper is not None, name
+        bad = int(np.sum((values[:, n] < lower) | (values[:, n] > upper)))
+        if bad:
+            outside.append(f'{name} ({kind} [{lower}, {upper}]): {bad} values outside')
+    assert not outside, outside
+    types = [limits[name][0] for name in names]
+    assert types[:6] == ['prismatic'] * 3 + ['continuous', 'revolute', 'continuous']
+    assert types[6:9] == ['continuous', 'revolute', 'continuous']
+    # The URDF still poses the character like the values it was given (the last frame).
+    fk = urdf_fk(character_urdf('c0/', sk), dict(zip(names, values[-1:].T)), 1)
+    err = max(np.linalg.norm(fk['c0/' + n][0][0] - to_rep103(pos[-1, j]))
+              for j, n in enumerate(JOINT_NAMES))
+    assert err < 1e-3, err

@@ -14,7 +14,10 @@
 
 """The pre-serialized stream messages decode to exactly what the plain path builds."""
 
-from mcis_ros.core.motion.urdf import joint_state_names
+import xml.etree.ElementTree as ET
+
+from mcis_ros.core.motion.skeleton import default_offsets_m, Skeleton
+from mcis_ros.core.motion.urdf import character_urdf, joint_state_names
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros.serialized import CharacterMessages, JointStateBytes, TrajectoryBytes
 import numpy as np
@@ -86,3 +89,17 @@ def test_character_messages_follow_the_frame_id_and_fall_back_to_plain_messages(
     assert empty.joint_trajectory(np.zeros((30, 0)), 7, 30.0, 'world') == \
         conv.joint_trajectory([], np.zeros((30, 0)), 7, 30.0, 'world')
     assert len(reasons) == 1 and 'not found once' in reasons[0]
+
+
+def test_stream_messages_name_exactly_the_urdf_joints_in_order():
+    # As the synthesis node describes a character (character_urdf) and its stream process
+    # publishes it (CharacterMessages of joint_state_names), for an id of the scene.
+    urdf = ET.fromstring(character_urdf('c3/', Skeleton(default_offsets_m())))
+    movable = [j.get('name') for j in urdf.findall('joint') if j.get('type') != 'fixed']
+    msgs = CharacterMessages(joint_state_names('c3/'))
+    state = deserialize_message(msgs.joint_state(np.zeros(len(movable)), 5, 'world'),
+                                JointState)
+    clip = deserialize_message(msgs.joint_trajectory(np.zeros((30, len(movable))), 7, 30.0,
+                                                     'world'), JointTrajectory)
+    assert list(state.name) == movable and list(clip.joint_names) == movable
+    assert len(movable) == conv.NUM_JOINT_STATES

@@ -22,13 +22,20 @@ Structure (``P`` is the name prefix, e.g. ``a/``; no prefix is fine for one char
 
 - ``parent_frame`` (default ``world``, a link of the URDF) -> floating root chain: prismatic
   joints ``Ppelvis_tx``, ``Ppelvis_ty``, ``Ppelvis_tz`` along the parent's x, y, z (the pelvis
-  position), then revolute ``Ppelvis_z``, ``Ppelvis_x``, ``Ppelvis_y`` (yaw, roll, pitch of the
-  pelvis orientation: ``R = Rz @ Rx @ Ry``, ``ROOT_ORDER``). The root pose lives in the
-  JointState because tf2 is not available as a wheel; robot_state_publisher turns it into TF.
-- Every other skeleton joint ``J`` (21 of them) is a ball joint made of three revolute joints
+  position), then the rotary joints ``Ppelvis_z``, ``Ppelvis_x``, ``Ppelvis_y`` (yaw, roll,
+  pitch of the pelvis orientation: ``R = Rz @ Rx @ Ry``, ``ROOT_ORDER``). The root pose lives
+  in the JointState because tf2 is not available as a wheel; robot_state_publisher turns it
+  into TF.
+- Every other skeleton joint ``J`` (21 of them) is a ball joint made of three rotary joints
   ``PJ_<a>``, ``PJ_<b>``, ``PJ_<c>`` about the REP-103 axes of its *parent link* frame, parent
   first, with ``R_local = R_a @ R_b @ R_c`` (intrinsic order ``abc``; see ``BALL_ORDERS``).
   The first of the three carries the rest offset of ``J`` from its parent as its origin.
+- Joint types and limits (every value :func:`pose_to_joint_positions` and
+  :func:`unwrap_continuous` give lies within them): the prismatic joints are limited to
+  +-1000 m; of each three rotary joints the first and the last are ``continuous`` (their
+  angles cover the whole turn and are unwrapped over time, so a character that keeps turning
+  has a root yaw beyond +-pi: :func:`continuous_joints`) and the middle one is ``revolute``
+  with limits +-pi/2 (the range of the middle Euler angle).
 - Links: ``PJ`` for each of the 22 skeleton joints, with its origin at the joint and its
   orientation the joint's global rotation (so a link frame is exactly the joint's posed
   frame); the massless links between the revolute joints of one chain are named after the
@@ -85,7 +92,7 @@ LEAF_VISUALS_M: Dict[str, Tuple[float, float]] = {
     'head': (0.09, 0.09), 'left_wrist': (0.06, 0.04), 'right_wrist': (0.06, 0.04),
     'left_foot': (0.04, 0.03), 'right_foot': (0.04, 0.03),
 }
-_LIMIT_RAD = '3.1416'
+_LIMIT_MIDDLE_RAD = '1.5708'  # just above pi/2, the largest middle Euler angle
 _LIMIT_M = '1000'
 
 
@@ -118,6 +125,20 @@ def joint_state_names(prefix: str = '') -> List[str]:
     return [prefix + suffix for j in range(NUM_JOINTS) for suffix, _ in _chain(j)]
 
 
+def continuous_joints() -> np.ndarray:
+    """
+    Return the mask (69,) of the ``continuous`` joints, in JointState order.
+
+    The first and the last rotary joint of every three (root and ball joints): their values
+    are unwrapped over time (:func:`unwrap_continuous`), so they have no position limits.
+    The prismatic joints and the middle rotary joints (within +-pi/2) are False.
+    """
+    mask = np.zeros(NUM_JOINT_STATES, dtype=bool)
+    for start in range(3, NUM_JOINT_STATES, 3):  # each three rotary joints: first and last
+        mask[start] = mask[start + 2] = True
+    return mask
+
+
 def pose_to_joint_positions(skeleton: Skeleton, root_pos: np.ndarray,
                             local_rot: np.ndarray) -> np.ndarray:
     """
@@ -144,12 +165,17 @@ def pose_to_joint_positions(skeleton: Skeleton, root_pos: np.ndarray,
 
 
 def unwrap_continuous(values: np.ndarray, previous: Optional[np.ndarray]) -> np.ndarray:
-    """Unwrap revolute joint values (F, 69) over time (and from the previous clip's last row)."""
+    """
+    Unwrap the continuous joints' values (F, 69) over time (and from ``previous``, the last row).
+
+    Only the joints of :func:`continuous_joints`; the others stay as they are (the prismatic
+    ones, and the middle angles, which lie within +-pi/2 and never wrap).
+    """
     v = np.asarray(values, dtype=np.float64).copy()
-    rev = slice(3, None)  # the three prismatic root joints stay as they are
+    cont = continuous_joints()
     if previous is not None:
-        v = np.concatenate([previous[None], v])
-    v[:, rev] = np.unwrap(v[:, rev], axis=0)
+        v = np.concatenate([np.asarray(previous, dtype=np.float64)[None], v])
+    v[:, cont] = np.unwrap(v[:, cont], axis=0)
     return v[1:] if previous is not None else v
 
 
@@ -255,6 +281,14 @@ def _body_visuals(link: ET.Element, skeleton: Skeleton, joint: int, materials) -
         _visual(link, 'sphere', {'radius': f'{radius:g}'}, direction * dist, zero, bone_mat)
 
 
+def _joint_type(joint: int, k: int) -> str:
+    """Return the URDF type of the ``k``-th joint of the chain of skeleton joint ``joint``."""
+    index = k if joint == 0 else 6 + 3 * (joint - 1) + k  # in JointState order
+    if index < 3:
+        return 'prismatic'
+    return 'continuous' if continuous_joints()[index] else 'revolute'
+
+
 def character_urdf(name_prefix: str, skeleton: Skeleton, parent_frame: str = 'world',
                    color: Sequence[float] = (0.25, 0.55, 0.9, 1.0)) -> str:
     """
@@ -287,17 +321,17 @@ def character_urdf(name_prefix: str, skeleton: Skeleton, parent_frame: str = 'wo
             link = ET.SubElement(robot, 'link', name=child)
             if last:
                 _body_visuals(link, skeleton, j, (bone_mat, joint_mat))
-            prismatic = suffix.startswith('pelvis_t')
-            joint = ET.SubElement(robot, 'joint', name=prefix + suffix,
-                                  type='prismatic' if prismatic else 'revolute')
+            kind = _joint_type(j, k)
+            joint = ET.SubElement(robot, 'joint', name=prefix + suffix, type=kind)
             ET.SubElement(joint, 'parent', link=parent)
             ET.SubElement(joint, 'child', link=child)
             ET.SubElement(joint, 'origin', xyz=_num(offset if k == 0 else zero),
                           rpy=_num(zero))
             ET.SubElement(joint, 'axis', xyz=_num(_AXES[axis]))
-            lim = _LIMIT_M if prismatic else _LIMIT_RAD
-            ET.SubElement(joint, 'limit', lower=f'-{lim}', upper=lim, effort='1000',
-                          velocity='100')
+            bounds = {} if kind == 'continuous' else {
+                'lower': f'-{_LIMIT_M if kind == "prismatic" else _LIMIT_MIDDLE_RAD}',
+                'upper': _LIMIT_M if kind == 'prismatic' else _LIMIT_MIDDLE_RAD}
+            ET.SubElement(joint, 'limit', bounds, effort='1000', velocity='100')
             parent = child
     ET.indent(robot, space='  ')
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding='unicode') + '\n'
