@@ -25,7 +25,8 @@ from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.interaction.scene import (
     InteractionScene, plan_keep, plan_random, SceneError)
 from mcis_ros.core.interaction.social import neighbours
-from mcis_ros.core.motion.representation import feature_positions, Normalizer
+from mcis_ros.core.motion.representation import feature_positions, heading_of, Normalizer
+from mcis_ros.core.motion.urdf import pelvis_track, positions_to_joint_positions
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import pytest
@@ -129,6 +130,23 @@ def test_join_and_leave_keep_ids_consistent(sampler):
     assert set(scene.real_ids) <= set(result.positions)
     seq = scene.to_sequence()
     assert 'guest' in seq.character_ids and np.isfinite(seq.positions).all()
+
+
+@pytest.mark.parametrize('yaw', [1.571, -2.6])
+def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, yaw):
+    scene = _scene(sampler, seed=5)
+    scene.reset(2)
+    scene.add_character('guest', pose=(3.0, -2.0, yaw))
+    last = feature_positions(scene.characters['guest'].history[-1])  # what it continues
+    np.testing.assert_allclose(last[0, [0, 2]], (3.0, -2.0), atol=1e-6)
+    assert abs(np.angle(np.exp(1j * (heading_of(last) - yaw)))) < 1e-6
+    first = scene.step().positions['guest'][0]  # the newcomer's first streamed frame
+    assert np.linalg.norm(first[0, [0, 2]] - (3.0, -2.0)) < MAX_BOUNDARY_JUMP_M
+    # Heading from the hips, as the scene measures it and as the joint states carry it.
+    _, track = pelvis_track(positions_to_joint_positions(
+        scene.characters['guest'].skeleton, first[None]))
+    for heading in (float(heading_of(first)), float(track[0])):
+        assert abs(np.angle(np.exp(1j * (heading - yaw)))) < 0.1, (heading, yaw)
 
 
 def test_bad_requests_raise_and_change_nothing(sampler):

@@ -53,9 +53,9 @@ from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
 from mcis_ros.core.interaction.social import (
     batched_guidance, first_clip_guidance, sequential_guidance)
 from mcis_ros.core.motion.representation import (
-    feature_positions, heading_frame, heading_of, POS_SLICE)
+    canonical_frame, feature_positions, heading_frame, heading_of, transform_features)
 from mcis_ros.core.motion.sequence import MotionSequence
-from mcis_ros.core.motion.skeleton import NUM_JOINTS, Skeleton
+from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.sampler.clips import PairClipSampler
 import numpy as np
 import torch
@@ -310,16 +310,19 @@ class InteractionScene:
                          for k, m in self.clusters.items()}
 
     def _spawn_pairs(self, pair: Sequence[Tuple[str, bool]], pose: np.ndarray) -> None:
-        """Generate a new group at ``pose`` (first clip) whose last frame starts the newcomers."""
-        frame = heading_frame(np.array([[pose[0], 0.0, pose[1]]]), np.array([pose[2]]))
-        feats = self.sampler.first_clip(frame, self.generator)[0]  # (T, 2, F)
-        # Put person A's pelvis at the spawn point on the last generated frame.
-        shift = np.array([pose[0], pose[1]]) - feats[-1, 0, [0, 2]]
-        rows = feats.copy()
-        pos = rows[..., POS_SLICE].reshape(rows.shape[:-1] + (NUM_JOINTS, 3))
-        pos[..., 0] += shift[0]
-        pos[..., 2] += shift[1]
-        rows[..., POS_SLICE] = pos.reshape(rows.shape[:-1] + (NUM_JOINTS * 3,))
+        """
+        Generate a new group (a first clip) whose last frame is person A at ``pose``.
+
+        The newcomers continue from that last frame (their history): the whole window is
+        turned and moved so that A's pelvis is at (x, z) on it and A's hips face the heading
+        (``heading_of``, as every heading here), which the first streamed frame continues.
+        """
+        origin = heading_frame(np.zeros((1, 3)), np.zeros(1))
+        feats = self.sampler.first_clip(origin, self.generator)[0]  # (T, 2, F)
+        last = canonical_frame(feature_positions(feats[-1, 0]))  # A's last pose to canonical
+        spawn = heading_frame(np.array([pose[0], 0.0, pose[1]]), np.array(pose[2]))
+        rows = np.stack([transform_features(transform_features(feats[:, p], last, False),
+                                            spawn, True) for p in range(2)], axis=1)
         for p, (cid, virtual) in enumerate(pair):
             self._create(cid, virtual, rows[:, p])
         self.groups = self.groups + [(pair[0][0], pair[1][0])]
