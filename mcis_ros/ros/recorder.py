@@ -17,12 +17,15 @@ Record a running scene to MCAP (ROS 2 profile) and read its poses back as a sequ
 
 ``McapRecorder`` writes what ``ros2 bag record -s mcap`` writes: the ``ros2`` profile, one
 ``ros2msg`` schema per message type (the type's ``.msg`` text followed by every dependency,
-each after a line of 80 ``=`` and ``MSG: pkg/msg/Type``, rosbag2's
-``docs/message_definition_encoding.md``), ``cdr`` channels with the publishers'
-``offered_qos_profiles`` (rosbag2's YAML, policies as strings, so latched topics replay
-latched) and the serialized messages exactly as DDS delivered them (raw subscriptions: no
-Python decode or re-encode). mcap-ros2-support's reader decodes the result; ``ros2 bag play``
-and Foxglove read it.
+each after a line of 80 ``=`` and ``MSG: pkg/Type``: rosbag2's
+``docs/message_definition_encoding.md``, with each section headed by the type's name as the
+fields write it, ``std_msgs/Header`` and not ``std_msgs/msg/Header``, which Foxglove's parser
+does not match to a field), ``cdr`` channels with the publishers' ``offered_qos_profiles``
+(rosbag2's YAML, policies as strings, so latched topics replay latched) and the serialized
+messages exactly as DDS delivered them (raw subscriptions: no Python decode or re-encode).
+mcap-ros2-support's reader and Foxglove's (``@mcap/core`` with ``@foxglove/rosmsg`` and
+``@foxglove/rosmsg2-serialization``, tested where npm is available) decode the result; ``ros2
+bag play`` replays it.
 
 ``GraphRecorder`` finds the topics of a namespace (plus ``/diagnostics``) as they appear and
 subscribes to each with a QoS matching its publishers. ``sequence_from_mcap`` turns the
@@ -121,7 +124,12 @@ def _field_types(package: str, text: str) -> List[str]:
 
 
 def message_definition(type_name: str) -> str:
-    """Return the complete ``ros2msg`` definition of a message type (with dependencies)."""
+    """
+    Return the complete ``ros2msg`` definition of a message type (with dependencies).
+
+    Each dependency follows a line of 80 ``=`` and ``MSG: pkg/Type`` (no ``/msg/``: the
+    spelling of the fields that name it).
+    """
     package, name = _split_type(type_name)
     top = _msg_text(package, name)
     seen = {f'{package}/msg/{name}'}
@@ -139,7 +147,8 @@ def message_definition(type_name: str) -> str:
 
     visit(package, top)
     parts = [top.rstrip('\n')]
-    parts += [f'{SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}' for dep, text in deps]
+    parts += [f'{SEPARATOR}\nMSG: {"/".join(_split_type(dep))}\n{text.rstrip(chr(10))}'
+              for dep, text in deps]
     return '\n'.join(parts) + '\n'
 
 

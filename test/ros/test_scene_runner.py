@@ -27,6 +27,7 @@ import signal
 import subprocess
 import sys
 
+from foxglove import foxglove_decode
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcis_ros.core import paths
@@ -39,6 +40,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from test_mcap_schemas import recording_schemas, schema_problems
 
 ROOT = Path(__file__).resolve().parents[2]
 LIGHT = ['--policy', 'random', '-p', 'synthesis:threads=1', '-p', 'synthesis:sample_steps=2']
@@ -210,6 +212,21 @@ def test_recording_round_trips_through_mcap_ros2(scene):
     assert np.array_equal(np.asarray(first.position), np.asarray(raw.position))
     markers = decoded['/mcis/markers'][-1]
     assert markers.markers and markers.markers[0].header.frame_id == 'world'
+
+
+@needs_model
+def test_the_recording_decodes_with_foxglove(scene):
+    # The schemas as any reader resolves them, then Foxglove's own npm stack (skipped with
+    # one line where npm is absent), which failed at the first schema before.
+    problems = [p for name, text in recording_schemas(scene['mcap']).items()
+                for p in schema_problems(name, text)]
+    assert not problems, '\n'.join(problems)
+    got = foxglove_decode(scene['mcap'])
+    assert got['errors'] == []
+    assert got['topics'] == {t: len(v) for t, v in scene['messages'].items()}
+    assert got['decoded'] == got['messages'] == sum(map(len, scene['messages'].values()))
+    state = got['first']['/mcis/characters/c0/joint_states']
+    assert state['name'] == joint_state_names('c0/') and len(state['position']) == 69
 
 
 @needs_model
