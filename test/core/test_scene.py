@@ -132,14 +132,15 @@ def test_join_and_leave_keep_ids_consistent(sampler):
     assert 'guest' in seq.character_ids and np.isfinite(seq.positions).all()
 
 
-@pytest.mark.parametrize('yaw', [1.571, -2.6])
-def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, yaw):
-    scene = _scene(sampler, seed=5)
+# Seeds whose spawned characters turn fast as they join (up to 0.14 rad a frame at the join;
+# before the fix their first frames faced 2.2 to 2.6 rad away from the requested yaw).
+@pytest.mark.parametrize('seed, yaw', [(0, 1.571), (4, -2.6), (7, 0.5)])
+def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, seed, yaw):
+    scene = _scene(sampler, seed=seed)
     scene.reset(2)
     scene.add_character('guest', pose=(3.0, -2.0, yaw))
     last = feature_positions(scene.characters['guest'].history[-1])  # what it continues
     np.testing.assert_allclose(last[0, [0, 2]], (3.0, -2.0), atol=1e-6)
-    assert abs(np.angle(np.exp(1j * (heading_of(last) - yaw)))) < 1e-6
     first = scene.step().positions['guest'][0]  # the newcomer's first streamed frame
     assert np.linalg.norm(first[0, [0, 2]] - (3.0, -2.0)) < MAX_BOUNDARY_JUMP_M
     # Heading from the hips, as the scene measures it and as the joint states carry it.

@@ -28,8 +28,8 @@ from mcis_ros.core.motion.kinematics import global_from_local
 from mcis_ros.core.motion.rotations import euler_to_matrix
 from mcis_ros.core.motion.skeleton import default_offsets_m, JOINT_NAMES, NUM_JOINTS, Skeleton
 from mcis_ros.core.motion.urdf import (
-    BALL_ORDERS, character_urdf, continuous_joints, joint_state_names, NUM_JOINT_STATES,
-    pose_to_joint_positions, positions_to_joint_positions, unwrap_continuous)
+    BALL_ORDERS, character_urdf, joint_state_names, NUM_JOINT_STATES, pose_to_joint_positions,
+    positions_to_joint_positions, unwrap_continuous)
 import numpy as np
 import pytest
 
@@ -237,22 +237,22 @@ def test_every_joint_value_of_a_long_turn_lies_within_its_urdf_limits(take):
     assert np.abs(values[:, names.index('c0/pelvis_z')]).max() > 6.0 * np.pi  # unwrapped
     limits = urdf_limits(character_urdf('c0/', sk))
     assert sorted(limits) == sorted(names)
-    cont = continuous_joints()
     outside = []
     for n, name in enumerate(names):
         kind, lower, upper = limits[name]
-        assert (kind == 'continuous') == cont[n], name
         if kind == 'continuous':
             assert lower is None and upper is None, name  # no position limits
             continue
         assert lower is not None and upper is not None, name
         bad = int(np.sum((values[:, n] < lower) | (values[:, n] > upper)))
         if bad:
-            outside.append(f'{name} ({kind} [{lower}, {upper}]): {bad} values outside')
+            outside.append(f'{name} ({kind} [{lower}, {upper}]): {bad} of {len(values)} '
+                           f'values outside, up to {np.abs(values[:, n]).max():.2f}')
     assert not outside, outside
+    # The whole-turn angles (first and last of every three rotary joints) are continuous,
+    # the middle one (within +-pi/2) keeps its limits.
     types = [limits[name][0] for name in names]
-    assert types[:6] == ['prismatic'] * 3 + ['continuous', 'revolute', 'continuous']
-    assert types[6:9] == ['continuous', 'revolute', 'continuous']
+    assert types == ['prismatic'] * 3 + ['continuous', 'revolute', 'continuous'] * 22
     # The URDF still poses the character like the values it was given (the last frame).
     fk = urdf_fk(character_urdf('c0/', sk), dict(zip(names, values[-1:].T)), 1)
     err = max(np.linalg.norm(fk['c0/' + n][0][0] - to_rep103(pos[-1, j]))

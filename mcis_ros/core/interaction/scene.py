@@ -53,7 +53,7 @@ from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
 from mcis_ros.core.interaction.social import (
     batched_guidance, first_clip_guidance, sequential_guidance)
 from mcis_ros.core.motion.representation import (
-    canonical_frame, feature_positions, heading_frame, heading_of, transform_features)
+    feature_positions, heading_frame, heading_of, transform_features)
 from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.sampler.clips import PairClipSampler
@@ -311,15 +311,20 @@ class InteractionScene:
 
     def _spawn_pairs(self, pair: Sequence[Tuple[str, bool]], pose: np.ndarray) -> None:
         """
-        Generate a new group (a first clip) whose last frame is person A at ``pose``.
+        Generate a new group (a first clip) that leads person A to ``pose``.
 
-        The newcomers continue from that last frame (their history): the whole window is
-        turned and moved so that A's pelvis is at (x, z) on it and A's hips face the heading
-        (``heading_of``, as every heading here), which the first streamed frame continues.
+        The newcomers continue from the window's last frame (their history), so the whole
+        window is turned and moved: A's pelvis is at (x, z) on that frame, and A's hips
+        (``heading_of``, as every heading here) face the heading on the frame after it, the
+        first one streamed, as A's last turn per frame carries on (a character spinning
+        turns by a tenth of a radian a frame).
         """
         origin = heading_frame(np.zeros((1, 3)), np.zeros(1))
         feats = self.sampler.first_clip(origin, self.generator)[0]  # (T, 2, F)
-        last = canonical_frame(feature_positions(feats[-1, 0]))  # A's last pose to canonical
+        pos = feature_positions(feats[-2:, 0])  # A's last two poses (2, 22, 3)
+        h_prev, h_last = heading_of(pos)
+        turn = math.remainder(float(h_last - h_prev), 2.0 * math.pi)
+        last = heading_frame(pos[-1, 0], np.array(h_last + turn))  # to canonical
         spawn = heading_frame(np.array([pose[0], 0.0, pose[1]]), np.array(pose[2]))
         rows = np.stack([transform_features(transform_features(feats[:, p], last, False),
                                             spawn, True) for p in range(2)], axis=1)
