@@ -24,26 +24,29 @@
   ros__parameters:
     scene:
       # most real characters the scene accepts
-      # accepts: an integer >= 1
+      # accepts: an integer in [1, 1024]
       max_characters: 256
       # group generation: 'batched' or 'sequential' (Algorithm 1)
       # accepts: 'batched' or 'sequential'
       generation: 'batched'
       # a re-clustering must save this much per cluster (m)
-      # accepts: a number >= 0
+      # accepts: a number in [0, 100]
       cluster_hysteresis_m: 0.75
       # real characters with virtual partners farther apart are not paired (m)
-      # accepts: a number >= 0
+      # accepts: a number in [0, 1000]
       max_pair_distance_m: 4.0
       # initial layout: distance between cluster centres (m)
-      # accepts: a number >= 0
+      # accepts: a number in [0, 100]
       cluster_spacing_m: 4.0
       # initial layout: group offset from its cluster centre (m)
-      # accepts: a number >= 0
+      # accepts: a number in [0, 100]
       group_offset_m: 1.1
       # automatic placement distance beyond the scene (m)
-      # accepts: a number >= 0
+      # accepts: a number in [0, 100]
       spawn_distance_m: 2.0
+      # add_character refuses a spawn pose farther than this from the origin (m)
+      # accepts: a number in (0, 10000]
+      spawn_radius_m: 100.0
       # frames of motion history kept per character (0: all)
       # accepts: an integer >= 0
       history_frames: 120
@@ -52,10 +55,10 @@
         # accepts: true or false
         enabled: true
         # social threshold tau on the SQUARED hip distance (m^2)
-        # accepts: a number > 0
+        # accepts: a number in (0, 100]
         tau_m2: 1.0
         # step on the social-distance term per denoising step
-        # accepts: a number >= 0
+        # accepts: a number in [0, 10]
         social_scale: 0.15
         # step on the acceleration term per denoising step (< 1/16)
         # accepts: a number in [0, 0.0625) (larger steps make the smoothing oscillate)
@@ -67,10 +70,10 @@
         # accepts: an integer >= 1
         smooth_iterations: 4
         # cap of one social push per frame and denoising step (m)
-        # accepts: a number >= 0
+        # accepts: a number in [0, 10]
         max_step_m: 0.25
         # partners whose pelvises come closer are pushed apart (m; 0: off; not in the seed)
-        # accepts: a number >= 0
+        # accepts: a number in [0, 10]
         partner_min_m: 0.4
         # generated frames over which a jump at the clip boundary is blended away (0: off; not in the seed)
         # accepts: an integer >= 0
@@ -79,32 +82,32 @@
         # accepts: an integer >= 0
         calibration_steps: 8
         # batched generation: characters farther than 2 sqrt(tau) + this from both of a group at the clip start are left out of its social term (m), which only reaches 2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data
-        # accepts: a number >= 0
+        # accepts: a number in [0, 100]
         neighbour_margin_m: 4.0
 
 # the synthesis node
 /**/synthesis:
   ros__parameters:
     # real characters at start
-    # accepts: an integer >= 1; read-only while the node runs
+    # accepts: an integer in [1, 1024]; read-only while the node runs
     characters: 8
     # random seed of the scene (noise, layout)
     # accepts: an integer >= 0; read-only while the node runs
     seed: 0
     # joint-state stream rate (Hz); must equal the model frame rate
-    # accepts: a number > 0; read-only while the node runs
+    # accepts: a number in [1, 1000]; read-only while the node runs
     fps: 30.0
     # model checkpoint stem (empty: the shipped model)
     # accepts: a string; read-only while the node runs
     model: ''
     # DDIM steps per clip (the most; see adaptive_steps)
-    # accepts: an integer >= 1
+    # accepts: an integer in [1, 1000]
     sample_steps: 8
     # use fewer steps (down to min_sample_steps) while clips take longer than step_budget of their duration
     # accepts: true or false
     adaptive_steps: true
     # fewest DDIM steps adaptive_steps may use (capped at sample_steps)
-    # accepts: an integer >= 1
+    # accepts: an integer in [1, 1000]
     min_sample_steps: 4
     # fraction of a clip duration that generating it may take
     # accepts: a number in (0, 1]
@@ -113,13 +116,13 @@
     # accepts: 'quadratic', 'trailing', 'leading' or 'model'; read-only while the node runs
     sample_spacing: 'quadratic'
     # clips generated ahead of playback
-    # accepts: an integer >= 1
+    # accepts: an integer in [1, 100]
     lookahead_clips: 2
     # wait this long for the clustering node (s)
-    # accepts: a number >= 0
+    # accepts: a number in [0, 10]
     cluster_timeout_s: 0.15
     # wait this long for planner decisions (s)
-    # accepts: a number >= 0
+    # accepts: a number in [0, 10]
     decision_timeout_s: 0.3
     # fixed frame of all published poses
     # accepts: a non-empty string
@@ -162,14 +165,14 @@
     # accepts: an integer >= 0; read-only while the node runs
     seed: 0
     # publish the decided clusters after this wait (s)
-    # accepts: a number > 0
+    # accepts: a number in [0.001, 10]
     decision_wait_s: 0.2
 
 # the visualizer node
 /**/visualizer:
   ros__parameters:
     # marker publishing rate (Hz); the most, see cpu_budget
-    # accepts: a number > 0
+    # accepts: a number in [0.1, 1000]
     rate_hz: 15.0
     # largest share of one core that drawing and publishing markers may take: ticks are skipped to stay within it, so large scenes get fewer marker updates, never a slower graph (0: no limit)
     # accepts: a number in [0, 1]

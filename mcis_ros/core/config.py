@@ -33,6 +33,7 @@ import math
 import typing
 from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Type, TypeVar, Union
 
+from mcis_ros.core.interaction.ids import MAX_REAL_CHARACTERS
 from mcis_ros.core.processes import POLICIES
 
 T = TypeVar('T')
@@ -224,15 +225,20 @@ def coerce(kind: type, name: str, value: Any) -> Any:
     Return ``value`` as a field of ``kind`` takes it; ConfigError naming ``name`` if it cannot.
 
     The one conversion of parameter values (ROS, YAML): an integer becomes a float for a float
-    field (``30`` for ``30.0``), a list a tuple; any other type mismatch is an error.
+    field (``30`` for ``30.0``), a list a tuple; any other type mismatch is an error, and so is
+    a float that is not finite (any field: those without a spec too).
     """
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        if abs(value) > 2 ** 53:
+            raise ConfigError(f'{name}: must be finite and within 2**53 as an integer')
         return float(value)
     if kind is tuple and isinstance(value, list):
         return tuple(value)
     if type(value) is not kind:
         raise ConfigError(f'{name}: expected {kind.__name__}, got {type(value).__name__} '
                           f'{value!r}')
+    if kind is float and not math.isfinite(value):
+        raise ConfigError(f'{name}: must be finite')
     return value
 
 
@@ -420,9 +426,10 @@ class GuidanceConfig:
     """
 
     enabled: bool = param(True, 'apply classifier guidance while denoising')
-    tau_m2: float = param(1.0, 'social threshold tau on the SQUARED hip distance (m^2)', gt=0.0)
+    tau_m2: float = param(1.0, 'social threshold tau on the SQUARED hip distance (m^2)', gt=0.0,
+                          le=100.0)
     social_scale: float = param(0.15, 'step on the social-distance term per denoising step',
-                                ge=0.0)
+                                ge=0.0, le=10.0)
     # The step x <- x - s * grad(sum |D2 x|^2) is stable for s < 1/16 (|D2| <= 4).
     smooth_scale: float = param(0.05, 'step on the acceleration term per denoising step (< 1/16)',
                                 ge=0.0, lt=1.0 / 16.0,
@@ -432,9 +439,9 @@ class GuidanceConfig:
     smooth_iterations: int = param(4, 'gradient steps of the acceleration term per denoising '
                                       'step', ge=1)
     max_step_m: float = param(0.25, 'cap of one social push per frame and denoising step (m)',
-                              ge=0.0)
+                              ge=0.0, le=10.0)
     partner_min_m: float = param(0.4, 'partners whose pelvises come closer are pushed apart '
-                                      '(m; 0: off; not in the seed)', ge=0.0)
+                                      '(m; 0: off; not in the seed)', ge=0.0, le=10.0)
     continuity_frames: int = param(15, 'generated frames over which a jump at the clip boundary '
                                        'is blended away (0: off; not in the seed)', ge=0)
     calibration_steps: int = param(
@@ -444,7 +451,7 @@ class GuidanceConfig:
     neighbour_margin_m: float = param(
         4.0, 'batched generation: characters farther than 2 sqrt(tau) + this from both of a '
              'group at the clip start are left out of its social term (m), which only reaches '
-             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data', ge=0.0)
+             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data', ge=0.0, le=100.0)
 
     def __post_init__(self):
         check_fields(self)
@@ -457,19 +464,22 @@ GENERATIONS = ('batched', 'sequential')
 class SceneConfig:
     """The coordinatable interaction space: groups, clusters, virtual characters, layout."""
 
-    max_characters: int = param(256, 'most real characters the scene accepts', ge=1)
+    max_characters: int = param(256, 'most real characters the scene accepts', ge=1,
+                                le=MAX_REAL_CHARACTERS)
     generation: str = param('batched', "group generation: 'batched' or 'sequential' "
                                        '(Algorithm 1)', choices=GENERATIONS)
     cluster_hysteresis_m: float = param(0.75, 'a re-clustering must save this much per cluster '
-                                              '(m)', ge=0.0)
+                                              '(m)', ge=0.0, le=100.0)
     max_pair_distance_m: float = param(4.0, 'real characters with virtual partners farther '
-                                            'apart are not paired (m)', ge=0.0)
+                                            'apart are not paired (m)', ge=0.0, le=1000.0)
     cluster_spacing_m: float = param(4.0, 'initial layout: distance between cluster centres (m)',
-                                     ge=0.0)
+                                     ge=0.0, le=100.0)
     group_offset_m: float = param(1.1, 'initial layout: group offset from its cluster centre '
-                                       '(m)', ge=0.0)
+                                       '(m)', ge=0.0, le=100.0)
     spawn_distance_m: float = param(2.0, 'automatic placement distance beyond the scene (m)',
-                                    ge=0.0)
+                                    ge=0.0, le=100.0)
+    spawn_radius_m: float = param(100.0, 'add_character refuses a spawn pose farther than this '
+                                         'from the origin (m)', gt=0.0, le=10000.0)
     history_frames: int = param(120, 'frames of motion history kept per character (0: all)',
                                 ge=0)
     guidance: GuidanceConfig = GuidanceConfig()
@@ -538,16 +548,18 @@ def _quiet_room_ms(cfg: 'LiveConfig') -> float:
 class LiveConfig:
     """The live synthesis node: stream timing, model settings, frames."""
 
-    characters: int = param(8, 'real characters at start', ge=1, read_only=True)
+    characters: int = param(8, 'real characters at start', ge=1, le=MAX_REAL_CHARACTERS,
+                            read_only=True)
     seed: int = param(0, 'random seed of the scene (noise, layout)', ge=0, read_only=True)
     fps: float = param(30.0, 'joint-state stream rate (Hz); must equal the model frame rate',
-                       gt=0.0, read_only=True)
+                       ge=1.0, le=1000.0, read_only=True)
     model: str = param('', 'model checkpoint stem (empty: the shipped model)', read_only=True)
-    sample_steps: int = param(8, 'DDIM steps per clip (the most; see adaptive_steps)', ge=1)
+    sample_steps: int = param(8, 'DDIM steps per clip (the most; see adaptive_steps)', ge=1,
+                              le=1000)
     adaptive_steps: bool = param(True, 'use fewer steps (down to min_sample_steps) while clips '
                                        'take longer than step_budget of their duration')
     min_sample_steps: int = param(4, 'fewest DDIM steps adaptive_steps may use (capped at '
-                                     'sample_steps)', ge=1)
+                                     'sample_steps)', ge=1, le=1000)
     step_budget: float = param(0.7, 'fraction of a clip duration that generating it may take',
                                gt=0.0, le=1.0)
     sample_spacing: str = param('quadratic', 'DDIM timestep spacing of the live clips: '
@@ -556,9 +568,11 @@ class LiveConfig:
                                              "reference (docs/performance.md); 'trailing', "
                                              "'leading', or 'model' (the model's own)",
                                 choices=SPACINGS + (MODEL_SPACING,), read_only=True)
-    lookahead_clips: int = param(2, 'clips generated ahead of playback', ge=1)
-    cluster_timeout_s: float = param(0.15, 'wait this long for the clustering node (s)', ge=0.0)
-    decision_timeout_s: float = param(0.3, 'wait this long for planner decisions (s)', ge=0.0)
+    lookahead_clips: int = param(2, 'clips generated ahead of playback', ge=1, le=100)
+    cluster_timeout_s: float = param(0.15, 'wait this long for the clustering node (s)', ge=0.0,
+                                     le=10.0)
+    decision_timeout_s: float = param(0.3, 'wait this long for planner decisions (s)', ge=0.0,
+                                      le=10.0)
     frame_id: str = param('world', 'fixed frame of all published poses', non_empty=True)
     threads: int = param(1, 'torch threads of the generation process (1 leaves a core to the '
                             'streams and the other nodes)', ge=1, read_only=True)
@@ -621,7 +635,7 @@ class PlannerNodeConfig:
     planner: str = param('', 'planner weights stem (empty: the shipped planner)', read_only=True)
     seed: int = param(0, 'seed of the random policy', ge=0, read_only=True)
     decision_wait_s: float = param(0.2, 'publish the decided clusters after this wait (s)',
-                                   gt=0.0)
+                                   ge=0.001, le=10.0)
 
     def __post_init__(self):
         check_fields(self)
@@ -631,7 +645,8 @@ class PlannerNodeConfig:
 class VisualizerConfig:
     """The RViz marker node."""
 
-    rate_hz: float = param(15.0, 'marker publishing rate (Hz); the most, see cpu_budget', gt=0.0)
+    rate_hz: float = param(15.0, 'marker publishing rate (Hz); the most, see cpu_budget',
+                           ge=0.1, le=1000.0)
     cpu_budget: float = param(0.25, 'largest share of one core that drawing and publishing '
                                     'markers may take: ticks are skipped to stay within it, so '
                                     'large scenes get fewer marker updates, never a slower '

@@ -31,6 +31,7 @@ from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, SceneSnapshot
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.spin import run_node
 from rclpy.node import Node
@@ -44,6 +45,7 @@ class ClusteringNode(Node):
         super().__init__('clustering', **kwargs)
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         self.stats = {'plans': 0, 'bad_messages': 0}
+        self.intake = Intake(self, self.stats)
         self.last_plan: Optional[RebalancePlan] = None
         self.last_characters = 0
         self.last_virtual = 0
@@ -56,14 +58,10 @@ class ClusteringNode(Node):
     def _on_scene_state(self, msg: String) -> None:
         """Compute and publish the plan of one snapshot; count and skip a malformed one."""
         t0 = time.perf_counter()
-        try:
-            snap = SceneSnapshot.from_json(msg.data)
-            plan = plan_rebalance(snap, self.scene_params.config)
-        except (IndexError, KeyError, TypeError, ValueError) as exc:
-            self.stats['bad_messages'] += 1
-            self.get_logger().warn(f'ignoring scene_state message: {exc}',
-                                   throttle_duration_sec=5.0)
+        snap = self.intake.parse(SceneSnapshot.from_json, msg.data, 'scene_state message')
+        if snap is None:
             return
+        plan = plan_rebalance(snap, self.scene_params.config)
         self.cluster_pub.publish(conv.string(plan.to_json()))
         self.last_compute_ms = (time.perf_counter() - t0) * 1000.0
         self.last_plan = plan
@@ -75,7 +73,7 @@ class ClusteringNode(Node):
 
     def _diagnostics(self) -> None:
         plan = self.last_plan
-        values = dict(self.stats, clip=plan.clip if plan else -1,
+        values = dict(self.stats, **self.intake.values(), clip=plan.clip if plan else -1,
                       clusters=len(plan.clusters) if plan else 0,
                       characters=self.last_characters, virtual=self.last_virtual,
                       last_compute_ms=round(self.last_compute_ms, 3))

@@ -47,10 +47,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core.config import PlannerNodeConfig
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.clustering import pairing_index
+from mcis_ros.core.interaction.wire import MessageError
 from mcis_ros.core.motion.urdf import pelvis_track
 from mcis_ros.core.planner.policy import load_learned
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.spin import run_node
@@ -59,8 +61,9 @@ from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-# Wait this long after a plan for the members' clips before publishing the decided clusters;
-# below the synthesis node's decision_timeout_s (0.3 s) so that partial decisions still count.
+# A plan at most this many clips behind the current one is stale (dropped); farther behind, it
+# is taken (the clip counter restarted, or the current plan came from far ahead).
+STALE_CLIPS = 8
 
 
 @dataclass
@@ -93,7 +96,15 @@ def check_plan(plan: RebalancePlan) -> None:
     """Raise ValueError unless every cluster is four distinct ids forming two plan groups."""
     for k, members in plan.clusters.items():
         if len(set(members)) != 4 or pairing_index(members, plan.groups) < 0:
-            raise ValueError(f'cluster {k} {list(members)} is not two groups of the plan')
+            raise MessageError('clusters', 'a cluster is not two groups of the plan',
+                               f'cluster {k} {list(members)}')
+
+
+def parse_plan(text: str) -> RebalancePlan:
+    """Return the plan of a clusters message that the planner can decide; ValueError if not."""
+    plan = RebalancePlan.from_json(text)
+    check_plan(plan)
+    return plan
 
 
 def track_of(msg: JointTrajectory, pelvis: bool = False) -> _Track:
@@ -134,11 +145,13 @@ class PlannerNode(Node):
         self.floor_ns = -1                      # clip stamp used for the previous plan
         self.used_ns = -1                       # clip stamp used for the current plan
         self.plan: Optional[RebalancePlan] = None
+        self.scene_clip: Optional[int] = None   # clip of the last scene_state
         self.plan_text = ''
         self.pending: Dict[int, Sequence[str]] = {}
         self.decided: Dict[int, int] = {}
         self.stats = {'plans': 0, 'published': 0, 'decisions': 0, 'timeouts': 0,
                       'missing_members': 0, 'bad_messages': 0, 'stale_plans': 0}
+        self.intake = Intake(self, self.stats)
         self.last = {'clip': -1, 'clusters': 0, 'decisions': 0, 'missing': 0}
         self.act_ms: Deque[float] = deque(maxlen=500)
         self.track_ms: Deque[float] = deque(maxlen=500)
@@ -151,31 +164,28 @@ class PlannerNode(Node):
         self.create_timer(1.0, self._diagnostics)
 
     # ------------------------------------------------------------------ inputs
-    def _bad(self, what: str, exc: Exception) -> None:
-        self.stats['bad_messages'] += 1
-        self.get_logger().warn(f'ignoring {what} message: {exc}', throttle_duration_sec=5.0)
-
     def _on_scene_state(self, msg: String) -> None:
         """Learn which characters are virtual (the plan does not say)."""
-        try:
-            snap = SceneSnapshot.from_json(msg.data)
-        except ValueError as exc:
-            self._bad('scene_state', exc)
+        snap = self.intake.parse(SceneSnapshot.from_json, msg.data, 'scene_state message')
+        if snap is None:
             return
         self.virtual = {c: s.virtual for c, s in snap.characters.items()}
+        self.scene_clip = snap.clip
         if self.plan is not None:
             self._mark_spawned(self.plan)
             self._sync_subscriptions()
 
     def _on_clusters(self, msg: String) -> None:
-        try:
-            plan = RebalancePlan.from_json(msg.data)
-            check_plan(plan)
-        except ValueError as exc:
-            self._bad('clusters', exc)
+        plan = self.intake.parse(parse_plan, msg.data, 'clusters message')
+        if plan is None:
             return
+        if self.scene_clip is not None and plan.clip > self.scene_clip + STALE_CLIPS:
+            return self.intake.refuse('clusters', 'clip far ahead of the scene state',
+                                      str(plan.clip))
         if self.plan is not None:
-            if plan.clip < self.plan.clip:
+            # A plan a few clips behind is stale; one far behind (a restarted synthesis node,
+            # or after a plan from far ahead) becomes the reference, so none leaves us deaf.
+            if self.plan.clip - STALE_CLIPS <= plan.clip < self.plan.clip:
                 self.stats['stale_plans'] += 1
                 return
             if msg.data == self.plan_text:
@@ -205,7 +215,7 @@ class PlannerNode(Node):
             # The learned policy's features are taken here, off the plan -> decision path.
             track = track_of(msg, pelvis=self.learned is not None)
         except ValueError as exc:
-            self._bad(topic, exc)
+            self.intake.drop(f'trajectory message on {topic}', exc, 'trajectory')
             return
         self.track_ms.append((time.perf_counter() - t0) * 1000.0)
         self.tracks[topic] = track
@@ -296,7 +306,8 @@ class PlannerNode(Node):
     def _diagnostics(self) -> None:
         ms = np.array(self.act_ms) if self.act_ms else np.zeros(1)
         track_ms = np.array(self.track_ms) if self.track_ms else np.zeros(1)
-        values = dict(self.stats, policy=self.policy, clip=self.last['clip'],
+        values = dict(self.stats, **self.intake.values(), policy=self.policy,
+                      clip=self.last['clip'],
                       clusters=self.last['clusters'], decisions_last=self.last['decisions'],
                       missing_last=self.last['missing'], subscriptions=len(self.members),
                       act_ms_p50=round(float(np.percentile(ms, 50)), 3),

@@ -46,6 +46,7 @@ from mcis_ros.core.sampler.clips import adapt_steps
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.children import start_children, startup_notes
+from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import run_node
@@ -118,6 +119,7 @@ class SynthesisNode(Node):
             lambda cid, virtual: _Description(self, cid, virtual))
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
                       'bad_messages': 0}
+        self.intake = Intake(self, self.stats)  # the parsers of the messages it takes
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
@@ -273,23 +275,18 @@ class SynthesisNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_clusters(self, msg: String) -> None:
-        try:
-            plan = RebalancePlan.from_json(msg.data)
-        except ValueError as exc:
-            self.stats['bad_messages'] += 1
-            self.get_logger().warn(f'ignoring clusters message: {exc}', throttle_duration_sec=5.0)
-            return
-        self.cluster_plan = plan
-        self.plan_event.set()
+        plan = self.intake.parse(RebalancePlan.from_json, msg.data, 'clusters message')
+        if plan is not None:
+            self.cluster_plan = plan
+            self.plan_event.set()
 
     def _on_decisions(self, msg: String) -> None:
-        try:
-            clip, decisions = conv.parse_decisions(msg.data)
-        except ValueError as exc:
-            self.stats['bad_messages'] += 1
-            self.get_logger().warn(f'ignoring decisions message: {exc}',
-                                   throttle_duration_sec=5.0)
+        parsed = self.intake.parse(conv.parse_decisions, msg.data, 'decisions message')
+        if parsed is None:
             return
+        clip, decisions = parsed
+        if abs(clip - self.counts[2]) > 8:  # far from the scene's clip: not for this scene
+            return self.intake.refuse('decisions', 'clip far from the scene clip', str(clip))
         self.decisions[clip] = decisions
         for old in [k for k in self.decisions if k < clip - 4]:
             del self.decisions[old]
@@ -326,7 +323,8 @@ class SynthesisNode(Node):
         ms = np.array(self.clip_ms) if self.clip_ms else np.zeros(1)
         real, virtual, _ = self.counts
         stream = self.stream.counters()
-        values = dict(self.stats, **stream, characters=real, virtual=virtual,
+        values = dict(self.stats, **stream, **self.intake.values(), characters=real,
+                      virtual=virtual,
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),

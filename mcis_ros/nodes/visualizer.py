@@ -36,8 +36,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core.config import VisualizerConfig
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.interaction.balance import RebalancePlan
+from mcis_ros.core.interaction.wire import parse_tracked
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import markers, qos, topics
+from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry
 from mcis_ros.ros.spin import run_node
@@ -124,6 +126,7 @@ class VisualizerNode(Node):
         self.tracked: List[str] = []
         self.plan: Optional[RebalancePlan] = None
         self.stats = {'bad_messages': 0, 'published': 0, 'skipped': 0}
+        self.intake = Intake(self, self.stats)
         self.build_ms: Deque[float] = deque(maxlen=200)
         self.drawn = 0
         self.next_ns = 0  # earliest time of the next marker update (cpu_budget)
@@ -151,22 +154,20 @@ class VisualizerNode(Node):
         self._sync()
 
     def _bad(self, what: str, exc: Exception) -> None:
-        self.stats['bad_messages'] += 1
-        self.get_logger().warn(f'ignoring {what}: {exc}', throttle_duration_sec=5.0)
+        self.intake.drop(what, exc, what.split()[0])
 
     # ------------------------------------------------------------------ membership
     def _on_tracked(self, msg: String) -> None:
-        self.tracked = sorted(set(msg.data.split()))
-        self._sync()
+        tracked = self.intake.parse(parse_tracked, msg.data, 'tracked message')
+        if tracked is not None:
+            self.tracked = sorted(tracked)
+            self._sync()
 
     def _on_clusters(self, msg: String) -> None:
-        try:
-            plan = RebalancePlan.from_json(msg.data)
-        except ValueError as exc:
-            self._bad('clusters message', exc)
-            return
-        self.plan = plan
-        self._sync()
+        plan = self.intake.parse(RebalancePlan.from_json, msg.data, 'clusters message')
+        if plan is not None:
+            self.plan = plan
+            self._sync()
 
     def _wanted(self) -> Dict[str, bool]:
         """Return {id: virtual} of the characters to subscribe to."""
@@ -293,7 +294,8 @@ class VisualizerNode(Node):
         virtual = len(self.chars) - real
         waiting = sum(c.offsets is None for c in self.chars.values())
         subs = sum(len(c.subs) for c in self.chars.values())
-        values = dict(self.stats, characters=real, virtual=virtual, drawn=self.drawn,
+        values = dict(self.stats, **self.intake.values(), characters=real, virtual=virtual,
+                      drawn=self.drawn,
                       waiting_for_description=waiting, subscriptions=subs,
                       marker_rate_hz=round(self._rate_hz(), 2),
                       markers_serialized=self.builder.fallback is None,

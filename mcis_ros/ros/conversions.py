@@ -26,6 +26,8 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
+from mcis_ros.core.interaction import wire
+from mcis_ros.core.interaction.ids import check_id
 from mcis_ros.core.motion.kinematics import forward_kinematics
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
@@ -125,17 +127,8 @@ def decisions_json(clip: int, decisions: Dict[int, int], policy: str) -> str:
 
 
 def parse_decisions(text: str) -> Tuple[int, Dict[int, int]]:
-    """Parse a decisions message; raises ValueError naming what is wrong."""
-    try:
-        d = json.loads(text)
-        clip = int(d['clip'])
-        out = {int(k): int(v) for k, v in d['decisions'].items()}
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f'malformed decisions message: {exc}') from exc
-    bad = [v for v in out.values() if v not in (0, 1, 2)]
-    if bad:
-        raise ValueError(f'pairing indices must be 0, 1 or 2, got {bad}')
-    return clip, out
+    """Parse a decisions message (``wire.parse_decisions``); ValueError naming what is wrong."""
+    return wire.parse_decisions(text)
 
 
 def parameter_values(params: Sequence[Parameter]) -> Dict[str, object]:
@@ -160,16 +153,17 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     """
     Return (id, pose) of an add_character request; raises ValueError with the reason.
 
-    The pose is REP-103 ``x``, ``y`` (m, world) and ``yaw`` (rad), converted to the motion
-    frame's (x, z, heading) = (y, x, yaw).
+    The id follows the id rule (``core.interaction.ids``); the pose is REP-103 ``x``, ``y``
+    (m, world) and ``yaw`` (rad, any finite angle, wrapped to [-pi, pi]), converted to the motion
+    frame's (x, z, heading) = (y, x, yaw). The scene refuses a pose beyond
+    ``spawn_radius_m`` and an id that is taken.
     """
     unknown = sorted(set(values) - {'id', 'x', 'y', 'yaw'})
     if unknown:
         raise ValueError(f'unknown parameter(s): {", ".join(unknown)} (use id, x, y, yaw)')
     cid = values.get('id')
-    if cid is not None and (not isinstance(cid, str) or not cid.strip() or
-                            any(ch in cid for ch in ' /\t\n') or not cid.isprintable()):
-        raise ValueError('id must be a non-empty string without spaces or slashes')
+    if cid is not None:
+        check_id(cid)
     keys = [k for k in ('x', 'y', 'yaw') if k in values]
     if not keys:
         return cid, None
@@ -181,7 +175,7 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     if not all(math.isfinite(float(v)) for v in nums):
         raise ValueError('malformed pose: x, y and yaw must be finite')
     x, y, yaw = (float(v) for v in nums)
-    return cid, (y, x, yaw)
+    return cid, (y, x, math.remainder(yaw, math.tau))  # the scene bounds x and y
 
 
 __all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',

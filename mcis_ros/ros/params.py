@@ -26,6 +26,11 @@ across fields) is checked by rebuilding the config with ``dataclasses.replace``:
 refused with the config's own message, naming the parameter and the bound, and the running node
 keeps its old config. A descriptor's range is closed: an open bound (``> 0``) shows as its
 limit, and the config refuses the limit itself.
+
+rclpy's parameter services turn a request into ``Parameter`` objects before any callback runs,
+and raise (ending the node) on a value type that is not a ``ParameterType``;
+:func:`guard_parameter_services` answers such a parameter with a refusal instead, and any
+``ParameterException`` of rclpy too: a node never exits on a parameter request.
 """
 
 import dataclasses
@@ -35,10 +40,14 @@ from typing import Any, Callable, Dict, Optional, TypeVar
 from mcis_ros.core.config import coerce, ConfigError, flatten, leaves
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 T = TypeVar('T')
 INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+VALID_TYPES = frozenset(t.value for t in Parameter.Type)
 
 
 def descriptors(cfg: Any) -> Dict[str, ParameterDescriptor]:
@@ -120,6 +129,7 @@ class ConfigParameters:
         for name, descriptor in descriptors(self.config).items():
             node.set_descriptor(prefix + name, descriptor)
         node.add_on_set_parameters_callback(self._on_set)
+        guard_parameter_services(node)
 
     def _on_set(self, params) -> SetParametersResult:
         names = flatten(self.config)
@@ -135,3 +145,55 @@ class ConfigParameters:
         if self.on_change:
             self.on_change(new)
         return SetParametersResult(successful=True)
+
+
+def _type_problem(p) -> Optional[str]:
+    """Return why a rcl_interfaces/Parameter cannot be taken at all, or None."""
+    if p.value.type not in VALID_TYPES:
+        return f'{p.name}: invalid parameter type {p.value.type} (not a ParameterType)'
+    return None
+
+
+def _guarded(set_one: Callable[[Any], SetParametersResult]) -> Callable[[Any], Any]:
+    """Wrap a call that sets parameter messages: a bad type or a ParameterException refuses."""
+    def call(params) -> SetParametersResult:
+        why = next((w for w in map(_type_problem, params) if w), None)
+        if why is not None:
+            return SetParametersResult(successful=False, reason=why)
+        try:
+            return set_one(params)
+        except (ParameterException, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc) or repr(exc))
+    return call
+
+
+def guard_parameter_services(node: Node) -> None:
+    """Make the node's set_parameters(_atomically) services refuse what rclpy would raise on."""
+    for srv in list(node.services):
+        name = str(getattr(srv, 'srv_name', '')).rsplit('/', 1)[-1]
+        if getattr(srv, '_mcis_guarded', False) or \
+                name not in ('set_parameters', 'set_parameters_atomically'):
+            continue
+        original = srv.callback
+        if srv.srv_type is SetParameters:
+            def one(params, original=original):
+                return original(SetParameters.Request(parameters=params),
+                                SetParameters.Response()).results[0]
+            guarded = _guarded(one)
+
+            def callback(request, response, guarded=guarded):
+                response.results = [guarded([p]) for p in request.parameters]
+                return response
+        elif srv.srv_type is SetParametersAtomically:
+            def whole(params, original=original):
+                return original(SetParametersAtomically.Request(parameters=params),
+                                SetParametersAtomically.Response()).result
+            guarded = _guarded(whole)
+
+            def callback(request, response, guarded=guarded):
+                response.result = guarded(list(request.parameters))
+                return response
+        else:
+            continue
+        srv.callback = callback
+        srv._mcis_guarded = True

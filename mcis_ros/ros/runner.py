@@ -55,6 +55,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError
 from mcis_ros.core.errors import UserError
+from mcis_ros.core.interaction.wire import parse_tracked
 from mcis_ros.ros.child import CHILD_MODULE, NODES, PARENT_ENV
 from mcis_ros.ros.param_file import (
     nest, node_defaults, PARAMS_KEY, read_params_file, resolve)
@@ -303,7 +304,10 @@ class SceneRunner:
                 entry[0] += 1
                 entry[2] = now
         elif topic == f'{prefix}tracked':
-            ids = deserialize_message(data, String).data.split()
+            try:
+                ids = parse_tracked(deserialize_message(data, String).data)
+            except ValueError:
+                return  # not the stream's (the nodes count such messages)
             with self.lock:
                 self.tracked.append((round(self.elapsed(), 3), ids))
         elif topic == '/diagnostics':

@@ -123,9 +123,11 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
     Run the node ``factory()`` makes until shut down; return the exit code (every node's main).
 
     ``rclpy.init(args)``, the node, an executor (``threads`` > 1: a multi-threaded one), then
-    :func:`spin` until the context shuts down (SIGINT, SIGTERM). A ``ValueError`` (a bad
-    parameter: ``ConfigError``; a missing model) prints ``<name>: error: <message>`` and
-    returns 2; otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor
+    :func:`spin` until the context shuts down (SIGINT, SIGTERM). A ``ValueError`` while the
+    node starts (a bad parameter: ``ConfigError``; a missing model) prints ``<name>: error:
+    <message>`` and returns 2 (the runner stops the graph on it); one raised later, by a
+    callback, is a crash like any other exception (exit code 1: the runner restarts the node),
+    never the code of bad parameters; otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor
     down (callbacks in flight get 1 s; a multi-threaded executor's threads are joined: left to
     the interpreter's exit, a worker sometimes kept a process that had been asked to stop
     alive after the guard was cancelled), destroy the node, shut rclpy down.
@@ -146,16 +148,17 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
         rclpy.init(args=args)
     node = executor = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except ValueError as exc:  # at start-up only: what the node received later is no reason
+            print(f'{name}: error: {exc}')
+            return 2
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 \
             else SingleThreadedExecutor()
         executor.add_node(node)
         spin(executor, node, stop=stopping.is_set)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f'{name}: error: {exc}')
-        return 2
     finally:
         guard = teardown_guard(name)
         if executor is not None:  # waits for callbacks in flight, joins executor threads

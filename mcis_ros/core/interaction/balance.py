@@ -30,12 +30,15 @@ itself when no clustering node answers: it returns a :class:`RebalancePlan` that
 from dataclasses import dataclass, field
 import json
 import math
-from typing import Dict, List, Mapping, Tuple
+from typing import Any, Dict, List, Mapping, Tuple
 
 from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.clustering import (
     cluster_groups, compact_half_groups, Group, Members)
+from mcis_ros.core.interaction.wire import load_object, Reader
 import numpy as np
+
+MAX_ANGLE_RAD = 1.0e3  # |heading| in a message (rad)
 
 
 @dataclass(frozen=True)
@@ -71,20 +74,24 @@ class SceneSnapshot:
 
     @staticmethod
     def from_json(text: str) -> 'SceneSnapshot':
-        """Parse :meth:`to_json` output; raises ValueError naming what is wrong."""
+        """Parse :meth:`to_json` output strictly (``wire.py``); MessageError saying what is bad."""
+        r = Reader('scene_state')
+        d = load_object(r.kind, text)
+        chars = {}
+        for c, s in r.obj(r.field(d, 'characters'), 'characters').items():
+            xz = r.seq(r.field(s, 'pelvis_xz'), 'pelvis_xz', length=2)
+            chars[r.char_id(c, 'characters')] = CharacterState(
+                r.boolean(r.field(s, 'virtual'), 'virtual'), r.integer(r.field(s, 'rank'), 'rank'),
+                (r.number(xz[0], 'pelvis_xz'), r.number(xz[1], 'pelvis_xz')),
+                r.number(r.field(s, 'heading', 0.0), 'heading', MAX_ANGLE_RAD))
+        groups = _groups(r, r.field(d, 'groups'))
+        clusters = _clusters(r, r.field(d, 'clusters'), set(chars))
+        snap = SceneSnapshot(r.integer(r.field(d, 'clip'), 'clip'), chars, groups, clusters,
+                             r.integer(r.field(d, 'next_cluster_id'), 'next_cluster_id'))
         try:
-            d = json.loads(text)
-            chars = {str(c): CharacterState(bool(s['virtual']), int(s['rank']),
-                                            (float(s['pelvis_xz'][0]), float(s['pelvis_xz'][1])),
-                                            float(s.get('heading', 0.0)))
-                     for c, s in d['characters'].items()}
-            groups = [(str(a), str(b)) for a, b in d['groups']]
-            clusters = {int(k): tuple(str(c) for c in m) for k, m in d['clusters'].items()}
-            snap = SceneSnapshot(int(d['clip']), chars, groups, clusters,
-                                 int(d['next_cluster_id']))
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise ValueError(f'malformed scene snapshot: {exc}') from exc
-        _check_partition(snap.groups, set(snap.characters), 'snapshot groups')
+            _check_partition(snap.groups, set(snap.characters), 'snapshot groups')
+        except ValueError as exc:
+            raise r.fail('groups: not a partition of the characters') from exc
         return snap
 
 
@@ -109,22 +116,41 @@ class RebalancePlan:
 
     @staticmethod
     def from_json(text: str) -> 'RebalancePlan':
-        """Parse :meth:`to_json` output; raises ValueError naming what is wrong."""
-        try:
-            d = json.loads(text)
-            spawn = []
-            for s in d.get('spawn', []):
-                pose = tuple(float(v) for v in s['pose'])
-                if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-                    raise ValueError('spawn pose must be three finite numbers')
-                spawn.append(((str(s['group'][0]), str(s['group'][1])), pose))
-            return RebalancePlan(
-                int(d['clip']), [(str(a), str(b)) for a, b in d['groups']],
-                [str(c) for c in d.get('drop', [])], spawn,
-                {int(k): tuple(str(c) for c in m) for k, m in d['clusters'].items()},
-                int(d['next_cluster_id']))
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise ValueError(f'malformed rebalance plan: {exc}') from exc
+        """Parse :meth:`to_json` output strictly (``wire.py``); MessageError saying what is bad."""
+        r = Reader('clusters')
+        d = load_object(r.kind, text)
+        spawn = []
+        for s in r.seq(r.field(d, 'spawn', []), 'spawn'):
+            group = r.ids(r.field(s, 'group'), 'spawn group', length=2)
+            x, z, heading = r.seq(r.field(s, 'pose'), 'spawn pose', length=3)
+            spawn.append(((group[0], group[1]), (r.number(x, 'spawn pose'),
+                                                 r.number(z, 'spawn pose'),
+                                                 r.number(heading, 'spawn pose', MAX_ANGLE_RAD))))
+        groups = _groups(r, r.field(d, 'groups'))
+        listed = {c for g in groups for c in g}
+        return RebalancePlan(
+            r.integer(r.field(d, 'clip'), 'clip'), groups,
+            list(r.ids(r.field(d, 'drop', []), 'drop')), spawn,
+            _clusters(r, r.field(d, 'clusters'), listed),
+            r.integer(r.field(d, 'next_cluster_id'), 'next_cluster_id'))
+
+
+def _groups(r: Reader, value: Any) -> List[Group]:
+    """Return the groups of a message: pairs of ids, each id in one group at most."""
+    groups = [r.ids(g, 'groups', length=2) for g in r.seq(value, 'groups')]
+    if len({c for g in groups for c in g}) != 2 * len(groups):
+        raise r.fail('groups: an id in two groups')
+    return [(a, b) for a, b in groups]
+
+
+def _clusters(r: Reader, value: Any, known: set) -> Dict[int, Members]:
+    """Return the clusters of a message: up to four known ids each, each id in one at most."""
+    out = {r.key_integer(k, 'clusters'): r.ids(m, 'clusters', most=4)
+           for k, m in r.obj(value, 'clusters').items()}
+    members = [c for m in out.values() for c in m]
+    if len(set(members)) != len(members) or not set(members) <= known:
+        raise r.fail('clusters: an id in two clusters or in no group')
+    return out
 
 
 def _check_partition(groups: List[Group], ids: set, what: str) -> None:

@@ -49,6 +49,7 @@ from mcis_ros.core.interaction.balance import (
 from mcis_ros.core.interaction.clustering import (
     cluster_groups, Group, Members, pairing_groups, pairing_index)
 from mcis_ros.core.interaction.guidance import InteractionGuidance
+from mcis_ros.core.interaction.ids import id_problem
 from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
 from mcis_ros.core.interaction.social import (
     batched_guidance, first_clip_guidance, sequential_guidance)
@@ -186,6 +187,8 @@ class InteractionScene:
                                                  range(num_characters)]
         if len(ids) != num_characters or len(set(ids)) != num_characters:
             raise SceneError('ids must be unique, one per character')
+        if any(id_problem(c) for c in ids):
+            raise SceneError(next(id_problem(c) for c in ids if id_problem(c)))
         self.characters.clear()
         self.groups, self.clusters, self.clips = [], {}, []
         self.frame = self.clip_index = 0
@@ -242,19 +245,19 @@ class InteractionScene:
         a pose, a new character (and a virtual partner) is generated there. Without one, the
         newcomer takes over a virtual character (and its motion), or appears
         ``spawn_distance_m`` beyond the scene if there is none. Raises SceneError (and
-        changes nothing) on a duplicate id, a full scene or a malformed pose.
+        changes nothing) on an id that breaks the id rule (``ids.py``) or is taken by a real or
+        virtual character, a full scene, or a pose that is malformed or farther than
+        ``spawn_radius_m`` from the origin.
         """
-        if cid is not None and (not isinstance(cid, str) or not cid.strip()):
-            raise SceneError('character id must be a non-empty string')
+        if cid is not None and id_problem(cid):
+            raise SceneError(id_problem(cid))
         if cid is not None and cid in self.characters:
-            raise SceneError(f'duplicate id: {cid!r} already exists')
+            kind = 'a virtual' if self.characters[cid].virtual else 'a real'
+            raise SceneError(f'duplicate id: {cid!r} already exists ({kind} character)')
         if len(self.real_ids) + 1 > self.cfg.max_characters:
             raise SceneError(f'scene is full (max_characters={self.cfg.max_characters})')
         if pose is not None:
-            p = np.asarray(pose, dtype=np.float64)
-            if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise SceneError('spawn pose must be three finite numbers (x_m, z_m, '
-                                 'heading_rad)')
+            self._check_pose(pose)
         if not self.characters:
             raise SceneError('the scene has not been reset yet')
         new_id = cid if cid is not None else self._fresh_real_id()
@@ -269,6 +272,19 @@ class InteractionScene:
                           np.asarray(pose, dtype=np.float64))
         self.rebalance()
         return new_id
+
+    def _check_pose(self, pose: Sequence[float]) -> None:
+        """Raise SceneError unless ``pose`` is three finite numbers within the spawn radius."""
+        try:
+            p = np.asarray(pose, dtype=np.float64)
+        except (TypeError, ValueError):
+            p = np.zeros(0)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise SceneError('spawn pose must be three finite numbers (x_m, z_m, heading_rad)')
+        distance = math.hypot(p[0], p[1])
+        if distance > self.cfg.spawn_radius_m:
+            raise SceneError(f'spawn pose is {distance:.4g} m from the origin, beyond '
+                             f'spawn_radius_m = {self.cfg.spawn_radius_m:g} m')
 
     def remove_character(self, cid: str) -> None:
         """Remove a real character; its partner gets a virtual partner from the next clip."""
