@@ -127,10 +127,11 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
     node starts (a bad parameter: ``ConfigError``; a missing model) prints ``<name>: error:
     <message>`` and returns 2 (the runner stops the graph on it); one raised later, by a
     callback, is a crash like any other exception (exit code 1: the runner restarts the node),
-    never the code of bad parameters; otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor
-    down (callbacks in flight get 1 s; a multi-threaded executor's threads are joined: left to
-    the interpreter's exit, a worker sometimes kept a process that had been asked to stop
-    alive after the guard was cancelled), destroy the node, shut rclpy down.
+    never the code of bad parameters; otherwise 0. The teardown runs under
+    :func:`teardown_guard`: shut the executor down (callbacks in flight get 1 s; a
+    multi-threaded executor's threads are joined: left to the interpreter's exit, a worker
+    sometimes kept a process that had been asked to stop alive after the guard was
+    cancelled), destroy the node, shut rclpy down.
     ``switch_interval_s`` sets the interpreter's thread switch interval first.
     ``own_signals``: the process handles SIGINT and SIGTERM itself, as a flag the spin loop
     checks between callbacks (a node whose one thread also runs the callbacks, where an
