@@ -95,7 +95,7 @@
     # accepts: an integer >= 0; read-only while the node runs
     seed: 0
     # joint-state stream rate (Hz); must equal the model frame rate
-    # accepts: a number in [1, 1000]; read-only while the node runs
+    # accepts: a number in [1, 60]; read-only while the node runs
     fps: 30.0
     # model checkpoint stem (empty: the shipped model)
     # accepts: a string; read-only while the node runs

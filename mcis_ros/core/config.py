@@ -552,7 +552,7 @@ class LiveConfig:
                             read_only=True)
     seed: int = param(0, 'random seed of the scene (noise, layout)', ge=0, read_only=True)
     fps: float = param(30.0, 'joint-state stream rate (Hz); must equal the model frame rate',
-                       ge=1.0, le=1000.0, read_only=True)
+                       ge=1.0, le=60.0, read_only=True)
     model: str = param('', 'model checkpoint stem (empty: the shipped model)', read_only=True)
     sample_steps: int = param(8, 'DDIM steps per clip (the most; see adaptive_steps)', ge=1,
                               le=1000)

@@ -24,6 +24,7 @@ values.
 import dataclasses
 import math
 
+from mcis_ros.core import config as config_module
 from mcis_ros.core.config import (
     coerce, ConfigError, field_spec, FieldSpec, flatten, GuidanceConfig, leaves, LiveConfig,
     MODEL_SPACING, param, PlannerNodeConfig, sampler_spacing, SceneConfig, VisualizerConfig)
@@ -165,3 +166,55 @@ def test_a_spec_helper_declares_default_and_rules_once():
     assert (spec.lower(Toy()), spec.upper(Toy())) == ((0.0, False), (10.0, True))
     assert spec.violation(float, 0.0, Toy()) == 'must be in (0, 10]'
     assert spec.violation(float, 10.0, Toy()) is None
+
+
+def _config_classes():
+    """Return every config dataclass of mcis_ros.core.config (node configs and offline ones)."""
+    return [v for v in vars(config_module).values()
+            if isinstance(v, type) and dataclasses.is_dataclass(v) and v.__module__ ==
+            config_module.__name__ and v.__name__.endswith('Config')]
+
+
+def test_every_float_field_refuses_non_finite_and_huge_values():
+    """Issue 15: inf, 1e308 and the like passed the float parameters and killed generation."""
+    classes = _config_classes()
+    assert {LiveConfig, SceneConfig, GuidanceConfig, PlannerNodeConfig, VisualizerConfig,
+            config_module.TrainConfig} <= set(classes)
+    checked = 0
+    for cls in classes:
+        for name, leaf in leaves(cls).items():
+            if leaf.kind is not float:
+                continue
+            leaf_name = name.split('.')[-1]
+            for bad in (math.inf, -math.inf, math.nan):  # the one conversion refuses them
+                with pytest.raises(ConfigError, match=f'^{name}: must be finite$'):
+                    coerce(float, name, bad)
+            if leaf.spec is None:
+                continue  # an offline config: not a parameter, no bounds to show
+            owner = cls()
+            for head in name.split('.')[:-1]:
+                owner = getattr(owner, head)
+            hi = leaf.spec.upper(owner)
+            assert hi is not None and math.isfinite(hi[0]), f'{cls.__name__}.{name}: no bound'
+            assert hi[0] <= 1e4, (cls.__name__, name, hi)
+            for bad in (math.inf, -math.inf, math.nan, 1e308, -1e308):
+                with pytest.raises(ConfigError, match=f'^{leaf_name}: must be'):
+                    _replace(cls, name, bad)
+            checked += 1
+    assert checked >= 20, checked
+
+
+def test_the_reported_values_are_refused_naming_the_bound():
+    with pytest.raises(ConfigError, match=r'^cluster_timeout_s: must be in \[0, 10\]$'):
+        LiveConfig(cluster_timeout_s=1e308)
+    with pytest.raises(ConfigError, match=r'^social_scale: must be in \[0, 10\]$'):
+        GuidanceConfig(social_scale=1e308)
+    with pytest.raises(ConfigError, match=r'^rate_hz: must be in \[0.1, 1000\]$'):
+        VisualizerConfig(rate_hz=1e-300)
+    with pytest.raises(ConfigError, match=r'^spawn_radius_m: must be in \(0, 10000\]$'):
+        SceneConfig(spawn_radius_m=0.0)
+    with pytest.raises(ConfigError, match=r'^max_characters: must be an integer in \[1, 1024\]'):
+        SceneConfig(max_characters=3000)
+    assert SceneConfig().spawn_radius_m == 100.0
+    with pytest.raises(ConfigError, match=r'^x: must be finite and within 2\*\*53'):
+        coerce(float, 'x', 10 ** 400)

@@ -79,6 +79,7 @@ class SceneSnapshot:
         d = load_object(r.kind, text)
         chars = {}
         for c, s in r.obj(r.field(d, 'characters'), 'characters').items():
+            s = r.obj(s, 'character', most=8)
             xz = r.seq(r.field(s, 'pelvis_xz'), 'pelvis_xz', length=2)
             chars[r.char_id(c, 'characters')] = CharacterState(
                 r.boolean(r.field(s, 'virtual'), 'virtual'), r.integer(r.field(s, 'rank'), 'rank'),
