@@ -112,7 +112,8 @@ def test_valid_messages_round_trip():
      'decisions: not JSON (integer out of range)'),
     ('scene_state', '[' * 100_000, 'scene_state: nested too deeply'),
     ('scene_state', '{"a": ' * 100_000, 'scene_state: nested too deeply'),
-    ('tracked', ' '.join(f'c{i}' for i in range(3000)), 'tracked: ids: must have 1024 items at most'),
+    ('tracked', ' '.join(f'c{i}' for i in range(3000)),  # spoofed: caused underruns
+     'tracked: ids: must have 1024 items at most'),
     ('tracked', 'c0 a-b', 'tracked: ids: not a valid id'),
     ('tracked', 'c0 c0', 'tracked: ids: an id twice'),
 ])
