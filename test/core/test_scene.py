@@ -16,6 +16,7 @@
 """The interaction space with the shipped model: continuity, guidance, join/leave, errors."""
 
 import dataclasses
+import re
 
 from mcis_ros.core import metrics
 from mcis_ros.core.config import GuidanceConfig, SceneConfig
@@ -158,6 +159,45 @@ def test_bad_requests_raise_and_change_nothing(sampler):
     with pytest.raises(SceneError, match='pairing'):
         scene.step({next(iter(scene.clusters)): 7})
     assert state() == before
+
+
+def test_ids_and_spawn_poses_are_checked_before_the_scene_changes(sampler):
+    """Issue 15: ids that make no ROS topic name, and a pose at 1e308 m, stopped the worker."""
+    scene = _scene(sampler, seed=6)
+    scene.reset(6)  # three groups: a virtual group fills the second cluster
+
+    def state():
+        return (sorted(scene.characters), list(scene.groups), dict(scene.clusters))
+
+    before = state()
+    for cid, reason in (('7', "id '7' must start with a letter"),
+                        ('a-b', 'only ASCII letters, digits and underscores'),
+                        ('\u00e9', 'only ASCII letters'), ('{x}', 'only ASCII letters'),
+                        ('x' * 300, 'id must be at most 64 characters, got 300'),
+                        (7, 'id must be a string, got integer 7'),
+                        ('a__b', 'repeated or trailing underscore')):
+        with pytest.raises(SceneError, match=re.escape(reason)):
+            scene.add_character(cid)
+    virtual = scene.virtual_ids[0]
+    with pytest.raises(SceneError, match=f"duplicate id: '{virtual}' already exists "
+                                         r'\(a virtual character\)'):
+        scene.add_character(virtual)
+    for pose, distance in (((1e308, 0.0, 0.0), '1e\\+308'), ((60.0, 80.1, 0.0), '100.1')):
+        with pytest.raises(SceneError, match=f'spawn pose is {distance} m from the origin, '
+                                             'beyond spawn_radius_m = 100 m'):
+            scene.add_character('far', pose=pose)
+    with pytest.raises(SceneError, match='three finite numbers'):
+        scene.add_character('far', pose=('x', 0.0, 0.0))
+    assert state() == before
+    with pytest.raises(SceneError, match='must start with a letter'):
+        _scene(sampler).reset(2, ids=['c0', '1x'])
+
+    # Within the radius: taken, and the next clip is finite.
+    assert scene.add_character('near', pose=(60.0, 79.9, 0.5)) == 'near'
+    result = scene.step()
+    assert 'near' in result.positions
+    assert all(np.isfinite(p).all() for p in result.positions.values())
+    assert np.hypot(*scene.characters['near'].pelvis_xz) < 101.0
 
 
 def test_stale_or_inconsistent_plans_are_refused(sampler):

@@ -156,7 +156,7 @@ def test_every_key_is_commented_with_its_description_and_rule():
     # for example
     assert comments[('/**/synthesis', 'step_budget')][1] == 'accepts: a number in (0, 1]'
     assert comments[('/**/synthesis', 'fps')][1] == \
-        'accepts: a number > 0; read-only while the node runs'
+        'accepts: a number in [1, 60]; read-only while the node runs'
     assert comments[('/**', 'scene.history_frames')][1] == 'accepts: an integer >= 0'
 
 

@@ -94,8 +94,8 @@ def test_descriptors_carry_the_specs_and_refusals_name_the_bound(start_node, pro
     assert (r.from_value, r.to_value, r.step) == (0.0, 1.0 / 16.0, 0.0)
     assert smooth.additional_constraints.startswith('a number in [0, 0.0625)')
     (r,) = d['scene.guidance.tau_m2'].floating_point_range
-    assert (r.from_value, r.to_value) == (0.0, math.inf)
-    assert d['scene.guidance.tau_m2'].additional_constraints == 'a number > 0'
+    assert (r.from_value, r.to_value) == (0.0, 100.0)
+    assert d['scene.guidance.tau_m2'].additional_constraints == 'a number in (0, 100]'
     # An int: integer range, unbounded above as the largest int64.
     (r,) = d['scene.guidance.smooth_window'].integer_range
     assert (r.from_value, r.to_value, r.step) == (3, 2 ** 63 - 1, 0)
@@ -126,9 +126,10 @@ def test_descriptors_carry_the_specs_and_refusals_name_the_bound(start_node, pro
     assert not ok and reason.startswith(
         'scene.guidance.smooth_scale: must be in [0, 0.0625)'), reason
     assert visualizer.get('cpu_budget') == 0.25
-    # Non-finite floats: refused.
-    ok, reason = visualizer.assign('rate_hz', math.inf)
-    assert not ok and reason == 'rate_hz: must be finite', reason
+    # Non-finite and huge floats: refused (past the descriptor's finite range).
+    for bad in (math.inf, 1e308, 1e-300):
+        ok, reason = visualizer.assign('rate_hz', bad)
+        assert not ok and 'rate_hz' in reason, (bad, reason)
     ok, reason = clustering.assign('scene.guidance.tau_m2', math.nan)
     assert not ok and 'scene.guidance.tau_m2' in reason, reason
     assert visualizer.get('rate_hz') == 15.0

@@ -216,6 +216,37 @@ def test_keep_policy_keeps_the_current_pairing(start_node, probe, clips):
     assert node.stop() == 0
 
 
+def test_a_plan_from_far_ahead_does_not_leave_the_planner_deaf(start_node, probe, clips):
+    """Issue 15: one plan with clip 1e9 made every later plan stale until a restart."""
+    node = start_node('planner', {'policy': 'keep'})
+    diags = probe.watch_diagnostics()
+    feed = Feeder(probe, clips)
+    plan = first_plan(4)
+    feed.prime(plan)
+    feed.plan(dataclasses.replace(plan, clip=10 ** 9, spawn=[], drop=[]))
+    feed.trajectories(members_of(plan), 0, 10 ** 18)
+    feed.plan(next_clip(plan))  # far behind the spoofed one: taken, and decided
+    assert feed.decision(5)['decisions'] == {str(k): pairing_index(m, plan.groups)
+                                             for k, m in plan.clusters.items()}
+    # A plan a few clips behind the current one is still stale.
+    feed.plan(dataclasses.replace(plan, clip=3, spawn=[], drop=[]))
+    assert probe.spin_until(lambda: diags.get('mcis: planner', {}).get('stale_plans') == '1',
+                            TIMEOUT_S), diags
+    # With a scene state at clip 6, a plan far ahead of it is refused and counted.
+    states = probe.node.create_publisher(String, topics.SCENE_STATE, qos.events())
+    assert probe.spin_until(lambda: states.get_subscription_count() >= 1, TIMEOUT_S)
+    snap = SceneSnapshot(6, {c: CharacterState(c in feed.virtual, i, (float(i), 0.0))
+                             for i, c in enumerate(members_of(plan))}, list(plan.groups),
+                         dict(plan.clusters), plan.next_cluster_id)
+    states.publish(String(data=snap.to_json()))
+    probe.spin_for(0.3)
+    feed.plan(dataclasses.replace(plan, clip=10 ** 9, spawn=[], drop=[]))
+    key = 'dropped: clusters: clip far ahead of the scene state'
+    assert probe.spin_until(lambda: diags.get('mcis: planner', {}).get(key) == '1',
+                            TIMEOUT_S), diags
+    assert node.stop() == 0
+
+
 def test_learned_policy_decides_as_the_planner(start_node, probe, clips, tmp_path):
     cfg = PlannerConfig()
     rng = np.random.default_rng(0)

@@ -174,6 +174,10 @@ def make():
         raise ValueError('scene.guidance.tau_m2: must be > 0')
     node = Node('toy')
     node.create_timer(0.05, lambda: print('spinning', flush=True))
+    if sys.argv[1] == 'late':
+        def fail():
+            raise ValueError('a bad message')
+        node.create_timer(0.2, fail)
     return node
 
 sys.exit(run_node(make, 'toy', threads=int(sys.argv[2]), own_signals=sys.argv[3] == 'own',
@@ -186,6 +190,14 @@ def test_run_node_returns_2_with_the_message_on_a_value_error(ros_domain):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2, out
     assert out.stdout.strip() == 'toy: error: scene.guidance.tau_m2: must be > 0', out
+
+
+def test_a_value_error_after_start_up_is_not_the_bad_parameters_exit(ros_domain):
+    """Issue 15: a callback's ValueError exited with 2, and mcis scene stopped the graph."""
+    out = subprocess.run([sys.executable, '-c', RUN_NODE, 'late', '1', 'rclpy'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1, out
+    assert 'ValueError: a bad message' in out.stderr and 'toy: error' not in out.stdout, out
 
 
 @pytest.mark.parametrize('threads, signals', [(1, 'rclpy'), (3, 'rclpy'), (1, 'own')])

@@ -127,7 +127,13 @@ def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
     for params, why in (({'id': 'c0'}, 'duplicate'), ({'x': math.nan, 'y': 0.0, 'yaw': 0.0},
                                                       'finite'),
                         ({'x': 1.0}, 'x, y and yaw'), ({'colour': 'red'}, 'unknown'),
-                        ({'id': 'a b'}, 'spaces')):
+                        ({'id': 'a b'}, 'ASCII letters, digits and underscores'),
+                        # Issue 15: each stopped the generation worker (no topic name).
+                        ({'id': '7'}, 'must start with a letter'), ({'id': 'a-b'}, 'ASCII'),
+                        ({'id': '\u00e9'}, 'ASCII'), ({'id': '{x}'}, 'ASCII'),
+                        ({'id': 'x' * 300}, 'at most 64 characters, got 300'),
+                        ({'id': 7}, 'id must be a string, got integer 7'),
+                        ({'x': 1e308, 'y': 0.0, 'yaw': 0.0}, 'beyond spawn_radius_m = 100 m')):
         ok, reason = add(**params)
         assert not ok and why in reason, (params, reason)
     ok, reason = add()  # the 7th real character
@@ -151,6 +157,12 @@ def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
         assert probe.spin_until(future.done, 10.0)
         res = future.result().results[0]
         assert not res.successful and why in res.reason, (name, res.reason)
+    # A value type that is no ParameterType: refused, the node runs on (it exited with 2).
+    bad = Parameter(name='cluster_timeout_s', value=ParameterValue(type=11))
+    future = params_cli.call_async(SetParameters.Request(parameters=[bad]))
+    assert probe.spin_until(future.done, 10.0), 'the node did not answer'
+    res = future.result().results[0]
+    assert not res.successful and 'invalid parameter type 11' in res.reason, res.reason
     n1 = len(stamps)
     probe.spin_for(2.0)
     assert len(stamps) - n1 > 0.8 * 2.0 * FPS, 'the stream stopped'
