@@ -31,7 +31,10 @@ used for the previous plan:
 
 ``decisions`` is published once per plan, as soon as every cluster is decided or after
 ``decision_wait_s`` with the decided ones (the synthesis node keeps the groups of the others).
-Apart from the learned planner's diversity memory the node holds no state across clips.
+Apart from the learned planner's diversity memory the node holds no state across clips. Every
+message is parsed strictly (``wire.py``; a plan must also be decidable, :func:`parse_plan`);
+a plan far ahead of the last ``scene_state`` is dropped, one a few clips behind the current
+plan is stale, one far behind becomes the reference (docs/ros_interfaces.md, Validation).
 ``/diagnostics`` reports decisions per clip, the act time per cluster (the learned policy's
 pelvis tracks are taken as each trajectory arrives, off the plan -> decision path), members
 missing at the timeout and bad messages.
