@@ -48,7 +48,7 @@
       # accepts: a number in (0, 10000]
       spawn_radius_m: 100.0
       # frames of motion history kept per character (0: all)
-      # accepts: an integer >= 0
+      # accepts: an integer in [0, 1000000]
       history_frames: 120
       guidance:
         # apply classifier guidance while denoising
@@ -64,10 +64,10 @@
         # accepts: a number in [0, 0.0625) (larger steps make the smoothing oscillate)
         smooth_scale: 0.05
         # frames around the clip boundary of the acceleration term
-        # accepts: an integer >= 3
+        # accepts: an integer in [3, 1000]
         smooth_window: 10
         # gradient steps of the acceleration term per denoising step
-        # accepts: an integer >= 1
+        # accepts: an integer in [1, 100]
         smooth_iterations: 4
         # cap of one social push per frame and denoising step (m)
         # accepts: a number in [0, 10]
@@ -76,10 +76,10 @@
         # accepts: a number in [0, 10]
         partner_min_m: 0.4
         # generated frames over which a jump at the clip boundary is blended away (0: off; not in the seed)
-        # accepts: an integer >= 0
+        # accepts: an integer in [0, 1000]
         continuity_frames: 15
         # DDIM steps social_scale is set for: a run of S < this steps scales each social push by sqrt(calibration_steps / S), so that fewer pushes still keep groups apart (the live graph lowers S under load; 0: off)
-        # accepts: an integer >= 0
+        # accepts: an integer in [0, 1000]
         calibration_steps: 8
         # batched generation: characters farther than 2 sqrt(tau) + this from both of a group at the clip start are left out of its social term (m), which only reaches 2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data
         # accepts: a number in [0, 100]
@@ -92,7 +92,7 @@
     # accepts: an integer in [1, 1024]; read-only while the node runs
     characters: 8
     # random seed of the scene (noise, layout)
-    # accepts: an integer >= 0; read-only while the node runs
+    # accepts: an integer in [0, 4294967295]; read-only while the node runs
     seed: 0
     # joint-state stream rate (Hz); must equal the model frame rate
     # accepts: a number in [1, 60]; read-only while the node runs
@@ -128,7 +128,7 @@
     # accepts: a non-empty string
     frame_id: 'world'
     # torch threads of the generation process (1 leaves a core to the streams and the other nodes)
-    # accepts: an integer >= 1; read-only while the node runs
+    # accepts: an integer in [1, 256]; read-only while the node runs
     threads: 1
     # the denoiser's inference backend: 'auto' (ONNX Runtime where installed, else torch), 'torch' or 'onnxruntime' (pip install mcis_ros[onnx]); the same clips within float rounding, ONNX Runtime 1.1-1.5x faster on the one thread of the generation process (docs/performance.md)
     # accepts: 'auto', 'torch' or 'onnxruntime'; read-only while the node runs
@@ -162,7 +162,7 @@
     # accepts: a string; read-only while the node runs
     planner: ''
     # seed of the random policy
-    # accepts: an integer >= 0; read-only while the node runs
+    # accepts: an integer in [0, 4294967295]; read-only while the node runs
     seed: 0
     # publish the decided clusters after this wait (s)
     # accepts: a number in [0.001, 10]

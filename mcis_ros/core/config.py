@@ -37,6 +37,7 @@ from mcis_ros.core.interaction.ids import MAX_REAL_CHARACTERS
 from mcis_ros.core.processes import POLICIES
 
 T = TypeVar('T')
+MAX_SEED = 2 ** 32 - 1  # the largest seed every generator takes (numpy's legacy seeding too)
 
 
 class ConfigError(ValueError):
@@ -435,19 +436,19 @@ class GuidanceConfig:
                                 ge=0.0, lt=1.0 / 16.0,
                                 note='(larger steps make the smoothing oscillate)')
     smooth_window: int = param(10, 'frames around the clip boundary of the acceleration term',
-                               ge=3)
+                               ge=3, le=1000)
     smooth_iterations: int = param(4, 'gradient steps of the acceleration term per denoising '
-                                      'step', ge=1)
+                                      'step', ge=1, le=100)
     max_step_m: float = param(0.25, 'cap of one social push per frame and denoising step (m)',
                               ge=0.0, le=10.0)
     partner_min_m: float = param(0.4, 'partners whose pelvises come closer are pushed apart '
                                       '(m; 0: off; not in the seed)', ge=0.0, le=10.0)
     continuity_frames: int = param(15, 'generated frames over which a jump at the clip boundary '
-                                       'is blended away (0: off; not in the seed)', ge=0)
+                                       'is blended away (0: off; not in the seed)', ge=0, le=1000)
     calibration_steps: int = param(
         8, 'DDIM steps social_scale is set for: a run of S < this steps scales each social '
            'push by sqrt(calibration_steps / S), so that fewer pushes still keep groups apart '
-           '(the live graph lowers S under load; 0: off)', ge=0)
+           '(the live graph lowers S under load; 0: off)', ge=0, le=1000)
     neighbour_margin_m: float = param(
         4.0, 'batched generation: characters farther than 2 sqrt(tau) + this from both of a '
              'group at the clip start are left out of its social term (m), which only reaches '
@@ -481,7 +482,7 @@ class SceneConfig:
     spawn_radius_m: float = param(100.0, 'add_character refuses a spawn pose farther than this '
                                          'from the origin (m)', gt=0.0, le=10000.0)
     history_frames: int = param(120, 'frames of motion history kept per character (0: all)',
-                                ge=0)
+                                ge=0, le=1_000_000)
     guidance: GuidanceConfig = GuidanceConfig()
 
     def __post_init__(self):
@@ -550,7 +551,8 @@ class LiveConfig:
 
     characters: int = param(8, 'real characters at start', ge=1, le=MAX_REAL_CHARACTERS,
                             read_only=True)
-    seed: int = param(0, 'random seed of the scene (noise, layout)', ge=0, read_only=True)
+    seed: int = param(0, 'random seed of the scene (noise, layout)', ge=0,
+                      le=MAX_SEED, read_only=True)
     fps: float = param(30.0, 'joint-state stream rate (Hz); must equal the model frame rate',
                        ge=1.0, le=60.0, read_only=True)
     model: str = param('', 'model checkpoint stem (empty: the shipped model)', read_only=True)
@@ -575,7 +577,8 @@ class LiveConfig:
                                       le=10.0)
     frame_id: str = param('world', 'fixed frame of all published poses', non_empty=True)
     threads: int = param(1, 'torch threads of the generation process (1 leaves a core to the '
-                            'streams and the other nodes)', ge=1, read_only=True)
+                            'streams and the other nodes)', ge=1, le=256,
+                            read_only=True)
     model_backend: str = param('auto', "the denoiser's inference backend: 'auto' (ONNX "
                                        "Runtime where installed, else torch), 'torch' or "
                                        "'onnxruntime' (pip install mcis_ros[onnx]); the same "
@@ -633,7 +636,7 @@ class PlannerNodeConfig:
     policy: str = param('learned', f're-grouping policy: {_PLANNER_POLICIES_TEXT}',
                         choices=PLANNER_POLICIES, read_only=True)
     planner: str = param('', 'planner weights stem (empty: the shipped planner)', read_only=True)
-    seed: int = param(0, 'seed of the random policy', ge=0, read_only=True)
+    seed: int = param(0, 'seed of the random policy', ge=0, le=MAX_SEED, read_only=True)
     decision_wait_s: float = param(0.2, 'publish the decided clusters after this wait (s)',
                                    ge=0.001, le=10.0)
 

@@ -218,3 +218,15 @@ def test_the_reported_values_are_refused_naming_the_bound():
     assert SceneConfig().spawn_radius_m == 100.0
     with pytest.raises(ConfigError, match=r'^x: must be finite and within 2\*\*53'):
         coerce(float, 'x', 10 ** 400)
+
+
+def test_every_number_parameter_is_bounded_on_both_sides():
+    for cls, name, leaf in _cases():
+        if leaf.kind not in (int, float):
+            continue
+        owner = cls()
+        for head in name.split('.')[:-1]:
+            owner = getattr(owner, head)
+        lo, hi = leaf.spec.lower(owner), leaf.spec.upper(owner)
+        assert lo is not None and hi is not None, f'{cls.__name__}.{name}'
+        assert math.isfinite(lo[0]) and math.isfinite(hi[0]), f'{cls.__name__}.{name}'

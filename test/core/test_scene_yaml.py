@@ -157,7 +157,7 @@ def test_every_key_is_commented_with_its_description_and_rule():
     assert comments[('/**/synthesis', 'step_budget')][1] == 'accepts: a number in (0, 1]'
     assert comments[('/**/synthesis', 'fps')][1] == \
         'accepts: a number in [1, 60]; read-only while the node runs'
-    assert comments[('/**', 'scene.history_frames')][1] == 'accepts: an integer >= 0'
+    assert comments[('/**', 'scene.history_frames')][1] == 'accepts: an integer in [0, 1000000]'
 
 
 def test_node_configs_match_what_the_nodes_declare():

@@ -96,12 +96,12 @@ def test_descriptors_carry_the_specs_and_refusals_name_the_bound(start_node, pro
     (r,) = d['scene.guidance.tau_m2'].floating_point_range
     assert (r.from_value, r.to_value) == (0.0, 100.0)
     assert d['scene.guidance.tau_m2'].additional_constraints == 'a number in (0, 100]'
-    # An int: integer range, unbounded above as the largest int64.
+    # An int: integer range (every number parameter is bounded on both sides).
     (r,) = d['scene.guidance.smooth_window'].integer_range
-    assert (r.from_value, r.to_value, r.step) == (3, 2 ** 63 - 1, 0)
+    assert (r.from_value, r.to_value, r.step) == (3, 1000, 0)
     (r,) = d['scene.history_frames'].integer_range
     assert r.from_value == 0
-    assert d['scene.history_frames'].additional_constraints == 'an integer >= 0'
+    assert d['scene.history_frames'].additional_constraints == 'an integer in [0, 1000000]'
 
     # Read-only: flagged, and refused while running.
     d = visualizer.describe('source', 'cpu_budget', 'frame_offset_ms', 'virtual')
