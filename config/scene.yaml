@@ -82,7 +82,7 @@
         # accepts: an integer in [0, 1000]
         calibration_steps: 8
         # batched generation: characters farther than 2 sqrt(tau) + this from both of a group at the clip start are left out of its social term (m), which only reaches 2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data
-        # accepts: a number in [0, 100]
+        # accepts: a number in [0, 10000]
         neighbour_margin_m: 4.0
 
 # the synthesis node

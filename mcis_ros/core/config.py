@@ -452,7 +452,7 @@ class GuidanceConfig:
     neighbour_margin_m: float = param(
         4.0, 'batched generation: characters farther than 2 sqrt(tau) + this from both of a '
              'group at the clip start are left out of its social term (m), which only reaches '
-             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data', ge=0.0, le=100.0)
+             '2 sqrt(tau); dancers cover at most 1.5 m in 1 s in the data', ge=0.0, le=1.0e4)
 
     def __post_init__(self):
         check_fields(self)

@@ -305,7 +305,7 @@ def test_neighbourhood_guidance_generates_what_guidance_over_everyone_does(sampl
     # characters are beyond 2 sqrt(tau) + 4 m of a group; leaving those out must not change
     # a single generated frame.
     runs = {}
-    for name, margin, social in (('near', 4.0, 0.15), ('all', 1e6, 0.15), ('off', 4.0, 0.0)):
+    for name, margin, social in (('near', 4.0, 0.15), ('all', 1e4, 0.15), ('off', 4.0, 0.0)):
         guidance = dataclasses.replace(GuidanceConfig(), neighbour_margin_m=margin,
                                        social_scale=social, partner_min_m=0.0)
         scene = _scene(sampler, seed=3, guidance=guidance, cluster_spacing_m=2.0)
