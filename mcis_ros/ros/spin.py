@@ -171,14 +171,16 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
 
     ``rclpy.init(args)``, the node, an executor (``threads`` > 1: a multi-threaded one), then
     :func:`spin` until the context shuts down or a stop signal arrives (SIGINT, SIGTERM). A
-    ``ValueError`` (a bad parameter: ``ConfigError``; a missing model) prints ``<name>: error:
-    <message>`` and returns 2; any other exception of a node that was asked to stop while it
-    started (the context went away under the factory) returns 0; otherwise 0. The teardown
-    runs under :func:`teardown_guard`: shut the executor down (callbacks in flight get 1 s; a
-    multi-threaded executor's threads are joined: left to the interpreter's exit, a worker
-    sometimes kept a process that had been asked to stop alive after the guard was
-    cancelled), destroy the node, shut rclpy down. ``switch_interval_s`` sets the
-    interpreter's thread switch interval first.
+    ``ValueError`` while the node starts (a bad parameter: ``ConfigError``; a missing model)
+    prints ``<name>: error: <message>`` and returns 2 (the runner stops the graph on it); one
+    raised later, by a callback, is a crash like any other exception (exit code 1: the runner
+    restarts the node), never the code of bad parameters; any exception of a node that was
+    asked to stop while it started (the context went away under the factory) returns 0;
+    otherwise 0. The teardown runs under :func:`teardown_guard`: shut the executor down
+    (callbacks in flight get 1 s; a multi-threaded executor's threads are joined: left to the
+    interpreter's exit, a worker sometimes kept a process that had been asked to stop alive
+    after the guard was cancelled), destroy the node, shut rclpy down. ``switch_interval_s``
+    sets the interpreter's thread switch interval first.
 
     Signals (see the module docstring): from the start every SIGINT and SIGTERM only sets a
     flag that the spin loop checks, however many arrive and wherever the main thread is; rclpy's
@@ -196,16 +198,19 @@ def run_node(factory: Callable[[], Node], name: str, threads: int = 1,
                signal_handler_options=SignalHandlerOptions.NO if own_signals else None)
     node = executor = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except ValueError as exc:  # at start-up only: what the node received later is no reason
+            if stopping():
+                return 0
+            print(f'{name}: error: {exc}')
+            return 2
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 \
             else SingleThreadedExecutor()
         executor.add_node(node)
         spin(executor, node, stop=stopping)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f'{name}: error: {exc}')
-        return 2
     except Exception:  # noqa: B902 - asked to stop while starting: not an error
         if not stopping():
             raise
