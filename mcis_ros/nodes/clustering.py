@@ -26,7 +26,7 @@ stateless: the snapshot carries the previous clusters, so a restart loses nothin
 import time
 from typing import List, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, SceneSnapshot
 from mcis_ros.ros import conversions as conv
@@ -77,13 +77,9 @@ class ClusteringNode(Node):
                       clusters=len(plan.clusters) if plan else 0,
                       characters=self.last_characters, virtual=self.last_virtual,
                       last_compute_ms=round(self.last_compute_ms, 3))
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name='mcis: clustering', hardware_id='mcis_ros',
-            message=f'{values["clusters"]} clusters, {self.last_characters} characters',
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(conv.diagnostics(
+            self.get_clock().now().to_msg(), 'clustering', 'ok',
+            f'{values["clusters"]} clusters, {self.last_characters} characters', values))
 
 
 def main(args: Optional[List[str]] = None) -> int:

@@ -46,7 +46,7 @@ import functools
 import time
 from typing import Deque, Dict, FrozenSet, List, Optional, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core.config import PlannerNodeConfig
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.clustering import pairing_index
@@ -318,15 +318,10 @@ class PlannerNode(Node):
                       act_ms_max=round(float(ms.max()), 3),
                       trajectory_ms_p50=round(float(np.percentile(track_ms, 50)), 3))
         undecided = self.last['clusters'] - self.last['decisions']
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if not undecided else DiagnosticStatus.WARN,
-            name='mcis: planner', hardware_id='mcis_ros',
-            message=f'clip {self.last["clip"]}: {self.last["decisions"]}/'
-                    f'{self.last["clusters"]} clusters decided ({self.policy})',
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(conv.diagnostics(
+            self.get_clock().now().to_msg(), 'planner', 'warn' if undecided else 'ok',
+            f'clip {self.last["clip"]}: {self.last["decisions"]}/{self.last["clusters"]} '
+            f'clusters decided ({self.policy})', values))
 
 
 def main(args: Optional[List[str]] = None) -> int:

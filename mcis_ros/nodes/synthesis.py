@@ -34,7 +34,7 @@ import threading
 import time
 from typing import Deque, Dict, List, Optional, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
@@ -344,17 +344,12 @@ class SynthesisNode(Node):
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if healthy and not stream['underruns']
-            else DiagnosticStatus.WARN if healthy else DiagnosticStatus.ERROR,
-            name='mcis: synthesis', hardware_id='mcis_ros',
-            message=f'{real} characters, {stream["underruns"]} underruns'
+        self.diag_pub.publish(conv.diagnostics(
+            self.get_clock().now().to_msg(), 'synthesis',
+            ('ok' if not stream['underruns'] else 'warn') if healthy else 'error',
+            f'{real} characters, {stream["underruns"]} underruns'
             + ('' if stream['stream_alive'] else ', stream process stopped')
-            + (f', {full}' if full else ''),
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+            + (f', {full}' if full else ''), values))
 
     def destroy_node(self):
         """Stop the worker and release every publisher."""

@@ -32,12 +32,13 @@ from functools import partial
 import time
 from typing import Deque, Dict, List, Optional, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core.config import VisualizerConfig
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.interaction.balance import RebalancePlan
 from mcis_ros.core.interaction.wire import parse_tracked
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
+from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
@@ -301,13 +302,9 @@ class VisualizerNode(Node):
                       markers_serialized=self.builder.fallback is None,
                       build_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       build_ms_p99=round(float(np.percentile(ms, 99)), 2))
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name='mcis: visualizer', hardware_id='mcis_ros',
-            message=f'{self.drawn} characters drawn, {self.stats["bad_messages"]} bad messages',
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(conv.diagnostics(
+            self.get_clock().now().to_msg(), 'visualizer', 'ok',
+            f'{self.drawn} characters drawn, {self.stats["bad_messages"]} bad messages', values))
 
     def destroy_node(self):
         """Delete every marker and release the per-character subscriptions."""

@@ -26,6 +26,7 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core.interaction import wire
 from mcis_ros.core.interaction.ids import check_id
 from mcis_ros.core.motion.kinematics import forward_kinematics
@@ -178,6 +179,20 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     return cid, (y, x, math.remainder(yaw, math.tau))  # the scene bounds x and y
 
 
-__all__ = ['NUM_JOINT_STATES', 'joint_state', 'joint_trajectory', 'trajectory_values',
-           'joint_positions', 'string', 'decisions_json', 'parse_decisions',
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR}
+
+
+def diagnostics(stamp: Time, node: str, level: str, message: str,
+                values: Dict[str, object]) -> DiagnosticArray:
+    """Build a node's ``/diagnostics`` message: one status ``mcis: <node>``, values as text."""
+    msg = DiagnosticArray(status=[DiagnosticStatus(
+        level=LEVELS[level], name=f'mcis: {node}', hardware_id='mcis_ros', message=message,
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+    msg.header.stamp = stamp
+    return msg
+
+
+__all__ = ['NUM_JOINT_STATES', 'diagnostics', 'joint_state', 'joint_trajectory',
+           'trajectory_values', 'joint_positions', 'string', 'decisions_json', 'parse_decisions',
            'parameter_values', 'spawn_request', 'time_msg', 'time_ns']
