@@ -19,8 +19,10 @@ Runs where ``launch_testing`` is installed (a ROS 2 machine, or the scratch envi
 docs/launch_testing.md) with ``colcon test``, ``python -m pytest`` (its pytest plugin) or
 ``launch_test``; elsewhere (the PyPI wheels) the module is skipped. The launch uses a short
 configuration (3 characters, 2 DDIM steps, one torch thread, random policy) and its own
-``ROS_DOMAIN_ID``. The model: ``$MCIS_TEST_MODEL`` or the shipped one; without either the
-tests are skipped.
+``ROS_DOMAIN_ID``: ``$MCIS_TEST_DOMAIN_ID`` where set, else one from the pid (101-200). The
+model: ``$MCIS_TEST_MODEL`` or the shipped one; without either, or where ``mcis_ros`` is not
+built and sourced (``colcon build``, ``source install/setup.bash``: ``ros2 launch`` finds the
+nodes through the ament index), the tests are skipped.
 """
 
 import atexit
@@ -36,7 +38,8 @@ import pytest
 pytest.importorskip('launch_testing', reason='launch_testing is not installed (ROS 2 only; '
                                              'see docs/launch_testing.md)')
 
-from launch import LaunchDescription  # noqa: E402, I100
+from ament_index_python.packages import get_package_prefix  # noqa: E402, I100
+from launch import LaunchDescription  # noqa: E402
 from launch.actions import (  # noqa: E402
     IncludeLaunchDescription, PopEnvironment, PushEnvironment, SetEnvironmentVariable)
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
@@ -55,10 +58,23 @@ import yaml  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH_FILE = ROOT / 'launch' / 'scene.launch.py'
+PACKAGE = 'mcis_ros'
 NAMESPACE = '/mcis'
 NODES = ('synthesis', 'clustering', 'planner', 'visualizer')
-# Our own DDS domain (101..200: apart from conftest's 1..100 and the manual 61-63).
-DOMAIN = str(101 + os.getpid() % 100)
+
+
+def _domain() -> str:
+    """Return our DDS domain: ``$MCIS_TEST_DOMAIN_ID``, else 101..200 from the pid."""
+    # 101..200 keeps apart from conftest's 1..100 and the manual 61-63.
+    text = os.environ.get('MCIS_TEST_DOMAIN_ID', '').strip()
+    if not text:
+        return str(101 + os.getpid() % 100)
+    if not text.isdigit() or not 0 <= int(text) <= 232:
+        raise ValueError(f'MCIS_TEST_DOMAIN_ID={text!r}: use a ROS domain id, 0..232')
+    return text
+
+
+DOMAIN = _domain()
 STARTUP_TIMEOUT_S = 120.0  # model loading on a busy 2-core machine
 
 
@@ -72,8 +88,29 @@ def _model():
         return None
 
 
+def _not_built():
+    """Return why ``ros2 launch`` cannot find the package's nodes, or None."""
+    try:
+        get_package_prefix(PACKAGE)
+    except (LookupError, OSError, ValueError) as exc:
+        return (f'{PACKAGE} is not in the ament index ({exc}): colcon build, then source '
+                'install/setup.bash')
+    return None
+
+
 MODEL = _model()
 NO_MODEL = 'no model: set MCIS_TEST_MODEL=<stem> (or ship mcis_ros/assets/weights/model.*)'
+SKIP = _not_built() or (None if MODEL else NO_MODEL)
+# make ros-test sets it: there a skip would hide that the launch was never tested.
+REQUIRED = os.environ.get('MCIS_TEST_REQUIRE_ROS_TOOLS') == '1'
+
+
+def _skip_if_unavailable(test: unittest.TestCase):
+    """Skip ``test`` where the launch could not run (fail instead under make ros-test)."""
+    if SKIP and REQUIRED:
+        test.fail(f'{SKIP} (MCIS_TEST_REQUIRE_ROS_TOOLS=1)')
+    if SKIP:
+        test.skipTest(SKIP)
 
 
 def _short_params_file() -> str:
@@ -93,7 +130,7 @@ def _short_params_file() -> str:
 @launch_testing.markers.keep_alive
 def generate_test_description():
     """Launch the scene (short configuration, own domain) and signal readiness at once."""
-    if MODEL is None:
+    if SKIP:
         return LaunchDescription([launch_testing.actions.ReadyToTest()])
     scene = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(str(LAUNCH_FILE)),
@@ -131,8 +168,7 @@ class TestSceneGraph(unittest.TestCase):
     """While the scene runs: every node is in the graph and every stream flows."""
 
     def setUp(self):
-        if MODEL is None:
-            self.skipTest(NO_MODEL)
+        _skip_if_unavailable(self)
 
     def test_streams_flow(self):
         topics = [(f'{NAMESPACE}/characters/c0/joint_states', JointState),
@@ -173,8 +209,7 @@ class TestSceneShutdown(unittest.TestCase):
     """After launch's SIGINT every node has stopped cleanly."""
 
     def test_exit_codes(self, proc_info):
-        if MODEL is None:
-            self.skipTest(NO_MODEL)
+        _skip_if_unavailable(self)
         self.assertEqual(len(proc_info.process_names()), len(NODES))
         # 0 only: a node that took a second SIGINT while it shut down (Ctrl-C reaches the
         # process group, launch forwards it again) still exits cleanly (ros/spin.py).
