@@ -154,6 +154,7 @@ def _cli(env, *args, timeout_s: float = CLI_TIMEOUT_S) -> str:
 def _wait_for_nodes(launch: Launch, env) -> set:
     """Poll ``ros2 node list`` until it shows every node; return the names still missing."""
     wanted = {f'{NAMESPACE}/{n}' for n in NODES}
+    listed = set()
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while time.monotonic() < deadline and launch.proc.poll() is None:
         listed = set(_cli(env, 'node', 'list', '--no-daemon', '--spin-time', '2').split())
@@ -220,7 +221,9 @@ def test_launch_with_ros_tools(tmp_path):
 
         joined = _service_call(env, 'add_character', '{parameters: []}')
         assert 'successful=True' in joined, f'add_character:\n{joined}' + launch.tail()
-        cid = re.search(r"reason='id=([^']+)'", joined).group(1)
+        found = re.search(r"reason='id=([^']+)'", joined)
+        assert found, f'add_character answered no id:\n{joined}'
+        cid = found.group(1)
         left = _service_call(
             env, 'remove_character',
             f'{{parameters: [{{name: id, value: {{type: 4, string_value: {cid}}}}}]}}')
