@@ -44,8 +44,8 @@
       # automatic placement distance beyond the scene (m)
       # accepts: a number in [0, 100]
       spawn_distance_m: 2.0
-      # add_character refuses a spawn pose farther than this from the origin (m)
-      # accepts: a number in (0, 10000]
+      # add_character refuses a spawn pose farther than this from the origin (m; at most 900: the URDF's root joints are limited to +-1000 m)
+      # accepts: a number in (0, 900]
       spawn_radius_m: 100.0
       # frames of motion history kept per character (0: all)
       # accepts: an integer in [0, 1000000]

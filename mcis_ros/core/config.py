@@ -480,7 +480,8 @@ class SceneConfig:
     spawn_distance_m: float = param(2.0, 'automatic placement distance beyond the scene (m)',
                                     ge=0.0, le=100.0)
     spawn_radius_m: float = param(100.0, 'add_character refuses a spawn pose farther than this '
-                                         'from the origin (m)', gt=0.0, le=10000.0)
+                                         "from the origin (m; at most 900: the URDF's root "
+                                         'joints are limited to +-1000 m)', gt=0.0, le=900.0)
     history_frames: int = param(120, 'frames of motion history kept per character (0: all)',
                                 ge=0, le=1_000_000)
     guidance: GuidanceConfig = GuidanceConfig()
@@ -625,6 +626,12 @@ class LiveConfig:
 
     def __post_init__(self):
         check_fields(self)
+
+    @property
+    def fewest_steps(self) -> int:
+        """Return the fewest DDIM steps a clip may get (min_sample_steps while adaptive)."""
+        return min(self.min_sample_steps, self.sample_steps) if self.adaptive_steps \
+            else self.sample_steps
 
 
 # The planner's re-grouping policies (the planner node, mcis generate/scene/bench --policy).

@@ -52,7 +52,6 @@ from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import run_node
 from mcis_ros.ros.stream import StreamProcessError, StreamSettings
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -82,15 +81,6 @@ class _Description:
         self.node.destroy_publisher(self.pub)
 
 
-def _reply(response, ok: bool, reason: str):
-    response.results = [SetParametersResult(successful=ok, reason=reason)]
-    return response
-
-
-def _stream_settings(live: LiveConfig) -> StreamSettings:
-    return StreamSettings(live.frame_id, live.publish_virtual, live.trajectory_quiet_ms)
-
-
 class SynthesisNode(Node):
     """See the module docstring."""
 
@@ -105,12 +95,12 @@ class SynthesisNode(Node):
         self.scene, self.stream = start_children(
             self.get_namespace(), f'{self.get_name()}_stream', live,
             live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
-            _stream_settings(live))
+            StreamSettings.of(live))
         for level, text in startup_notes(self.scene, self.stream, live):
             getattr(self.get_logger(), level)(text)
         self.w = int(self.scene.clip_cfg['clip_frames'])
         self.scene_params.on_change = self._on_scene_config
-        self.params.on_change = lambda cfg: self.stream.configure(_stream_settings(cfg))
+        self.params.on_change = lambda cfg: self.stream.configure(StreamSettings.of(cfg))
         self.counts = (0, 0, 0)
         self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
@@ -295,15 +285,13 @@ class SynthesisNode(Node):
     def _capacity(self) -> Optional[str]:
         """Return why joins are refused now (capacity_refusal), or None."""
         live = self.params.config
-        fewest = min(live.min_sample_steps, live.sample_steps) if live.adaptive_steps \
-            else live.sample_steps
         return capacity_refusal(self.counts[0], live.capacity_characters, self.steps_now,
-                                fewest, list(self.clip_ms), 1000.0 * self.w / live.fps)
+                                live.fewest_steps, list(self.clip_ms), 1000.0 * self.w / live.fps)
 
     def _on_add(self, request, response):
         refused = self._capacity()
         if refused:
-            return _reply(response, False, refused)
+            return conv.reply(response, False, refused)
 
         def add() -> str:
             return self.scene.add_character(
@@ -311,11 +299,10 @@ class SynthesisNode(Node):
         return self._change(response, add, 'joins')
 
     def _on_remove(self, request, response):
-        values = conv.parameter_values(request.parameters)
-        cid = values.get('id')
-        if set(values) != {'id'} or not isinstance(cid, str):
-            return _reply(response, False, 'remove_character needs one string parameter id')
-        return self._change(response, lambda: self.scene.remove_character(cid) or cid, 'leaves')
+        def remove() -> str:
+            cid = conv.remove_request(conv.parameter_values(request.parameters))
+            return self.scene.remove_character(cid) or cid
+        return self._change(response, remove, 'leaves')
 
     def _change(self, response, change, verb: str):
         """Join or leave (``change()`` returns the id), rebalance; answer the service call."""
@@ -325,10 +312,10 @@ class SynthesisNode(Node):
                 plan = self.scene.rebalance()
                 self.counts = self.scene.counts()
         except (ValueError, SceneError, SceneProcessError) as exc:
-            return _reply(response, False, str(exc))
+            return conv.reply(response, False, str(exc))
         self.cluster_pub.publish(conv.string(plan.to_json()))
         self.get_logger().info(f'character {cid} {verb}')
-        return _reply(response, True, f'id={cid}')
+        return conv.reply(response, True, f'id={cid}')
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:

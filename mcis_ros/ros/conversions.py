@@ -33,7 +33,7 @@ from mcis_ros.core.motion.kinematics import forward_kinematics
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 import numpy as np
-from rcl_interfaces.msg import Parameter, ParameterType
+from rcl_interfaces.msg import Parameter, ParameterType, SetParametersResult
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -179,6 +179,20 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     return cid, (y, x, math.remainder(yaw, math.tau))  # the scene bounds x and y
 
 
+def reply(response, ok: bool, reason: str):
+    """Fill a SetParameters response with one result (a service's answer) and return it."""
+    response.results = [SetParametersResult(successful=ok, reason=reason)]
+    return response
+
+
+def remove_request(values: Dict[str, object]) -> str:
+    """Return the id of a remove_character request; raises ValueError with the reason."""
+    cid = values.get('id')
+    if set(values) != {'id'} or not isinstance(cid, str):
+        raise ValueError('remove_character needs one string parameter id')
+    return cid
+
+
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR}
 
@@ -195,4 +209,4 @@ def diagnostics(stamp: Time, node: str, level: str, message: str,
 
 __all__ = ['NUM_JOINT_STATES', 'diagnostics', 'joint_state', 'joint_trajectory',
            'trajectory_values', 'joint_positions', 'string', 'decisions_json', 'parse_decisions',
-           'parameter_values', 'spawn_request', 'time_msg', 'time_ns']
+           'parameter_values', 'remove_request', 'reply', 'spawn_request', 'time_msg', 'time_ns']

@@ -96,6 +96,11 @@ class StreamSettings:
     publish_virtual: bool = True
     trajectory_quiet_ms: float = 0.0
 
+    @staticmethod
+    def of(live) -> 'StreamSettings':
+        """Return the stream's settings in a LiveConfig."""
+        return StreamSettings(live.frame_id, live.publish_virtual, live.trajectory_quiet_ms)
+
 
 class StreamProcessError(RuntimeError):
     """The stream process failed to start or has stopped."""

@@ -211,7 +211,7 @@ def test_the_reported_values_are_refused_naming_the_bound():
         GuidanceConfig(social_scale=1e308)
     with pytest.raises(ConfigError, match=r'^rate_hz: must be in \[0.1, 1000\]$'):
         VisualizerConfig(rate_hz=1e-300)
-    with pytest.raises(ConfigError, match=r'^spawn_radius_m: must be in \(0, 10000\]$'):
+    with pytest.raises(ConfigError, match=r'^spawn_radius_m: must be in \(0, 900\]$'):
         SceneConfig(spawn_radius_m=0.0)
     with pytest.raises(ConfigError, match=r'^max_characters: must be an integer in \[1, 1024\]'):
         SceneConfig(max_characters=3000)

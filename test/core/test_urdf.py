@@ -22,6 +22,7 @@ The XML is walked with ``xml.etree`` from the fixed frame: each joint applies it
 import xml.etree.ElementTree as ET
 
 from mcis_ros.core import paths
+from mcis_ros.core.config import leaves, SceneConfig
 from mcis_ros.core.motion.dataset import load_motion_set
 from mcis_ros.core.motion.frames import rotation_from_rep103, rotation_to_rep103, to_rep103
 from mcis_ros.core.motion.kinematics import global_from_local
@@ -258,3 +259,10 @@ def test_every_joint_value_of_a_long_turn_lies_within_its_urdf_limits(take):
     err = max(np.linalg.norm(fk['c0/' + n][0][0] - to_rep103(pos[-1, j]))
               for j, n in enumerate(JOINT_NAMES))
     assert err < 1e-3, err
+
+
+def test_no_spawn_pose_the_config_accepts_lies_beyond_the_urdf_root_limits():
+    bound, _ = leaves(SceneConfig)['spawn_radius_m'].spec.upper(SceneConfig())
+    limits = [float(j.find('limit').get('upper')) for j in ET.fromstring(character_urdf(
+        'c0/', Skeleton(default_offsets_m()))).iter('joint') if j.get('type') == 'prismatic']
+    assert limits and bound + 100.0 <= min(limits), (bound, limits)  # 100 m left to walk
