@@ -267,13 +267,16 @@ class GraphRecorder:
     Subscribe (raw) to every topic of a namespace and ``/diagnostics`` as they appear.
 
     Each message goes to ``recorder`` (if any, while ``active``) and to ``on_message(topic,
-    type_name, data, t_ns)``. Topics are looked up every ``poll_s`` seconds on ``node``'s graph.
+    type_name, data, t_ns)``. Topics are looked up every ``poll_s`` seconds on ``node``'s graph;
+    every ``sweep_s`` seconds a subscription whose topic has no publisher left (a character
+    that left) is closed, so that churn leaves none behind; it is opened again if the topic
+    comes back.
     """
 
     def __init__(self, node: Node, namespace: str, recorder: Optional[McapRecorder] = None,
                  on_message: Optional[Callable[[str, str, bytes, int], None]] = None,
                  poll_s: float = 0.25, extra_topics: Tuple[str, ...] = ('/diagnostics',),
-                 accept: Optional[Callable[[str], bool]] = None):
+                 accept: Optional[Callable[[str], bool]] = None, sweep_s: float = 2.0):
         self.node = node
         self.accept = accept
         self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
@@ -284,6 +287,8 @@ class GraphRecorder:
         self.types: Dict[str, str] = {}
         self._subs = {}
         self._dropped: set = set()
+        self._sweep_every = max(1, round(sweep_s / poll_s))
+        self._polls = 0
         self.timer = node.create_timer(poll_s, self.discover)
 
     def drop(self, topic: str) -> None:
@@ -304,6 +309,9 @@ class GraphRecorder:
             if sub is not None:
                 self.node.destroy_subscription(sub)
             self._subs[topic] = None
+        self._polls += 1
+        if self._polls % self._sweep_every == 0:
+            self._sweep()
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self._subs or not types or not self.wanted(topic):
                 continue
@@ -324,6 +332,18 @@ class GraphRecorder:
             self._subs[topic] = self.node.create_subscription(
                 cls, topic, self._callback(topic, type_name), subscription_qos(profiles),
                 raw=True, event_callbacks=qos.quiet_subscription())
+
+    def _sweep(self) -> None:
+        """Close the subscriptions of topics that no publisher offers any more."""
+        for topic, sub in list(self._subs.items()):
+            if sub is not None and topic not in self._dropped and \
+                    self.node.count_publishers(topic) == 0:
+                self.node.destroy_subscription(sub)
+                del self._subs[topic]
+
+    def subscriptions(self) -> int:
+        """Return how many subscriptions are open (the graph's topics with publishers)."""
+        return sum(sub is not None for sub in self._subs.values())
 
     def _callback(self, topic: str, type_name: str):
         def store(data: bytes) -> None:

@@ -50,3 +50,30 @@ def test_a_dropped_topic_is_unsubscribed_and_stays_so(ros_domain):
     finally:
         listener.close()
         talker.close()
+
+
+def test_a_topic_whose_publishers_left_is_unsubscribed_and_comes_back(ros_domain):
+    talker = Probe('talker', namespace=NAMESPACE)
+    listener = Probe('listener', namespace=NAMESPACE)
+    try:
+        got = collections.Counter()
+        graph = GraphRecorder(listener.node, NAMESPACE, poll_s=0.1, sweep_s=0.3,
+                              extra_topics=(), on_message=lambda topic, *_: got.update([topic]))
+
+        def spin_both_until(predicate, timeout):
+            return listener.spin_until(lambda: talker.spin_for(0.02) or predicate(), timeout)
+
+        topic = f'{NAMESPACE}/c'
+        for round_ in range(3):  # join, leave, join again ...: nothing is left behind
+            pub = talker.node.create_publisher(String, 'c', 10)
+            n = got[topic]
+            assert spin_both_until(lambda: pub.publish(String(data='x')) or got[topic] > n + 5,
+                                   20.0), (round_, got)
+            assert graph.subscriptions() == 1
+            talker.node.destroy_publisher(pub)
+            assert spin_both_until(lambda: listener.node.count_subscribers(topic) == 0, 20.0), \
+                round_
+            assert graph.subscriptions() == 0
+    finally:
+        listener.close()
+        talker.close()
