@@ -21,6 +21,7 @@ import time
 from typing import Dict, Optional
 
 from mcis_ros.bench import SIZES
+from mcis_ros.bench.capacity import capacity_bench
 from mcis_ros.bench.live import live_bench, with_stream_priority
 from mcis_ros.bench.markdown import display_path, md_table, preserved_section
 from mcis_ros.bench.messages import message_timing
@@ -36,6 +37,18 @@ def _roof(backends: Dict, threads: int) -> object:
     """Return the matmul GFLOP/s that ``mcis bench backends`` measured on ``threads``."""
     rates = [r['matmul_gflop_per_s'] for r in backends['rows'] if r['threads'] == threads]
     return rates[0] if rates else 'n/a'
+
+
+def _capacity_text(capacity) -> str:
+    """Return the capacity section: the found N, the host's speed, their ratio, the runs."""
+    if not capacity:
+        return '(not measured in this run)'
+    head = md_table([capacity], ['capacity_characters', 'matmul_gflop_per_s_2threads',
+                                 'characters_per_gflops', 'duration_s', 'first_failing'])
+    return (head + '\n\nA size holds when its live run keeps realtime factor >= 1.0 with 0 '
+            'underruns after the warm-up (`mcis_ros/bench/capacity.py`); the runs, in order:'
+            '\n\n' + md_table(capacity['runs'], ['characters', 'realtime_factor', 'underruns',
+                                                 'holds']))
 
 
 def run_all(out: Path, live_seconds: int = 30, long_seconds: int = 600, repeats: int = 3,
@@ -76,6 +89,9 @@ def run_all(out: Path, live_seconds: int = 30, long_seconds: int = 600, repeats:
         long_row = live_bench(64, long_seconds, 10, params=params,
                               sched_trace_s=trace_s)
         print(json.dumps(long_row), flush=True)
+    # The capacity and the host's speed, the figure that carries over between machines.
+    capacity = capacity_bench(60, 10, lowest=32, params=params)
+    print(json.dumps(capacity), flush=True)
     # Quality at the fewest DDIM steps the 64-character graph used (adaptive steps), so the
     # comparison covers the worst clips the live graph streamed.
     row64 = long_row or next(r for r in live_rows if r['characters'] == 64)
@@ -90,7 +106,7 @@ def run_all(out: Path, live_seconds: int = 30, long_seconds: int = 600, repeats:
     write_performance(out, live_seconds, long_seconds, repeats, stream_priority,
                       rt_probe_priority, model_row, scene_rows, live_rows, long_row, q_live,
                       q_ref, profile, time.time() - t_start, stem, live_cfg_steps, message_row,
-                      backend_rows, rt_row)
+                      backend_rows, rt_row, capacity)
     print(f'wrote {out}')
 
 
@@ -123,7 +139,7 @@ def plot_costs(scene_rows, live_rows, out: Path) -> None:
 def write_performance(out: Path, live_seconds: int, long_seconds: int, repeats: int,
                       stream_priority: Optional[int], rt_probe_priority: int, model_row,
                       scene_rows, live_rows, long_row, q_live, q_ref, profile, seconds, stem,
-                      steps, message_row, backends, rt_row=None) -> None:
+                      steps, message_row, backends, rt_row=None, capacity=None) -> None:
     """Write docs/performance.md from the records of ``run_all`` (keeps its Notes)."""
     m = machine()
     ratio = []
@@ -258,6 +274,10 @@ synthesis node's generation and stream processes on their own; last row: the
 {md_table(by_node, by_node_cols)}
 
 ![per-character cost](img/performance_cost.png)
+
+## Capacity (`mcis bench capacity --min 32`): the most characters in real time, per GFLOP/s
+
+{_capacity_text(capacity)}
 
 ## A real-time subscriber (`mcis bench live --characters 64 --duration {live_seconds}
 --rt-probe-priority {rt_probe_priority}`)

@@ -25,7 +25,7 @@ from typing import Dict, Optional
 
 from mcis_ros.bench import STEPS_TABLE
 from mcis_ros.cli.common import (
-    CliError, fifo_priority, non_negative_int, positive_int, print_json)
+    CliError, fifo_priority, non_negative_int, positive_int, print_json, unit_fraction)
 from mcis_ros.core.config import MODEL_BACKENDS, PLANNER_POLICIES, SPACINGS
 from mcis_ros.ros.sched_trace import perf_missing
 
@@ -95,6 +95,26 @@ def register(sub) -> None:
                          '(mcis_ros.ros.sched_trace; default 0: no trace)')
     lv.add_argument('--json', action='store_true')
     lv.set_defaults(func=_bench_live)
+    cp = bsub.add_parser(
+        'capacity', help='the most characters the live graph keeps in real time, per GFLOP/s',
+        description='Find the largest N whose live run (as mcis bench live) keeps realtime '
+                    'factor >= 1.0 with 0 underruns over --duration seconds after --warmup: '
+                    'N doubles from --min until a size fails, then bisects to --resolution. '
+                    "Reports it with the host's 2-thread fp32 1024 x 1024 matmul GFLOP/s "
+                    'measured in the same run and characters_per_gflops, the figure that '
+                    'carries over between hosts of different speed.')
+    cp.add_argument('--duration', type=positive_int, default=60, help='seconds streamed')
+    cp.add_argument('--warmup', type=non_negative_int, default=10, help='seconds not measured')
+    cp.add_argument('--min', type=positive_int, default=4, dest='lowest',
+                    help='first N tried (default 4)')
+    cp.add_argument('--max', type=positive_int, default=512, dest='highest',
+                    help='largest N tried (default 512)')
+    cp.add_argument('--resolution', type=unit_fraction, default=0.1,
+                    help='bisect until the gap is this fraction of N (default 0.1)')
+    cp.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
+                    help='parameter override of every run, as mcis scene --param')
+    cp.add_argument('--json', action='store_true')
+    cp.set_defaults(func=_bench_capacity)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -220,6 +240,16 @@ def _bench_live(args) -> int:
     return _emit(live_bench(args.characters, args.duration, args.warmup, args.policy,
                             args.model, with_stream_priority(args.param, args.stream_priority),
                             args.rt_probe_priority, args.sched_trace), args.json)
+
+
+def _bench_capacity(args) -> int:
+    if args.warmup >= args.duration:
+        raise CliError(f'--warmup {args.warmup} leaves nothing of --duration {args.duration}')
+    if args.lowest > args.highest:
+        raise CliError(f'--min {args.lowest} is above --max {args.highest}')
+    from mcis_ros.bench.capacity import capacity_bench
+    return _emit(capacity_bench(args.duration, args.warmup, args.lowest, args.highest,
+                                args.resolution, args.param), args.json)
 
 
 def _bench_messages(args) -> int:

@@ -95,6 +95,17 @@ def unit_float(value: str) -> float:
     return v
 
 
+def unit_fraction(value: str) -> float:
+    """Argparse type: a number strictly between 0 and 1."""
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {value!r}') from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in (0, 1), got {value}')
+    return v
+
+
 def print_json(obj: Any) -> None:
     """Print one JSON document on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)

@@ -63,3 +63,22 @@ def test_a_short_live_bench_prints_one_complete_record(ros_domain):
     assert abs(first - d['rss_mb_first']) < 1.0 and abs(last - d['rss_mb_last']) < 1.0, \
         (first, last, d['rss_mb_first'], d['rss_mb_last'])
     assert d['rss_mb_first'] <= d['rss_mb'] * 1.2
+
+
+def test_a_capacity_run_reports_the_size_with_the_hosts_speed(ros_domain):
+    try:
+        paths.find(paths.DEFAULT_MODEL)
+    except FileNotFoundError as exc:
+        pytest.skip(f'no shipped model: {exc}')
+    proc = subprocess.run(
+        [sys.executable, '-m', 'mcis_ros.cli.main', 'bench', 'capacity', '--min', '2',
+         '--max', '2', '--duration', '8', '--warmup', '3', '--json'],
+        capture_output=True, text=True, timeout=240, env=dict(os.environ, OMP_NUM_THREADS='1'))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    d = json.loads(proc.stdout)
+    # one real run of 2 characters; whether it held is the host's, the record says which
+    assert [r['characters'] for r in d['runs']] == [2]
+    assert d['capacity_characters'] == (2 if d['runs'][0]['holds'] else 0)
+    assert d['matmul_gflop_per_s_2threads'] > 0
+    assert d['characters_per_gflops'] == pytest.approx(
+        d['capacity_characters'] / d['matmul_gflop_per_s_2threads'], abs=1e-3)
