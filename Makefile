@@ -1,20 +1,24 @@
 # mcis_ros: the two commands are `make demo` and `make test`; both set themselves up.
 # `make ros-test`: the same package checked by the real ROS tools (README, "ROS tools").
+# `make test-jazzy`: the ROS tests again on the ROS 2 Jazzy wheels (README, "Jazzy and Kilted").
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.mcis-setup-stamp
+JAZZY_VENV ?= .venv-jazzy
+JAZZY_PY := $(JAZZY_VENV)/bin/python
+JAZZY_STAMP := $(JAZZY_VENV)/.mcis-setup-stamp
 ROS_OVERLAY ?= ../shared/ros_overlay
 # Keep DDS discovery on this machine; tests pick their own ROS_DOMAIN_ID.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup demo test ros-test lint bench clean
+.PHONY: setup demo test ros-test test-jazzy lint bench clean
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt setup.py setup.cfg
+$(STAMP): requirements.txt requirements-common.txt setup.py setup.cfg
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
 	$(PY) -m pip install --quiet -r requirements.txt
@@ -39,6 +43,28 @@ ros-test:
 	test -f $(STAMP) || $(MAKE) --no-print-directory setup; \
 	$(ROS_OVERLAY)/install.sh $(VENV); \
 	test/ros_tools/run.sh $(VENV) $(ROS_OVERLAY)
+
+# The Jazzy leg: JAZZY_VENV holds the ROS 2 Jazzy wheels (requirements-jazzy.txt) and takes
+# the rest (torch, numpy, ...) from VENV through links that come after its own packages on
+# sys.path (test/jazzy/share_venv.py); test/jazzy/check_env.py checks that rclpy, the messages
+# and their libraries are Jazzy's, and prints the rclpy version, before the ROS tests run. Like
+# ros-test, it sets VENV up only where it has never been. The wheels' bootstrap re-executes
+# python with LD_LIBRARY_PATH for its own venv, unless an outer one marked it done.
+test-jazzy:
+	@test -f $(STAMP) || $(MAKE) --no-print-directory setup
+	@$(MAKE) --no-print-directory $(JAZZY_STAMP)
+	env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE $(JAZZY_PY) test/jazzy/check_env.py
+	env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE $(JAZZY_PY) -m pytest test/ros test/test_light_processes.py
+
+$(JAZZY_STAMP): requirements-jazzy.txt requirements-common.txt setup.py setup.cfg \
+		test/jazzy/share_venv.py $(wildcard $(STAMP))
+	@test -x $(JAZZY_PY) || $(PYTHON) -m venv $(JAZZY_VENV)
+	$(PY) test/jazzy/share_venv.py requirements-common.txt $(JAZZY_VENV)
+	$(JAZZY_PY) -m pip install --quiet --upgrade pip setuptools wheel
+	$(JAZZY_PY) -m pip install --quiet -r requirements-jazzy.txt \
+	  -c $(JAZZY_VENV)/main-venv-constraints.txt
+	$(JAZZY_PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	@touch $(JAZZY_STAMP)
 
 lint: setup
 	$(PY) -m pytest test/test_flake8.py test/test_pep257.py test/test_core_no_ros.py
