@@ -52,12 +52,14 @@ ros-test:
 # python with LD_LIBRARY_PATH for its own venv, unless an outer one marked it done.
 test-jazzy:
 	@test -f $(STAMP) || $(MAKE) --no-print-directory setup
+	@if [ $(STAMP) -nt $(JAZZY_STAMP) ]; then rm -f $(JAZZY_STAMP); fi  # VENV changed: share again
 	@$(MAKE) --no-print-directory $(JAZZY_STAMP)
 	env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE $(JAZZY_PY) test/jazzy/check_env.py
 	env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE $(JAZZY_PY) -m pytest test/ros test/test_light_processes.py
 
+# Not on $(STAMP) as a prerequisite: make would then set VENV up again.
 $(JAZZY_STAMP): requirements-jazzy.txt requirements-common.txt setup.py setup.cfg \
-		test/jazzy/share_venv.py $(wildcard $(STAMP))
+		test/jazzy/share_venv.py
 	@test -x $(JAZZY_PY) || $(PYTHON) -m venv $(JAZZY_VENV)
 	$(PY) test/jazzy/share_venv.py requirements-common.txt $(JAZZY_VENV)
 	$(JAZZY_PY) -m pip install --quiet --upgrade pip setuptools wheel

@@ -127,7 +127,7 @@ def main(argv):
     site = venv / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}' / 'site-packages'
     if not site.is_dir():
         raise SystemExit(f'{site} not found: {venv} is no venv of Python '
-                         f'{sys.version_info[0]}.{sys.version_info[1]} (the main venv\'s)')
+                         f'{sys.version_info[0]}.{sys.version_info[1]}, as the main venv is')
     dists = closure(read_requirements(req_file))
     ros_names = ros_top_levels()
     shared = venv / SHARED_DIR
