@@ -31,7 +31,8 @@ from mcis_ros.cli.common import (
 from mcis_ros.core import paths
 from mcis_ros.core.config import SPACINGS
 from mcis_ros.core.evaluation import (
-    DEFAULT_FD_SECONDS, DEFAULT_PAIRS, DEFAULT_SECONDS, model_report, scene_metrics)
+    data_contact_reference, DEFAULT_FD_SECONDS, DEFAULT_PAIRS, DEFAULT_SECONDS,
+    EvaluationError, model_report, scene_metrics)
 from mcis_ros.core.motion.dataset import DatasetError, load_motion_set, load_split
 from mcis_ros.core.motion.sequence import MotionSequence, SequenceError
 
@@ -47,6 +48,16 @@ frames, so every frame is covered):
   bone_length_cv           coefficient of variation of bone lengths over a sequence
   penetration_rate         fraction of frames with the two pelvises < 0.3 m apart
   partner_distance_mean_m  mean horizontal pelvis distance (m)
+  partner_distance_p5_m    its 5th percentile over frames (m): how close partners come
+  partner_capsule_depth_mean_m  body-volume interpenetration: per frame the deepest overlap
+                           of any bone capsule of one person with any of the other,
+                           max(r1 + r2 - segment distance, 0) (m; radii per body part,
+                           metrics.BODY_PART_RADII_M, in meta.capsules); mean over frames
+  partner_capsule_depth_p95_m   its 95th percentile over frames (m)
+  partner_contact_share    fraction of frames with any capsule overlap (depth > 0)
+  partner_deep_share       fraction of frames deeper than the DATA side's
+                           partner_capsule_depth_p95_m (the same threshold on both sides;
+                           data: about 0.05 by construction, less when its p95 is 0)
   hip_distance_m2          the paper's HD for a pair: mean squared pelvis distance (m^2)
   transition_smoothness    peak jerk (m/frame^3) around the model's clip boundaries; data:
                            the same frames of each window (no cut there: the natural level)
@@ -90,10 +101,15 @@ def register(sub) -> None:
     m.add_argument('--json', action='store_true', help='print one JSON document')
     m.set_defaults(func=_eval_model)
 
-    sc = esub.add_parser('scene', help='TS, HD, penetration and foot skating of a scene',
+    sc = esub.add_parser('scene', help='TS, HD, penetration, body contact and foot skating '
+                                       'of a scene',
                          description=SCENE_DESCRIPTION,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     sc.add_argument('sequence', type=Path, help='sequence file written by mcis generate')
+    sc.add_argument('--data', type=Path, default=None,
+                    help='processed data set of the "data" reference (default: the shipped one)')
+    sc.add_argument('--split', type=Path, default=None,
+                    help='split JSON naming its test takes (default: shipped)')
     sc.add_argument('--json', action='store_true', help='print one JSON document')
     sc.set_defaults(func=_eval_scene)
 
@@ -132,6 +148,19 @@ reported):
   transitions   number of clip boundaries; regroupings: boundaries with a partner change
   regroup_rate  partner changes per real character per clip boundary (of the characters
                 present on both sides)
+Body contact, per (frame, pair of active characters); partners: the same group at that
+frame, non-partners: different groups. Depth: the deepest overlap of any bone capsule of
+one character with any of the other, max(r1 + r2 - segment distance, 0) in m (radii per
+body part: mcis_ros.core.metrics.contact.BODY_PART_RADII_M):
+  partner_capsule_depth_mean_m, partner_capsule_depth_p95_m   mean, 95th percentile
+  partner_contact_share   fraction with any overlap (depth > 0)
+  partner_deep_share      fraction deeper than the data's partner 95th percentile
+  partner_distance_mean_m, partner_distance_p5_m   horizontal pelvis distance of partners
+  nonpartner_capsule_depth_mean_m, nonpartner_capsule_depth_p95_m, nonpartner_contact_share,
+  nonpartner_deep_share   the same for non-partners (the data has none: ideally 0)
+data: the same partner keys on every frame of the held-out test takes of --data/--split
+(salsa partners touch: the reference for what is normal), its p95 being the threshold of
+the *_deep_share keys.
 """
 
 
@@ -140,14 +169,24 @@ def _eval_scene(args) -> int:
         seq = MotionSequence.load(args.sequence)
     except SequenceError as exc:
         raise CliError(str(exc)) from exc
-    out = scene_metrics(seq)
+    try:
+        data_path = args.data or paths.find(paths.DEFAULT_DATA)
+        split_path = args.split or paths.find(paths.DEFAULT_SPLIT)
+        reference = data_contact_reference(load_motion_set(data_path), load_split(split_path))
+    except (DatasetError, EvaluationError, FileNotFoundError) as exc:
+        raise CliError(str(exc)) from exc
+    out = scene_metrics(seq, deep_threshold_m=reference['partner_capsule_depth_p95_m'])
+    out['data'] = reference
     out['meta'] = seq.meta
     if args.json:
         print_json(out)
     else:
         for k, v in out.items():
-            if k != 'meta':
-                print(f'{k:18s} {v}')
+            if k == 'data':
+                for name, val in v.items():
+                    print(f'data.{name:26s} {val}')
+            elif k != 'meta':
+                print(f'{k:31s} {v}')
     return 0
 
 

@@ -41,8 +41,14 @@ class EvaluationError(UserError, ValueError):
     """An evaluation that the given data, split or lengths cannot support."""
 
 
-def scene_metrics(seq) -> Dict[str, object]:
-    """Return the ``mcis eval scene`` metrics of a MotionSequence (real characters only)."""
+def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, object]:
+    """
+    Return the ``mcis eval scene`` metrics of a MotionSequence (real characters only).
+
+    ``deep_threshold_m``: the capsule depth (m) above which a (frame, pair) counts in the
+    ``*_deep_share`` keys, the data's partner 95th percentile (:func:`data_contact_reference`);
+    those keys are None without it.
+    """
     real = ~np.asarray(seq.virtual, dtype=bool)
     pos = seq.positions[real]
     active_clip = seq.active[:, real]
@@ -57,7 +63,7 @@ def scene_metrics(seq) -> Dict[str, object]:
             if bounds and changed.any() else None)
     groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
                                frames)[real]
-    return {
+    out = {
         'ts': finite(ts.mean) if ts else None,
         'ts_regroup': finite(ts_r.mean) if ts_r else None,
         'hd': finite(metrics.hip_distance(pos, active)),
@@ -70,6 +76,59 @@ def scene_metrics(seq) -> Dict[str, object]:
         'characters': int(real.sum()),
         'frames': frames,
     }
+    out.update(scene_contact_metrics(pos, groups, active, deep_threshold_m))
+    return out
+
+
+def _distance_summary(dist_m) -> Dict[str, Optional[float]]:
+    d = np.asarray(dist_m, dtype=np.float64).ravel()
+    if d.size == 0:
+        return {'partner_distance_mean_m': None, 'partner_distance_p5_m': None}
+    return {'partner_distance_mean_m': float(d.mean()),
+            'partner_distance_p5_m': float(np.percentile(d, 5))}
+
+
+def scene_contact_metrics(positions, groups, active,
+                          deep_threshold_m: Optional[float] = None) -> Dict[str, object]:
+    """
+    Return the capsule-depth and partner-distance keys of ``mcis eval scene``.
+
+    From positions (C, T, 22, 3), per-frame ``groups`` and ``active`` (C, T): partners are
+    (frame, pair) entries of one group, non-partners the other entries with both members
+    active (:func:`metrics.scene_contact`).
+    """
+    con = metrics.scene_contact(positions, groups, active)
+    out = metrics.depth_summary(con['partner_depth_m'], deep_threshold_m, 'partner_')
+    out.update(_distance_summary(con['partner_distance_m']))
+    out.update(metrics.depth_summary(con['nonpartner_depth_m'], deep_threshold_m,
+                                     'nonpartner_'))
+    return {k: finite(v) for k, v in out.items()}
+
+
+def data_contact_reference(data, split) -> Dict[str, object]:
+    """
+    Return the held-out data's partner capsule depths and distances (scene keys' reference).
+
+    Every frame of the split's test takes, both persons partners: ``partner_capsule_depth_*``,
+    ``partner_contact_share``, ``partner_deep_share`` (above its own 95th percentile),
+    ``partner_distance_mean_m`` / ``_p5_m``, and the takes used.
+    """
+    try:
+        test_set = data.subset(split['test'])
+    except (KeyError, ValueError) as exc:
+        raise EvaluationError(f'the split has no usable test takes: {exc}') from exc
+    if not test_set.takes:
+        raise EvaluationError('the split has no test takes')
+    pairs = [np.swapaxes(t.positions, 0, 1) for t in test_set.takes]  # (L, 2, 22, 3) each
+    depth = np.concatenate([metrics.pair_capsule_depth(p) for p in pairs])
+    p95 = float(np.percentile(depth, 95))
+    out = metrics.depth_summary(depth, p95, 'partner_')
+    out.update(_distance_summary(np.concatenate([metrics.partner_distances(p)
+                                                 for p in pairs])))
+    out['takes'] = [t.name for t in test_set.takes]
+    out['frames'] = int(depth.shape[0])
+    out['data_version'] = data.data_version
+    return out
 
 
 def spread_starts(length: int, frames: int) -> List[int]:
@@ -87,16 +146,31 @@ def sliding_windows(sequences: Sequence, frames: int, stride: int):
     return np.stack(out) if out else np.zeros((0, frames, 2, 22, 3))
 
 
-def sequence_metrics(pos, fps: float, boundaries: Sequence[int]) -> Dict[str, float]:
-    """Compute the per-sequence metrics of pair positions (B, T, 2, 22, 3)."""
+def sequence_metrics(pos, fps: float, boundaries: Sequence[int],
+                     deep_threshold_m: Optional[float] = None) -> Dict[str, float]:
+    """
+    Compute the per-sequence metrics of pair positions (B, T, 2, 22, 3).
+
+    ``partner_deep_share`` counts frames deeper than ``deep_threshold_m`` (default: these
+    positions' own 95th percentile of the capsule depth, i.e. the data side's reference).
+    """
     persons = np.swapaxes(pos, 1, 2)  # (B, 2, T, 22, 3)
     peaks = [metrics.transition_smoothness(p, boundaries).per_transition for p in persons] \
         if len(boundaries) else []
+    depth = metrics.pair_capsule_depth(pos)  # (B, T)
+    if deep_threshold_m is None:
+        deep_threshold_m = float(np.percentile(depth, 95))
+    contact = metrics.depth_summary(depth, deep_threshold_m, 'partner_')
     return {
         'foot_skate': metrics.foot_skate(persons, fps),
         'bone_length_cv': metrics.bone_length_cv(persons),
         'penetration_rate': metrics.pair_penetration_rate(pos),
         'partner_distance_mean_m': metrics.partner_distance(pos),
+        'partner_distance_p5_m': float(np.percentile(metrics.partner_distances(pos), 5)),
+        'partner_capsule_depth_mean_m': contact['partner_capsule_depth_mean_m'],
+        'partner_capsule_depth_p95_m': contact['partner_capsule_depth_p95_m'],
+        'partner_contact_share': contact['partner_contact_share'],
+        'partner_deep_share': contact['partner_deep_share'],
         'hip_distance_m2': float(np.mean([metrics.hip_distance(p) for p in persons])),
         'transition_smoothness': float(np.mean(np.concatenate(peaks))) if peaks else math.nan,
     }
@@ -163,8 +237,10 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     data_pos = np.stack([seq[s:s + frames] for seq, t in zip(takes, test_set.takes)
                          for s in starts[t.name]])
 
-    model_m = sequence_metrics(model_pos, fps, boundaries)
+    # The data's 95th percentile of partner capsule depth is the "deep" threshold of both.
     data_m = sequence_metrics(data_pos, fps, boundaries)
+    deep_m = data_m['partner_capsule_depth_p95_m']
+    model_m = sequence_metrics(model_pos, fps, boundaries, deep_threshold_m=deep_m)
 
     # Frechet distance on kinematic features of shorter sliding windows.
     stride = max(1, fd_frames // 2)
@@ -210,6 +286,9 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
         'data_windows': int(data_pos.shape[0]),
         'data_window_starts': starts,
         'transition_window': metrics.DEFAULT_TS_WINDOW,
+        'capsules': {'radii_m': dict(metrics.BODY_PART_RADII_M),
+                     'deep_threshold_m': float(deep_m),
+                     'deep_threshold': "the data side's partner_capsule_depth_p95_m"},
         'frechet': dict(counts, window_frames=fd_frames, stride_frames=stride,
                         features=list(metrics.KINEMATIC_FEATURE_NAMES),
                         standardized_by='test windows',

@@ -28,7 +28,9 @@ import pytest
 import torch
 
 METRICS = ('foot_skate', 'bone_length_cv', 'penetration_rate', 'partner_distance_mean_m',
-           'hip_distance_m2', 'transition_smoothness', 'frechet_distance')
+           'partner_distance_p5_m', 'partner_capsule_depth_mean_m', 'partner_capsule_depth_p95_m',
+           'partner_contact_share', 'partner_deep_share', 'hip_distance_m2',
+           'transition_smoothness', 'frechet_distance')
 ARGS = ['--pairs', '2', '--seconds', '1', '--fd-seconds', '0.5', '--seed', '3',
         '--threads', '1', '--json']
 
@@ -116,10 +118,18 @@ def test_data_side_is_the_test_takes(reports, data):
     meta = reports[0]['meta']
     assert meta['data_window_starts'] == starts and meta['data_windows'] == len(windows)
     assert starts['60_04+61_04'][:2] == [0, 30] and starts['60_04+61_04'][-1] == 771 - 30
+    depth = metrics.pair_capsule_depth(pairs)  # (W, T)
+    p95 = np.percentile(depth, 95)
+    assert meta['capsules']['deep_threshold_m'] == pytest.approx(p95, rel=1e-12)
     expect = {
         'foot_skate': metrics.foot_skate(persons, 30.0),
         'penetration_rate': metrics.pair_penetration_rate(pairs),
         'partner_distance_mean_m': metrics.partner_distance(pairs),
+        'partner_distance_p5_m': np.percentile(metrics.partner_distances(pairs), 5),
+        'partner_capsule_depth_mean_m': np.mean(depth),
+        'partner_capsule_depth_p95_m': p95,
+        'partner_contact_share': np.mean(depth > 0),
+        'partner_deep_share': np.mean(depth > p95),
         'hip_distance_m2': np.mean([metrics.hip_distance(p) for p in persons]),
         'transition_smoothness': np.mean(np.concatenate([
             metrics.transition_smoothness(p, [12, 20, 28]).per_transition for p in persons])),
@@ -132,6 +142,10 @@ def test_data_side_is_the_test_takes(reports, data):
     # Plausible real-data levels: partners ~0.65 m apart, they almost never overlap.
     assert 0.4 < data_side['partner_distance_mean_m'] < 1.0
     assert data_side['penetration_rate'] < 0.05
+    # Salsa partners touch: some frames overlap a little, few by much.
+    assert 0.0 < data_side['partner_contact_share'] < 1.0
+    assert data_side['partner_deep_share'] <= 0.05
+    assert data_side['partner_distance_p5_m'] < data_side['partner_distance_mean_m']
     # Another model changes the model side only.
     other = reports[1]
     assert {k: v['data'] for k, v in other.items() if k != 'meta'} == data_side

@@ -18,25 +18,31 @@ Evaluation metrics: functions of numpy arrays (metres, Y up, frames), never of d
 ``kinematic``: jerk, transition smoothness (TS), foot skating, bone-length variation.
 ``interaction``: hip distance (HD), penetration rate, partner distance.
 ``distribution``: Fréchet distance and the kinematic feature set it is computed on.
+``contact``: body-volume interpenetration (one capsule per bone), per pair and per scene.
 """
 
+from mcis_ros.core.metrics.contact import (
+    BODY_PART_RADII_M, body_reach, BONE_RADII_M, capsule_depth, capsules, depth_summary,
+    pair_capsule_depth, scene_contact, segment_distance)
 from mcis_ros.core.metrics.distribution import (
     feature_statistics, frechet_distance, gaussian_frechet_distance, KINEMATIC_FEATURE_NAMES,
     kinematic_features, sqrtm_psd, standardize, trace_sqrt_product)
 from mcis_ros.core.metrics.interaction import (
     groups_from_partners, hip_distance, hip_distance_per_frame, pair_penetration_rate,
-    pairwise_hip_distances, partner_distance, penetration_rate, PENETRATION_THRESHOLD_M,
-    per_frame)
+    pairwise_hip_distances, partner_distance, partner_distances, penetration_rate,
+    PENETRATION_THRESHOLD_M, per_frame)
 from mcis_ros.core.metrics.kinematic import (
     bone_length_cv, bone_lengths, changed_partners, DEFAULT_TS_WINDOW, foot_skate, jerk,
     transition_jerk_offsets, transition_smoothness, TransitionSmoothness)
 
 __all__ = [
-    'bone_length_cv', 'bone_lengths', 'changed_partners', 'DEFAULT_TS_WINDOW',
+    'BODY_PART_RADII_M', 'body_reach', 'bone_length_cv', 'bone_lengths', 'BONE_RADII_M',
+    'capsule_depth', 'capsules', 'changed_partners', 'DEFAULT_TS_WINDOW', 'depth_summary',
     'feature_statistics', 'foot_skate', 'frechet_distance', 'gaussian_frechet_distance',
     'groups_from_partners', 'hip_distance', 'hip_distance_per_frame', 'jerk',
-    'KINEMATIC_FEATURE_NAMES', 'kinematic_features', 'pair_penetration_rate',
-    'pairwise_hip_distances', 'partner_distance', 'penetration_rate', 'PENETRATION_THRESHOLD_M',
-    'per_frame', 'sqrtm_psd', 'standardize', 'trace_sqrt_product', 'transition_jerk_offsets',
-    'transition_smoothness', 'TransitionSmoothness',
+    'KINEMATIC_FEATURE_NAMES', 'kinematic_features', 'pair_capsule_depth',
+    'pair_penetration_rate', 'pairwise_hip_distances', 'partner_distance', 'partner_distances',
+    'penetration_rate', 'PENETRATION_THRESHOLD_M', 'per_frame', 'scene_contact',
+    'segment_distance', 'sqrtm_psd', 'standardize', 'trace_sqrt_product',
+    'transition_jerk_offsets', 'transition_smoothness', 'TransitionSmoothness',
 ]

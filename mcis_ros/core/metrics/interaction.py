@@ -158,8 +158,13 @@ def pair_penetration_rate(positions_pair: np.ndarray,
     return float(np.mean(dist < threshold_m))
 
 
-def partner_distance(positions_pair: np.ndarray) -> float:
-    """Return the mean horizontal (x/z) pelvis distance (m) of pairs (..., T, 2, J, 3)."""
+def partner_distances(positions_pair: np.ndarray) -> np.ndarray:
+    """Return per-frame horizontal (x/z) pelvis distances (..., T) of pairs (..., T, 2, J, 3)."""
     pos = _pair(positions_pair)
     d = pos[..., 0, PELVIS, :] - pos[..., 1, PELVIS, :]
-    return float(np.mean(np.hypot(d[..., 0], d[..., 2])))
+    return np.hypot(d[..., 0], d[..., 2])
+
+
+def partner_distance(positions_pair: np.ndarray) -> float:
+    """Return the mean horizontal (x/z) pelvis distance (m) of pairs (..., T, 2, J, 3)."""
+    return float(np.mean(partner_distances(positions_pair)))
