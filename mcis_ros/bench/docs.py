@@ -90,7 +90,8 @@ def write_model_doc(out: Path = Path('docs/model.md'), run: Path = Path('runs/mo
         rep, _ = model_report(bundle, data, split, pairs=16, seconds=10.0, steps=steps,
                               spacing=spacing)
         for key in ('frechet_distance', 'foot_skate', 'transition_smoothness',
-                    'penetration_rate', 'partner_distance_mean_m', 'bone_length_cv'):
+                    'penetration_rate', 'partner_distance_mean_m', 'partner_distance_p5_m',
+                    'partner_deep_share', 'bone_length_cv'):
             row[key] = rep[key]['model']
         table.append(row)
     report, model_pos = model_report(bundle, data, split, pairs=16, seconds=10.0)
@@ -175,7 +176,8 @@ next table).
 
 {md_table(table, ['steps', 'spacing', 'ms_per_pair_clip', 'realtime_factor_pair',
                    'frechet_distance', 'foot_skate', 'transition_smoothness', 'penetration_rate',
-                   'partner_distance_mean_m', 'bone_length_cv'])}
+                   'partner_distance_mean_m', 'partner_distance_p5_m', 'partner_deep_share',
+                   'bone_length_cv'])}
 
 ## Model vs. held-out data (`mcis eval model --json`, {default_steps} steps)
 

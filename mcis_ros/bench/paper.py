@@ -24,12 +24,14 @@ from typing import Dict, List, Optional
 
 from mcis_ros.bench.markdown import preserved_section
 from mcis_ros.bench.timing import machine
+from mcis_ros.core import paths
 from mcis_ros.core.errors import UserError
-from mcis_ros.core.evaluation import scene_metrics
+from mcis_ros.core.evaluation import data_contact_reference, scene_metrics
 from mcis_ros.core.interaction.factory import (
     build_scene, FactoryError, make_policy, run_scene)
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.metrics import pairwise_hip_distances
+from mcis_ros.core.motion.dataset import load_motion_set, load_split
 from mcis_ros.viz.render import render, RenderConfig
 import numpy as np
 import torch
@@ -47,7 +49,11 @@ def _paper_row(name: str, runs: List[Dict[str, object]], seeds: List[int],
     row = {'row': name, 'seeds': seeds, 'note': note}
     for key, out in (('ts', 'ts'), ('hd', 'hd'), ('penetration_rate', 'penetration_rate'),
                      ('ts_regroup', 'ts_regroup'), ('foot_skate', 'foot_skate'),
-                     ('regroup_rate', 'regroup_rate')):
+                     ('regroup_rate', 'regroup_rate'),
+                     ('partner_capsule_depth_p95_m', 'partner_capsule_depth_p95_m'),
+                     ('partner_deep_share', 'partner_deep_share'),
+                     ('partner_distance_mean_m', 'partner_distance_mean_m'),
+                     ('nonpartner_contact_share', 'nonpartner_contact_share')):
         mean, std = ms(key)
         row[out] = mean
         row[f'{out}_std'] = std
@@ -67,6 +73,9 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
     torch.set_num_threads(threads)
     t_start = time.time()
     training = planner_training(planner_run) if planner_run else None
+    reference = data_contact_reference(load_motion_set(paths.find(paths.DEFAULT_DATA)),
+                                       load_split(paths.find(paths.DEFAULT_SPLIT)))
+    deep_m = reference['partner_capsule_depth_p95_m']
     seed_list = list(range(seeds))
     methods = {'intergen': ('intergen', 'keep'), 'intergen_dagger': ('space', 'random'),
                'ours': ('space', 'learned')}
@@ -77,7 +86,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
             scene = build_scene(mode=mode, seed=seed, threads=threads)
             run_scene(scene, 4, clips, make_policy(policy, seed, planner))
             seq = scene.to_sequence()
-            runs.append(scene_metrics(seq))
+            runs.append(scene_metrics(seq, deep_m))
             real = ~seq.virtual
             d2, _ = pairwise_hip_distances(seq.positions[real])
             hd_vals.append(np.asarray(d2).ravel())
@@ -98,7 +107,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
                 scene.step(plan(scene))
         except SceneError as exc:
             raise FactoryError(str(exc)) from exc
-        runs.append(scene_metrics(scene.to_sequence()))
+        runs.append(scene_metrics(scene.to_sequence(), deep_m))
     rows.append(_paper_row('adding_characters', runs, seed_list,
                            f'start with 4, one more per clip up to 12, {clips} clips'))
     print(json.dumps(rows[-1]), flush=True)
@@ -106,7 +115,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
     for seed in seed_list:
         scene = build_scene(seed=seed, threads=threads)
         run_scene(scene, large, clips, make_policy('learned', seed, planner))
-        runs.append(scene_metrics(scene.to_sequence()))
+        runs.append(scene_metrics(scene.to_sequence(), deep_m))
     rows.append(_paper_row('large_scene', runs, seed_list,
                            f'{large} characters at once, planner per cluster'))
     print(json.dumps(rows[-1]), flush=True)
@@ -130,7 +139,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
     if training:
         shutil.copyfile(planner_run / 'learning.png', img / 'planner_learning.png')
     _write_results(out, seeds, clips, large, planner_run, rows, machine(),
-                   time.time() - t_start, training)
+                   time.time() - t_start, training, reference)
     return rows
 
 
@@ -184,7 +193,8 @@ def _fmt(row, key):
 
 
 def _write_results(out: Path, seeds: int, clips: int, large: int,
-                   planner_run: Optional[Path], rows, m, seconds, training=None) -> None:
+                   planner_run: Optional[Path], rows, m, seconds, training=None,
+                   reference=None) -> None:
     t1 = ['| method | TS (m/frame^3) ↓ | HD (m^2) | penetration rate | TS at re-groupings | '
           're-grouping rate |', '|---|---|---|---|---|---|']
     for r in rows[:3]:
@@ -196,7 +206,20 @@ def _write_results(out: Path, seeds: int, clips: int, large: int,
     for r in rows[3:]:
         t2.append(f"| {r['row']} | {_fmt(r, 'ts')} | {_fmt(r, 'hd')} | "
                   f"{_fmt(r, 'penetration_rate')} | {r['note']} |")
-    t1_s, t2_s = '\n'.join(t1), '\n'.join(t2)
+    contact = ['| row | partner depth p95 (m) | partner deep share | partner distance (m) | '
+               'non-partner contact share |', '|---|---|---|---|---|']
+    for r in rows:
+        if r.get('seeds'):
+            contact.append(f"| {r['row']} | {_fmt(r, 'partner_capsule_depth_p95_m')} | "
+                           f"{_fmt(r, 'partner_deep_share')} | "
+                           f"{_fmt(r, 'partner_distance_mean_m')} | "
+                           f"{_fmt(r, 'nonpartner_contact_share')} |")
+    if reference:
+        contact.append(f"| held-out data ({', '.join(reference['takes'])}) | "
+                       f"{reference['partner_capsule_depth_p95_m']:.4g} | "
+                       f"{reference['partner_deep_share']:.4g} | "
+                       f"{reference['partner_distance_mean_m']:.4g} | (no non-partners) |")
+    t1_s, t2_s, contact_s = '\n'.join(t1), '\n'.join(t2), '\n'.join(contact)
     if training:
         planner_s = (
             f'From `{planner_run}/eval.csv` (`mcis train planner`): PPO over '
@@ -225,6 +248,14 @@ penetration the fraction of (frame, pair in different groups) with pelvises < 0.
 ## Table 2: extended applications
 
 {t2_s}
+
+## Body contact (capsules per bone, `mcis eval scene --help`)
+
+Deep share: (frame, partner pair) entries deeper than the held-out data's 95th percentile of
+partner capsule depth; non-partner contact share: (frame, pair of different groups) entries
+whose capsules overlap at all.
+
+{contact_s}
 
 ## The planner's training
 
