@@ -20,16 +20,19 @@ joint to the joint, radius from :data:`BONE_RADII_M`). The depth of two characte
 frame is the deepest overlap of any capsule of one with any capsule of the other,
 ``max over bone pairs (r1 + r2 - segment distance)``, and 0 where no two capsules touch.
 
-Radii (:data:`BONE_RADII_M`) are round adult figures, each the radius of a circle whose
-circumference is a typical girth of that body part (thigh about 45 cm mid-thigh, calf 33 cm,
-upper arm 29 cm, forearm 23 cm, head 57 cm; torso capsules at half the chest or abdominal
-depth, about 22 cm; order of magnitude of adult anthropometric surveys such as ANSUR II),
-rounded down so that a capsule stays inside the body it stands for: a positive depth is
-then a lower bound of the real overlap of two bodies. The joints of the data are skeleton
-joints (inside the body), so the capsules run through the limbs' centres. Hands and fingers
-have no joints here and no capsules: the forearm capsule ends at the wrist. Salsa partners
-do touch and hold each other; the data's own depths (``mcis eval model --json``, data side)
-are the reference for what a held pair looks like in this measure.
+Radii (:data:`BONE_RADII_M`) are round adult figures, not fitted to this data's subjects:
+each the radius of a circle whose circumference is a typical girth of that body part (thigh
+about 45 cm mid-thigh, calf 33 cm, upper arm 29 cm, forearm 23 cm, head 57 cm; the order
+reported by adult anthropometric surveys such as ANSUR II), the torso capsules half a chest
+or abdominal depth of about 22 cm, all rounded down so that a capsule stays inside the body
+it stands for: a positive depth is then a lower bound of the real overlap of two bodies. The
+joints of the data are skeleton joints (inside the body), so the capsules run through the
+limbs' centres. Hands have no joints here and no capsules: the forearm capsule ends at the
+wrist. Salsa partners do touch and hold each other; the data's own depths are the reference
+for what a held pair looks like in this measure: on the held-out salsa takes partners'
+capsules overlap in 27 % of frames, 95th percentile 0.042 m, at most 0.078 m, and the
+deepest frames are a forearm on the partner's upper arm (the hand hold) or back, not trunks
+(``docs/model.md``).
 
 Positions are ``(..., 22, 3)`` metres, Y up; any leading shape.
 """
