@@ -32,7 +32,16 @@ def test_regroup_rate_reaches_the_scene_and_its_metrics(tmp_path, capsys):
         assert _generate(tmp_path, '--policy', 'random', '--regroup-rate', rate) == 0
         capsys.readouterr()
         assert main(['eval', 'scene', str(tmp_path / 'scene.npz'), '--json']) == 0
-        rates[rate] = json.loads(capsys.readouterr().out)['regroup_rate']
+        doc = json.loads(capsys.readouterr().out)
+        rates[rate] = doc['regroup_rate']
+        # body contact: partners and non-partners, against the test takes' reference
+        ref = doc['data']
+        assert ref['takes'] == ['60_04+61_04', '60_13+61_13'] and ref['frames'] == 1777
+        assert ref['partner_capsule_depth_p95_m'] == pytest.approx(0.04162, abs=1e-5)
+        assert ref['partner_distance_mean_m'] == pytest.approx(0.6528, abs=1e-4)
+        for key in ('partner_capsule_depth_mean_m', 'partner_deep_share',
+                    'partner_distance_p5_m', 'nonpartner_contact_share'):
+            assert 0.0 <= doc[key] < 2.0, key
     # four real characters, one cluster: at rate 1 every partner changes at every boundary
     assert rates == {'0': 0.0, '1': 1.0}, rates
 
