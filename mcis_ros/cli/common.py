@@ -43,67 +43,46 @@ def existing_dir(value: str) -> Path:
     return p
 
 
+def _checked(value: str, kind, ok, rule: str):
+    """Parse ``value`` as ``kind`` (int or float) and check ``ok(v)``; ArgumentTypeError else."""
+    try:
+        v = kind(value)
+    except ValueError:
+        what = 'an integer' if kind is int else 'a number'
+        raise argparse.ArgumentTypeError(f'not {what}: {value!r}') from None
+    if not ok(v):
+        raise argparse.ArgumentTypeError(f'must be {rule}, got {value}')
+    return v
+
+
 def positive_int(value: str) -> int:
     """Argparse type: an integer >= 1."""
-    try:
-        v = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {value!r}') from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {v}')
-    return v
+    return _checked(value, int, lambda v: v >= 1, '>= 1')
 
 
 def non_negative_int(value: str) -> int:
     """Argparse type: an integer >= 0."""
-    try:
-        v = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {value!r}') from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f'must be >= 0, got {v}')
-    return v
+    return _checked(value, int, lambda v: v >= 0, '>= 0')
 
 
 def fifo_priority(value: str) -> int:
     """Argparse type: a SCHED_FIFO priority, 0 (normal scheduling) to 99."""
-    v = non_negative_int(value)
-    if v > 99:
-        raise argparse.ArgumentTypeError(f'must be <= 99, got {v}')
-    return v
+    return _checked(value, int, lambda v: 0 <= v <= 99, 'in [0, 99]')
 
 
 def positive_float(value: str) -> float:
     """Argparse type: a finite number > 0."""
-    try:
-        v = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {value!r}') from None
-    if not v > 0 or v == float('inf'):
-        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {value}')
-    return v
+    return _checked(value, float, lambda v: 0 < v < float('inf'), 'a finite number > 0')
 
 
 def unit_float(value: str) -> float:
     """Argparse type: a number in [0, 1] (a probability)."""
-    try:
-        v = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {value!r}') from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f'must be in [0, 1], got {value}')
-    return v
+    return _checked(value, float, lambda v: 0.0 <= v <= 1.0, 'in [0, 1]')
 
 
 def unit_fraction(value: str) -> float:
     """Argparse type: a number strictly between 0 and 1."""
-    try:
-        v = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {value!r}') from None
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f'must be in (0, 1), got {value}')
-    return v
+    return _checked(value, float, lambda v: 0.0 < v < 1.0, 'in (0, 1)')
 
 
 def print_json(obj: Any) -> None:

@@ -56,9 +56,15 @@ class _Params:
             assert probe.spin_until(cli.service_is_ready, TIMEOUT_S), node
 
     def _call(self, cli, request):
-        future = cli.call_async(request)
-        assert self.probe.spin_until(future.done, 10.0)
-        return future.result()
+        # service_is_ready says the request reaches the server, not that its response can
+        # come back yet (DDS matches the two directions on their own): a first request sent
+        # then may go unanswered. Every call here is idempotent, so it is sent again.
+        for _ in range(3):
+            future = cli.call_async(request)
+            if self.probe.spin_until(future.done, 10.0):
+                return future.result()
+            cli.remove_pending_request(future)
+        raise AssertionError(f'no answer from {cli.srv_name} in 3 tries')
 
     def describe(self, *names):
         res = self._call(self.describe_cli, DescribeParameters.Request(names=list(names)))
