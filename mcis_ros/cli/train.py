@@ -65,8 +65,8 @@ def register(sub) -> None:
         'planner', help='train the transition planner with PPO',
         description='Train the per-cluster transition planner by reinforcement learning '
                     '(stable-baselines3 PPO) in the interaction space with four characters: '
-                    'reward r_smooth + r_div (see mcis_ros/core/planner/features.py). Writes '
-                    'OUT/progress.csv, OUT/eval.csv (held-out seeds vs. a random policy), '
+                    'reward L * r_smooth + r_div (L: --smooth-weight, 1 as in the seed; see '
+                    'mcis_ros/core/planner/features.py). Writes OUT/progress.csv, OUT/eval.csv (held-out seeds vs. a random policy), '
                     'OUT/learning.png and OUT/planner.{json,safetensors}.')
     pl.add_argument('--out', type=Path, default=Path('runs/planner'), help='run folder')
     pl.add_argument('--model', type=Path, default=None, help='diffusion model (default: shipped)')
@@ -75,6 +75,9 @@ def register(sub) -> None:
     pl.add_argument('--sample-steps', type=positive_int, default=None,
                     help='DDIM steps of the environment while training')
     pl.add_argument('--seed', type=non_negative_int, default=None)
+    pl.add_argument('--smooth-weight', type=float, default=None, metavar='L',
+                    help="reward r = L * r_smooth + r_div (default 1, the seed's): larger L "
+                         'trades partner changes for smoother transitions')
     pl.add_argument('--ship', action='store_true',
                     help='copy the trained planner to the package (mcis_ros/assets/weights)')
     pl.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -135,7 +138,8 @@ def _train_planner(args) -> int:
     from mcis_ros.core.planner.train import train_planner
     try:
         cfg = _override(PlannerConfig(), total_timesteps=args.timesteps,
-                        train_sample_steps=args.sample_steps, seed=args.seed)
+                        train_sample_steps=args.sample_steps, seed=args.seed,
+                        smooth_weight=args.smooth_weight)
     except ConfigError as exc:
         raise CliError(str(exc)) from exc
     try:

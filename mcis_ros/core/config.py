@@ -498,6 +498,7 @@ class PlannerConfig:
     obs_frames: int = 8             # frames sampled from the last clip per member
     memory: int = 1                 # 'novel' = not among the last K decisions (K=1: a change)
     smooth_scale_ms2: float = 6.0   # r_smooth = exp(-|acc_t - acc_t+1|^2 / scale^2); data: ~6
+    smooth_weight: float = 1.0      # r = smooth_weight * r_smooth + r_div (the seed: 1)
     episode_clips: int = 12         # decisions per training episode
     train_sample_steps: int = 4     # DDIM steps of the environment while training
     hidden: Tuple[int, ...] = (64, 64)
@@ -520,6 +521,8 @@ class PlannerConfig:
             _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
         _check(self.obs_frames >= 2, 'obs_frames', 'must be >= 2')
         _check(self.smooth_scale_ms2 > 0, 'smooth_scale_ms2', 'must be > 0')
+        _check(isinstance(self.smooth_weight, (int, float)) and
+               0.0 <= self.smooth_weight <= 1000.0, 'smooth_weight', 'must be in [0, 1000]')
         _check(len(self.hidden) >= 1 and all(isinstance(h, int) and h >= 1
                                              for h in self.hidden),
                'hidden', 'must be a non-empty tuple of positive integers')

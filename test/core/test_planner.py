@@ -17,7 +17,7 @@
 
 import json
 
-from mcis_ros.core.config import PlannerConfig
+from mcis_ros.core.config import ConfigError, PlannerConfig
 from mcis_ros.core.planner import features
 from mcis_ros.core.planner.env import ClusterEnv
 from mcis_ros.core.planner.policy import (
@@ -58,6 +58,22 @@ def test_episode_rewards_are_the_sum_of_the_two_terms(env):
     assert keep_info['r_div'] == 0.0
     with pytest.raises(ValueError):
         env.step(3)
+
+
+def test_the_smoothness_weight_scales_only_the_smoothness_term(shipped_bundle):
+    rewards = {}
+    for weight in (1.0, 3.0, 0.0):
+        env = ClusterEnv(PairClipSampler(shipped_bundle, steps=2),
+                         PlannerConfig(episode_clips=2, smooth_weight=weight), seed=3)
+        env.reset(seed=5)
+        _, r, _, _, info = env.step((env.scene.current_pairing(env.cluster_id) + 1) % 3)
+        assert r == pytest.approx(weight * info['r_smooth'] + info['r_div'])
+        rewards[weight] = (r, info['r_smooth'], info['r_div'])
+    assert rewards[1.0][1:] == rewards[3.0][1:] == rewards[0.0][1:]  # the same clip, seeded
+    assert rewards[0.0][0] == rewards[0.0][2] == 1.0  # a change: novel; smoothness weighed 0
+    for bad in (-1.0, float('nan'), float('inf')):
+        with pytest.raises(ConfigError, match='smooth_weight'):
+            PlannerConfig(smooth_weight=bad)
 
 
 def test_novelty_is_against_the_last_k_decisions():
