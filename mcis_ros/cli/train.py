@@ -67,7 +67,8 @@ def register(sub) -> None:
                     '(stable-baselines3 PPO) in the interaction space with four characters: '
                     'reward L * r_smooth + r_div (L: --smooth-weight, 1 as in the seed; see '
                     'mcis_ros/core/planner/features.py). Writes OUT/progress.csv, '
-                    'OUT/eval.csv (held-out seeds vs. a random policy), OUT/learning.png and OUT/planner.{json,safetensors}.')
+                    'OUT/eval.csv (held-out seeds vs. a random policy), OUT/learning.png and '
+                    'OUT/planner.{json,safetensors}.')
     pl.add_argument('--out', type=Path, default=Path('runs/planner'), help='run folder')
     pl.add_argument('--model', type=Path, default=None, help='diffusion model (default: shipped)')
     pl.add_argument('--timesteps', type=positive_int, default=None,
