@@ -82,18 +82,13 @@ def capacity_bench(duration_s: int = 60, warmup_s: int = 10, lowest: int = 4,
                    highest: int = 512, resolution: float = 0.1,
                    params: Optional[List[str]] = None) -> Dict[str, object]:
     """Run the search on the real graph; return the ``mcis bench capacity`` record."""
-    import torch
     from mcis_ros.bench.live import live_bench
-    from mcis_ros.bench.timing import matmul_rate
-    threads = torch.get_num_threads()
-    try:  # the host's speed, on the idle machine before the runs
-        torch.set_num_threads(2)
-        gflops = matmul_rate()
-    finally:
-        torch.set_num_threads(threads)
+    from mcis_ros.bench.timing import machine
+    host = machine()  # with the host's speed, on the idle machine before the runs
+    gflops = host['matmul_gflop_per_s_2threads']
     found = find_capacity(lambda n: live_bench(n, duration_s, warmup_s, params=params),
                           lowest, highest, resolution)
     return dict(found, matmul_gflop_per_s_2threads=gflops,
                 characters_per_gflops=round(found['capacity_characters'] / gflops, 3),
                 duration_s=duration_s, warmup_s=warmup_s, resolution=resolution,
-                params=list(params or []))
+                params=list(params or []), machine=host)

@@ -286,7 +286,7 @@ class SynthesisNode(Node):
         """Return why joins are refused now (capacity_refusal), or None."""
         live = self.params.config
         return capacity_refusal(self.counts[0], live.capacity_characters, self.steps_now,
-                                live.fewest_steps, list(self.clip_ms), 1000.0 * self.w / live.fps)
+                                live.fewest_steps, self.clip_ms, 1000.0 * self.w / live.fps)
 
     def _on_add(self, request, response):
         refused = self._capacity()

@@ -72,6 +72,16 @@ def ros_arg(value) -> str:
     return str(value)
 
 
+def node_command(module: str, params: Dict[str, object], namespace: str = NAMESPACE):
+    """Return the argv and environment that run node ``module`` with ``params``."""
+    cmd = [sys.executable, '-c',
+           f'import sys; from mcis_ros.nodes.{module} import main; sys.exit(main())',
+           '--ros-args', '-r', f'__ns:={namespace}']
+    for name, value in params.items():
+        cmd += ['-p', f'{name}:={ros_arg(value)}']
+    return cmd, dict(os.environ, OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+
+
 class NodeProcess:
     """One node of mcis_ros running in a subprocess (see ``start_node``)."""
 
@@ -79,12 +89,7 @@ class NodeProcess:
                  namespace: str = NAMESPACE, env: Optional[Dict[str, str]] = None):
         self.module = module
         self.log_path = log_path
-        cmd = [sys.executable, '-c',
-               f'import sys; from mcis_ros.nodes.{module} import main; sys.exit(main())',
-               '--ros-args', '-r', f'__ns:={namespace}']
-        for name, value in params.items():
-            cmd += ['-p', f'{name}:={ros_arg(value)}']
-        full_env = dict(os.environ, OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+        cmd, full_env = node_command(module, params, namespace)
         full_env.update(env or {})
         self._log = open(log_path, 'w')
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,

@@ -26,10 +26,9 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import sys
 import time
 
-from conftest import NAMESPACE, ros_arg, STOP_TIMEOUT_S
+from conftest import NAMESPACE, node_command, STOP_TIMEOUT_S
 from mcis_ros.ros import qos, topics
 import pytest
 from sensor_msgs.msg import JointState
@@ -43,12 +42,7 @@ GONE_TIMEOUT_S = 30.0    # for the synthesis node's children, after the node has
 
 
 def _start(module: str, params: dict, log: Path) -> subprocess.Popen:
-    cmd = [sys.executable, '-c',
-           f'import sys; from mcis_ros.nodes.{module} import main; sys.exit(main())',
-           '--ros-args', '-r', f'__ns:={NAMESPACE}']
-    for name, value in params.items():
-        cmd += ['-p', f'{name}:={ros_arg(value)}']
-    env = dict(os.environ, OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+    cmd, env = node_command(module, params, NAMESPACE)
     with open(log, 'w') as out:
         return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env,
                                 start_new_session=True)  # its own process group
