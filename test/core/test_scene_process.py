@@ -103,10 +103,10 @@ def test_a_stopped_scene_process_is_continued_and_closes(shipped_bundle):
     scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
                          threads=1)
     os.kill(scene.pid, signal.SIGSTOP)  # as the stream holds it while yielding
-    t = time.monotonic()
     scene.close()
     assert not scene.proc.is_alive()
-    assert time.monotonic() - t < 4.0  # asked politely and answered, not killed after 5 s
+    # asked politely and answered (exit 0), not terminated after the timeout (-SIGTERM)
+    assert scene.proc.exitcode == 0, scene.proc.exitcode
 
 
 def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):
