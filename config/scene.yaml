@@ -161,7 +161,7 @@
     # re-grouping policy: 'learned', 'random' or 'keep'
     # accepts: 'learned', 'random' or 'keep'; read-only while the node runs
     policy: 'learned'
-    # planner weights stem (empty: the shipped planner)
+    # a shipped planner by name (mcis model planners) or a weights stem (empty: the shipped default)
     # accepts: a string; read-only while the node runs
     planner: ''
     # seed of the random policy

@@ -37,6 +37,26 @@ def preserved_section(path: Path, heading: str) -> str:
     return '\n' + text[at:] if at >= 0 else f'\n{heading}\n\n(to be written)\n'
 
 
+def replace_section(path: Path, heading: str, body: str) -> None:
+    """
+    Replace a section of ``path`` by ``body`` (which starts with ``heading``).
+
+    The section runs from the line ``heading`` to the next heading of its level or the end;
+    ``body`` is appended where there is none.
+    """
+    text = Path(path).read_text() if Path(path).is_file() else ''
+    level = heading.split(' ', 1)[0] + ' '
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.rstrip('\n') == heading), None)
+    if start is None:
+        Path(path).write_text(text.rstrip('\n') + ('\n\n' if text else '') + body)
+        return
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith(level)),
+               len(lines))
+    rest = ''.join(lines[end:])
+    Path(path).write_text(''.join(lines[:start]) + body + ('\n' + rest if rest else ''))
+
+
 def display_path(path) -> str:
     """Return ``path`` as written in generated documents: relative, never machine-specific."""
     p = Path(path).resolve()

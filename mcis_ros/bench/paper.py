@@ -31,6 +31,7 @@ from mcis_ros.core.interaction.factory import (
     build_scene, FactoryError, make_policy, run_scene)
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.metrics import pairwise_hip_distances
+from mcis_ros.core.metrics.density import density_modes, MAX_DIP_RATIO, MIN_PEAK_HEIGHT
 from mcis_ros.core.motion.dataset import load_motion_set, load_split
 from mcis_ros.viz.render import render, RenderConfig
 import numpy as np
@@ -92,6 +93,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
             hd_vals.append(np.asarray(d2).ravel())
         densities[name] = np.concatenate(hd_vals)
         rows.append(_paper_row(name, runs, seed_list, f'4 characters, {clips} clips'))
+        rows[-1]['hd_density'] = density_modes(densities[name], lower=0.0)
         print(json.dumps(rows[-1]), flush=True)
 
     # Table 2: adding characters while running (4 -> 12, one per clip, learned planner).
@@ -220,6 +222,18 @@ def _write_results(out: Path, seeds: int, clips: int, large: int,
                        f"{reference['partner_deep_share']:.4g} | "
                        f"{reference['partner_distance_mean_m']:.4g} | (no non-partners) |")
     t1_s, t2_s, contact_s = '\n'.join(t1), '\n'.join(t2), '\n'.join(contact)
+    modes = ['| method | peaks: HD (m^2) at density | modes | dip (m^2) | dip / lower peak | '
+             'bimodal | bandwidth (m^2) |', '|---|---|---|---|---|---|---|']
+    for r in rows[:3]:
+        d = r.get('hd_density')
+        if not d:
+            continue
+        peaks = ', '.join(f"{p['x']:.2f} at {p['density']:.2f}" for p in d['peaks'])
+        dip = 'n/a' if d['dip_x'] is None else f"{d['dip_x']:.2f}"
+        ratio = 'n/a' if d['dip_ratio'] is None else f"{d['dip_ratio']:.2f}"
+        modes.append(f"| {r['row']} | {peaks} | {d['modes']} | {dip} | {ratio} | "
+                     f"{'yes' if d['bimodal'] else 'no'} | {d['bandwidth']:.3f} |")
+    modes_s = '\n'.join(modes)
     if training:
         planner_s = (
             f'From `{planner_run}/eval.csv` (`mcis train planner`): PPO over '
@@ -263,6 +277,15 @@ whose capsules overlap at all.
 ## HD density
 
 ![HD density](img/results_hd_density.png)
+
+The same in numbers (`mcis_ros.core.metrics.density`): a Gaussian KDE of every (frame, pair)
+squared hip distance of the rows above (Silverman's bandwidth, reflected at 0), its peaks of
+at least {MIN_PEAK_HEIGHT:g} of the highest, and the lowest density between the two highest
+over the lower of them; bimodal: two peaks with a dip ratio of at most {MAX_DIP_RATIO:g}.
+The seed's figure: two modes for ours, one for InterGen-dagger and InterGen, InterGen's at a
+much smaller distance.
+
+{modes_s}
 
 ## Renders
 

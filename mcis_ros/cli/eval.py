@@ -133,6 +133,61 @@ def register(sub) -> None:
     pp.add_argument('--json', action='store_true', help='print one JSON object per row')
     pp.set_defaults(func=_eval_paper)
 
+    fr = esub.add_parser(
+        'frontier', help='TS against partner-change rate: planners vs random at matched rates',
+        description="The test of the seed's claim that the learned planner picks smoother "
+                    'transitions (mcis_ros.bench.frontier): four characters, --clips clips, '
+                    '--seeds held-out seeds per point; keep, random re-grouping at each --rates '
+                    "probability, every --planner, and random at each planner's measured rate "
+                    "(paired by seed); with the default guidance and with the seed's "
+                    '(boundary continuity off). Writes the plot, replaces the section "Smoothness '
+                    'against partner-change rate" of --out and prints the record with --json.')
+    fr.add_argument('--planner', action='append', default=None, metavar='LABEL=PLANNER',
+                    type=_labelled_planner,
+                    help='a planner to place (a shipped name or a stem; repeatable; default: '
+                         'every shipped planner, labelled by name)')
+    fr.add_argument('--default', default='default', metavar='LABEL',
+                    help="the label whose issue-17 target the report checks (default 'default')")
+    fr.add_argument('--seeds', type=positive_int, default=5)
+    fr.add_argument('--clips', type=positive_int, default=20)
+    fr.add_argument('--rates', type=_rates, default=None,
+                    help='random re-grouping probabilities, comma separated '
+                         '(default 0,0.25,0.5,0.67,1)')
+    fr.add_argument('--settings', type=_settings, default=('continuity', 'seed'),
+                    help='guidance settings, comma separated: continuity, seed (default both)')
+    fr.add_argument('--out', type=Path, default=Path('docs/results.md'))
+    fr.add_argument('--png', type=Path, default=Path('docs/img/planner_frontier.png'))
+    fr.add_argument('--record', type=Path, default=None, help='also write the JSON record here')
+    fr.add_argument('--threads', type=positive_int, default=2)
+    fr.add_argument('--json', action='store_true', help='print the record (one JSON document)')
+    fr.set_defaults(func=_eval_frontier)
+
+
+def _labelled_planner(text: str):
+    label, sep, stem = text.partition('=')
+    if not sep or not label or not stem:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected LABEL=PLANNER, e.g. l10=runs/l10/'
+                                         'planner')
+    return label, stem
+
+
+def _rates(text: str):
+    try:
+        rates = [float(v) for v in text.split(',')]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected numbers separated by commas')
+    if not rates or any(not 0.0 <= r <= 1.0 for r in rates):
+        raise argparse.ArgumentTypeError(f'{text!r}: every rate must be in [0, 1]')
+    return tuple(rates)
+
+
+def _settings(text: str):
+    names = tuple(v.strip() for v in text.split(','))
+    bad = [n for n in names if n not in ('continuity', 'seed')]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f'{text!r}: settings are continuity and seed')
+    return names
+
 
 SCENE_DESCRIPTION = """\
 Metrics of a multi-character sequence (real characters only; virtual ones are never
@@ -142,6 +197,7 @@ reported):
                 L1 over xyz, max over joints) averaged over the characters present on both
                 sides; mean over boundaries
   ts_regroup    the same, counting only characters whose partner changed at that boundary
+  ts_keep       the same, counting only characters who kept their partner there
   hd            the seed's hip distance HD = 2/(N(N-1)F) sum_f sum_i<j |h_i - h_j|^2 (m^2)
   penetration_rate  fraction of (frame, pair in different groups) with pelvises < 0.3 m
   foot_skate    mean horizontal foot speed in contact (m/s)
@@ -225,6 +281,35 @@ def _print_table(report) -> None:
         cells = ''.join(f'{"-" if v is None else format(v, ".4g"):>12}'
                         for v in (vals['model'], vals['data']))
         print(f'{name:<26}{cells}')
+
+
+def _eval_frontier(args) -> int:
+    import sys
+    from mcis_ros.bench import frontier
+    from mcis_ros.core.planner.policy import PlannerLoadError, shipped_planners
+    planners = dict(args.planner) if args.planner else {
+        name: name for name in shipped_planners()}
+    if not planners:
+        raise CliError('no planner to place: none is shipped; pass --planner LABEL=STEM')
+    if args.default not in planners:
+        raise CliError(f'--default {args.default!r} is not among the planners '
+                       f'({", ".join(planners)})')
+    kw = {'rates': args.rates} if args.rates else {}
+    try:
+        record = frontier.run_frontier(planners, seeds=args.seeds, clips=args.clips,
+                                       settings=args.settings, threads=args.threads,
+                                       default=args.default,
+                                       log=lambda m: print(m, file=sys.stderr), **kw)
+    except PlannerLoadError as exc:
+        raise CliError(str(exc)) from exc
+    command = 'mcis eval frontier ' + ' '.join(sys.argv[3:]) if len(sys.argv) > 3 else \
+        'mcis eval frontier'
+    frontier.write_frontier(record, args.out, args.png, command.strip())
+    if args.record:
+        args.record.write_text(frontier.dump(record))
+    if args.json:
+        print(frontier.dump(record))
+    return 0
 
 
 def _eval_paper(args) -> int:

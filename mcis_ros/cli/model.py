@@ -12,9 +12,15 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``mcis model``: model files (``import-intergen``: convert InterGen's released checkpoint)."""
+"""
+``mcis model``: model files.
+
+``import-intergen`` converts InterGen's released checkpoint; ``planners`` lists the shipped
+transition planners.
+"""
 
 import dataclasses
+import json
 from pathlib import Path
 
 from mcis_ros.cli.common import CliError, existing_file, non_negative_int, positive_int
@@ -52,6 +58,35 @@ def register(sub) -> None:
                    help='inpainted prefix frames per live clip (default 30)')
     m.add_argument('--force', action='store_true', help='overwrite existing output files')
     m.set_defaults(func=_import_intergen)
+    pl = msub.add_parser(
+        'planners', help='list the shipped transition planners',
+        description='List the planners shipped with the package: the name that the planner '
+                    "node's planner parameter and mcis generate --planner take, the smoothness "
+                    'weight each was trained with, and its files (docs/results.md, '
+                    '"Smoothness against partner-change rate", gives their measured re-grouping '
+                    'rate and TS).')
+    pl.add_argument('--json', action='store_true', help='one JSON document')
+    pl.set_defaults(func=_planners)
+
+
+def _planners(args) -> int:
+    from mcis_ros.core.planner.policy import load_planner, shipped_planners
+    rows = []
+    for name, stem in shipped_planners().items():
+        planner = load_planner(stem)
+        rows.append({'name': name, 'smooth_weight': planner.cfg.smooth_weight,
+                     'timesteps': planner.meta.get('timesteps'),
+                     'final_return_mean': planner.meta.get('final_return_mean'),
+                     'stem': str(stem)})
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    if not rows:
+        print('no planner is shipped (mcis train planner --ship)')
+    for r in rows:
+        print(f"{r['name']:<12} smooth_weight {r['smooth_weight']:<6g} "
+              f"trained {r['timesteps']} clips  {r['stem']}")
+    return 0
 
 
 def _import_intergen(args) -> int:

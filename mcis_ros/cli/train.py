@@ -12,8 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``mcis train``: train the two-person diffusion model (and, later, the planner)."""
+"""``mcis train``: train the two-person diffusion model or the transition planner."""
 
+import argparse
 import dataclasses
 import json
 from pathlib import Path
@@ -79,10 +80,25 @@ def register(sub) -> None:
     pl.add_argument('--smooth-weight', type=float, default=None, metavar='L',
                     help="reward r = L * r_smooth + r_div (default 1, the seed's): larger L "
                          'trades partner changes for smoother transitions')
+    pl.add_argument('--threads', type=positive_int, default=2,
+                    help='torch threads (default 2; 1 lets two trainings share two cores)')
     pl.add_argument('--ship', action='store_true',
-                    help='copy the trained planner to the package (mcis_ros/assets/weights)')
+                    help='copy the trained planner to the package (mcis_ros/assets/weights) as '
+                         'its default planner')
+    pl.add_argument('--ship-as', type=_planner_name, default=None, metavar='NAME',
+                    help='copy it to the package as the shipped planner NAME instead '
+                         '(weights/planner_NAME.*; the planner node takes -p planner:=NAME)')
     pl.add_argument('--quiet', action='store_true', help='no progress bar')
     pl.set_defaults(func=_train_planner)
+
+
+def _planner_name(text: str) -> str:
+    from mcis_ros.core.planner.policy import DEFAULT_PLANNER_NAME, SHIPPED_NAME
+    if not SHIPPED_NAME.fullmatch(text) or text == DEFAULT_PLANNER_NAME:
+        raise argparse.ArgumentTypeError(
+            f'{text!r}: a planner name is 1-40 of a-z, 0-9, _ starting with a letter, and not '
+            f'{DEFAULT_PLANNER_NAME!r} (use --ship for the default)')
+    return text
 
 
 def _override(cfg, **values):
@@ -147,14 +163,16 @@ def _train_planner(args) -> int:
         bundle = load_bundle(args.model or paths.find(paths.DEFAULT_MODEL))
     except (CheckpointError, FileNotFoundError) as exc:
         raise CliError(str(exc)) from exc
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     stem = train_planner(bundle, cfg, args.out, progress=not args.quiet, log=print)
     meta = json.loads(stem.with_suffix('.json').read_text())['meta']
     print(f'wrote {stem}.json / .safetensors in {meta["train_seconds"]:.0f} s: held-out return '
           f'{meta["final_return_mean"]:.3f} vs random {meta["random_return_mean"]:.3f}; '
           f'curve {args.out}/learning.png')
-    if args.ship:
+    if args.ship or args.ship_as:
         dest = paths.PACKAGE_DIR / 'assets' / paths.DEFAULT_PLANNER
+        if args.ship_as:
+            dest = dest.with_name(f'{dest.name}_{args.ship_as}')
         dest.parent.mkdir(parents=True, exist_ok=True)
         for suffix in ('.json', '.safetensors'):
             shutil.copyfile(stem.with_suffix(suffix), dest.with_suffix(suffix))

@@ -649,7 +649,8 @@ class PlannerNodeConfig:
 
     policy: str = param('learned', f're-grouping policy: {_PLANNER_POLICIES_TEXT}',
                         choices=PLANNER_POLICIES, read_only=True)
-    planner: str = param('', 'planner weights stem (empty: the shipped planner)', read_only=True)
+    planner: str = param('', 'a shipped planner by name (mcis model planners) or a weights '
+                         'stem (empty: the shipped default)', read_only=True)
     seed: int = param(0, 'seed of the random policy', ge=0, le=MAX_SEED, read_only=True)
     decision_wait_s: float = param(0.2, 'publish the decided clusters after this wait (s)',
                                    ge=0.001, le=10.0)

@@ -61,11 +61,15 @@ def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, ob
     ts = metrics.transition_smoothness(pos, bounds, characters=both) if bounds else None
     ts_r = (metrics.transition_smoothness(pos, bounds, characters=changed)
             if bounds and changed.any() else None)
+    kept = both & ~changed
+    ts_k = (metrics.transition_smoothness(pos, bounds, characters=kept)
+            if bounds and kept.any() else None)
     groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
                                frames)[real]
     out = {
         'ts': finite(ts.mean) if ts else None,
         'ts_regroup': finite(ts_r.mean) if ts_r else None,
+        'ts_keep': finite(ts_k.mean) if ts_k else None,
         'hd': finite(metrics.hip_distance(pos, active)),
         'penetration_rate': finite(metrics.penetration_rate(pos, groups, active=active)),
         'foot_skate': finite(metrics.foot_skate(pos, seq.fps)),

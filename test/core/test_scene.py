@@ -387,12 +387,20 @@ def test_random_plans_change_pairings_at_the_asked_rate(sampler):
 
 def test_regroup_rate_counts_partner_changes_per_character_and_boundary(sampler):
     """Keep: no partner ever changes (0); rate 1 with four real characters: all, always (1)."""
-    rates = {}
+    rates, split = {}, {}
     for rate in (None, 1.0):
         scene = _scene(sampler, seed=4)
         scene.reset(4)
         rng = np.random.default_rng(5)
         for _ in range(3):
             scene.step(plan_keep(scene) if rate is None else plan_random(scene, rng, rate))
-        rates[rate] = scene_metrics(scene.to_sequence())['regroup_rate']
+        m = scene_metrics(scene.to_sequence())
+        rates[rate] = m['regroup_rate']
+        split[rate] = (m['ts'], m['ts_regroup'], m['ts_keep'])
     assert rates == {None: 0.0, 1.0: 1.0}, rates
+    # TS splits by what the boundary did: keeping only -> ts_keep is ts and no ts_regroup;
+    # re-grouping at every boundary -> the reverse.
+    ts, ts_r, ts_k = split[None]
+    assert ts_r is None and ts_k == pytest.approx(ts), split
+    ts, ts_r, ts_k = split[1.0]
+    assert ts_k is None and ts_r == pytest.approx(ts), split

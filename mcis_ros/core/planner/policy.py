@@ -24,6 +24,7 @@ recent decisions (for the observation), which is all a restart loses.
 
 import json
 from pathlib import Path
+import re
 from typing import Dict, List, Mapping, Sequence, Union
 
 from mcis_ros.core import paths
@@ -152,19 +153,66 @@ def load_planner(path: Union[str, Path]) -> LearnedPlanner:
     return LearnedPlanner(MlpActor(weights, biases), cfg, doc.get('meta', {}))
 
 
+DEFAULT_PLANNER_NAME = 'default'
+SHIPPED_NAME = re.compile(r'[a-z][a-z0-9_]{0,39}')
+
+
+def shipped_planners() -> Dict[str, Path]:
+    """
+    Return name -> stem of every planner shipped with the package, ``default`` first.
+
+    ``default`` is ``weights/planner``; any ``weights/planner_<name>.json`` beside it is the
+    shipped planner ``<name>`` (docs/results.md, "Smoothness against partner-change rate",
+    gives each one's measured re-grouping rate and TS). Empty where none is shipped.
+    """
+    try:
+        default = paths.find(paths.DEFAULT_PLANNER)
+    except FileNotFoundError:
+        return {}
+    out = {DEFAULT_PLANNER_NAME: default}
+    for doc in sorted(default.parent.glob(default.name + '_*.json')):
+        name = doc.stem[len(default.name) + 1:]
+        if SHIPPED_NAME.fullmatch(name) and name != DEFAULT_PLANNER_NAME:
+            out[name] = doc.with_suffix('')
+    return out
+
+
+def resolve_planner(stem: Union[str, Path, None]) -> Path:
+    """
+    Return the planner stem that ``stem`` names.
+
+    Empty or ``default``: the shipped default; a shipped planner's name
+    (:func:`shipped_planners`): that one; anything else: a file stem.
+
+    PlannerLoadError where a bare name (no folder, no suffix) is neither shipped nor a file.
+    """
+    text = str(stem or '')
+    shipped = shipped_planners()
+    if not text or text in shipped:
+        return shipped.get(text or DEFAULT_PLANNER_NAME) or paths.find(paths.DEFAULT_PLANNER)
+    path = Path(text)
+    bare = SHIPPED_NAME.fullmatch(text) is not None
+    if bare and not (path.with_suffix('.json').exists() or path.exists()):
+        raise PlannerLoadError(
+            f'no shipped planner named {text!r} and no file {text}.json; shipped: '
+            f'{", ".join(shipped) or "none"} (mcis model planners lists them)')
+    return path
+
+
 def load_learned(stem: Union[str, Path, None] = None,
                  how: str = "pass a planner stem, or use the policy 'random' or 'keep'"
                  ) -> LearnedPlanner:
     """
-    Return the learned planner at ``stem`` (None or empty: the shipped one).
+    Return the learned planner that ``stem`` names (:func:`resolve_planner`).
+
+    None or empty: the shipped default.
 
     PlannerLoadError (a ValueError) names the file, or says how to go on without one
     (``how``: in the words of the caller's command line).
     """
-    if not stem:
-        try:
-            stem = paths.find(paths.DEFAULT_PLANNER)
-        except FileNotFoundError as exc:
-            raise PlannerLoadError(f"policy 'learned' needs planner weights, but {exc}. "
-                                   f"Train them with 'mcis train planner', {how}") from exc
+    try:
+        stem = resolve_planner(stem)
+    except FileNotFoundError as exc:
+        raise PlannerLoadError(f"policy 'learned' needs planner weights, but {exc}. "
+                               f"Train them with 'mcis train planner', {how}") from exc
     return load_planner(stem)
