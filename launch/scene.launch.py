@@ -16,8 +16,8 @@
 Launch the live scene: synthesis, clustering, planner and visualizer (and RViz).
 
 Parameters come from one file (``params_file``, default ``share/mcis_ros/config/scene.yaml``);
-the arguments ``characters``, ``seed``, ``fps``, ``model`` and ``use_learned_planner``
-override it only when given (left empty, the file decides: defaults live in one place). Every
+the arguments ``characters``, ``seed``, ``fps``, ``model``, ``planner`` and
+``use_learned_planner`` override it only when given (left empty, the file decides: defaults live in one place). Every
 topic the nodes exchange can be remapped with ``<topic>_topic:=<name>`` (applied to all four
 nodes, so the graph stays connected). Example::
 
@@ -50,6 +50,7 @@ OVERRIDES = {
     'seed': (('synthesis', 'seed', int), ('planner', 'seed', int)),
     'fps': (('synthesis', 'fps', float),),
     'model': (('synthesis', 'model', str),),
+    'planner': (('planner', 'planner', str),),
 }
 BOOLEANS = {'true': True, 'false': False}
 # The graph's DDS transport settings, as mcis_ros.ros.qos.TRANSPORT_ENV (a test keeps them
@@ -124,6 +125,10 @@ def generate_launch_description():
         DeclareLaunchArgument('model', default_value='',
                               description='model checkpoint stem (empty: params_file, whose '
                                           'default is the shipped model)'),
+        DeclareLaunchArgument('planner', default_value='',
+                              description='learned planner: a shipped name (mcis model '
+                                          'planners) or a weights stem (empty: params_file, '
+                                          'whose default is the shipped default planner)'),
         DeclareLaunchArgument('use_learned_planner', default_value='',
                               description='true: learned re-grouping policy, false: random '
                                           '(empty: params_file)'),

@@ -281,3 +281,13 @@ def test_learned_policy_decides_as_the_planner(start_node, probe, clips, tmp_pat
 def test_learned_policy_without_planner_fails_at_start(start_node, tmp_path):
     node = start_node('planner', {'policy': 'learned', 'planner': str(tmp_path / 'none')})
     assert node.wait(timeout=TIMEOUT_S) == 2
+
+
+def test_shipped_planners_are_chosen_by_name(start_node, probe):
+    node = start_node('planner', {'policy': 'learned', 'planner': 'default'})
+    assert probe.spin_until(lambda: probe.has_node('planner'), TIMEOUT_S), node.output()
+    assert node.stop() == 0
+    missing = start_node('planner', {'policy': 'learned', 'planner': 'no_such_planner'})
+    assert missing.wait(timeout=TIMEOUT_S) == 2
+    assert "no shipped planner named 'no_such_planner'" in missing.output()
+    assert 'default' in missing.output()
