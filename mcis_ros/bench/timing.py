@@ -49,7 +49,7 @@ from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
 from mcis_ros.core.motion.representation import heading_frame
 from mcis_ros.core.motion.urdf import pose_to_joint_positions
 from mcis_ros.core.planner.policy import load_planner, PlannerLoadError
-from mcis_ros.core.sampler.clips import PairClipSampler
+from mcis_ros.core.sampler.clips import pair_bone_lengths, PairClipSampler, rigid_pairs
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
@@ -90,7 +90,7 @@ def machine() -> Dict[str, object]:
 def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
                     seed: int = 0, spacing: Optional[str] = None,
                     backend: str = 'torch') -> List[float]:
-    """Return the wall ms of each timed next-clip call for one pair (live protocol)."""
+    """Return the wall ms of each timed next clip of one pair (live protocol, rigid decoding)."""
     sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, backend=backend)
     k = sampler.clip.prefix_frames
     guide = InteractionGuidance(GuidanceConfig(), bundle.normalizer, k)
@@ -101,11 +101,14 @@ def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
 
     gen = torch.Generator().manual_seed(seed)
     feats = sampler.first_clip(heading_frame(np.zeros((1, 3)), np.zeros(1)), gen)
+    lengths = pair_bone_lengths(feats)  # the scene's rigid decoding is part of a clip
+    feats = rigid_pairs(feats, lengths)
     times = []
     for n in range(warmup + clips):
         hist = feats[:, -k:]
         t0 = time.perf_counter()
-        feats = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen, guidance)
+        feats = rigid_pairs(sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen, guidance),
+                            lengths)
         dt = (time.perf_counter() - t0) * 1000.0
         if n >= warmup:
             times.append(dt)

@@ -45,7 +45,11 @@ Per-sequence metrics ("model": the generated sequences; "data": the test takes c
 windows of the same number of frames, ceil(L / frames) evenly spaced windows per take of L
 frames, so every frame is covered):
   foot_skate               mean horizontal foot speed in contact (m/s)
-  bone_length_cv           coefficient of variation of bone lengths over a sequence
+  bone_length_cv           coefficient of variation of bone lengths over a sequence, of
+                           the output: rigid decoding projects each person's positions
+                           onto the median bone lengths of its first window, clip by clip
+                           (as the interaction scene does); data: rigid (FK)
+  bone_length_cv_raw       the same of the clips as the model decoded them
   penetration_rate         fraction of frames with the two pelvises < 0.3 m apart
   partner_distance_mean_m  mean horizontal pelvis distance (m)
   partner_distance_p5_m    its 5th percentile over frames (m): how close partners come
@@ -145,6 +149,8 @@ reported):
   hd            the seed's hip distance HD = 2/(N(N-1)F) sum_f sum_i<j |h_i - h_j|^2 (m^2)
   penetration_rate  fraction of (frame, pair in different groups) with pelvises < 0.3 m
   foot_skate    mean horizontal foot speed in contact (m/s)
+  bone_length_cv  mean over bones of each bone length's coefficient of variation over the
+                frames, per character (0: rigid; scenes decode rigidly since issue 16)
   transitions   number of clip boundaries; regroupings: boundaries with a partner change
   regroup_rate  partner changes per real character per clip boundary (of the characters
                 present on both sides)

@@ -69,6 +69,7 @@ def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, ob
         'hd': finite(metrics.hip_distance(pos, active)),
         'penetration_rate': finite(metrics.penetration_rate(pos, groups, active=active)),
         'foot_skate': finite(metrics.foot_skate(pos, seq.fps)),
+        'bone_length_cv': finite(metrics.bone_length_cv(pos)),
         'transitions': len(bounds),
         'regroupings': int(changed.any(axis=1).sum()) if bounds else 0,
         # partner changes per real character per clip boundary (of those on both sides)
@@ -191,7 +192,7 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     """
     # The sampler loads torch (seconds): only this function generates, so the metrics above
     # stay importable without it.
-    from mcis_ros.core.sampler.clips import generate_pair_sequences, PairClipSampler
+    from mcis_ros.core.sampler.clips import chain_pair_clips, PairClipSampler
     try:
         test_set = data.subset(split['test'])
         train_set = data.subset(split['train'])
@@ -225,11 +226,13 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     t0 = time.monotonic()
     try:
         sampler = PairClipSampler(bundle, steps=steps, spacing=spacing, threads=threads)
-        feats = generate_pair_sequences(sampler, pairs, num_clips, seed=seed)
+        chained = chain_pair_clips(sampler, pairs, num_clips, seed=seed, rigid=True)
     except ValueError as exc:
         raise EvaluationError(str(exc)) from exc
     gen_s = time.monotonic() - t0
-    model_pos = feature_positions(feats[:, :frames])  # (B, T, 2, 22, 3)
+    # Rigid decoding, as every scene output: each person on its own bone lengths.
+    model_pos = feature_positions(chained.features[:, :frames])  # (B, T, 2, 22, 3)
+    raw_pos = feature_positions(chained.raw_features[:, :frames])  # as decoded
 
     # Data side: the test takes as windows of the same length.
     takes = [np.swapaxes(t.positions, 0, 1) for t in test_set.takes]  # (L, 2, 22, 3) each
@@ -241,6 +244,10 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     data_m = sequence_metrics(data_pos, fps, boundaries)
     deep_m = data_m['partner_capsule_depth_p95_m']
     model_m = sequence_metrics(model_pos, fps, boundaries, deep_threshold_m=deep_m)
+    # What the rigid decoding fixed: the bone-length variation of the clips as decoded
+    # (the data's skeletons are rigid: forward kinematics).
+    model_m['bone_length_cv_raw'] = metrics.bone_length_cv(np.swapaxes(raw_pos, 1, 2))
+    data_m['bone_length_cv_raw'] = data_m['bone_length_cv']
 
     # Frechet distance on kinematic features of shorter sliding windows.
     stride = max(1, fd_frames // 2)
@@ -264,8 +271,10 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
     model_m['frechet_distance'] = metrics.frechet_distance(f_model, f_test)
     data_m['frechet_distance'] = metrics.frechet_distance(f_train, f_test)
 
+    names = [n for n in model_m if n != 'bone_length_cv_raw']
+    names.insert(names.index('bone_length_cv') + 1, 'bone_length_cv_raw')
     report = {name: {'model': finite(model_m[name]), 'data': finite(data_m[name])}
-              for name in model_m}
+              for name in names}
     report['meta'] = {
         'model_data_version': bundle.data_version,
         'model_parameters': int(bundle.model.num_parameters()),
@@ -280,6 +289,9 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
         'prefix_frames': clip.prefix_frames,
         'clip_boundaries': boundaries,
         'steps': int(sampler.steps), 'spacing': sampler.spacing,
+        'rigid_decoding': 'each person projected onto the median bone lengths of its first '
+                          'window as decoded, clip by clip before it is the next prefix '
+                          '(bone_length_cv_raw: the clips as decoded)',
         'eta': float(sampler.eta),
         'seeds': {'generation': int(seed), 'train_windows': int(seed)},
         'generation_s': round(gen_s, 3),

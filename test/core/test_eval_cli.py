@@ -27,10 +27,10 @@ import numpy as np
 import pytest
 import torch
 
-METRICS = ('foot_skate', 'bone_length_cv', 'penetration_rate', 'partner_distance_mean_m',
-           'partner_distance_p5_m', 'partner_capsule_depth_mean_m', 'partner_capsule_depth_p95_m',
-           'partner_contact_share', 'partner_deep_share', 'hip_distance_m2',
-           'transition_smoothness', 'frechet_distance')
+METRICS = ('foot_skate', 'bone_length_cv', 'bone_length_cv_raw', 'penetration_rate',
+           'partner_distance_mean_m', 'partner_distance_p5_m', 'partner_capsule_depth_mean_m',
+           'partner_capsule_depth_p95_m', 'partner_contact_share', 'partner_deep_share',
+           'hip_distance_m2', 'transition_smoothness', 'frechet_distance')
 ARGS = ['--pairs', '2', '--seconds', '1', '--fd-seconds', '0.5', '--seed', '3',
         '--threads', '1', '--json']
 
@@ -86,6 +86,15 @@ def test_report_keys_and_finite_numbers(reports):
             assert isinstance(report[name][side], float) and math.isfinite(report[name][side])
     assert report['frechet_distance']['model'] >= 0.0
     assert 0.0 <= report['penetration_rate']['model'] <= 1.0
+
+
+def test_model_side_is_rigid(reports):
+    """Issue 16: the evaluated skeletons keep their bone lengths; the decoded ones did not."""
+    for report in reports:
+        assert report['bone_length_cv']['model'] <= 1e-6
+        # A random model stretches its bones: what the projection fixed stays visible.
+        assert report['bone_length_cv_raw']['model'] > 0.005
+        assert report['bone_length_cv_raw']['data'] == report['bone_length_cv']['data']
 
 
 def test_metadata(reports, data):

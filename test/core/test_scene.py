@@ -87,12 +87,13 @@ def test_regrouping_keeps_each_character_continuous(sampler):
         assert np.linalg.norm(p[0] - last[c], axis=-1).max() < MAX_BOUNDARY_JUMP_M
 
 
-def _tight_layout_mean(sampler, guidance: GuidanceConfig, metric) -> float:
+def _tight_layout_mean(sampler, guidance: GuidanceConfig, metric,
+                       cluster_spacing_m=1.6, group_offset_m=0.4) -> float:
     """Mean of ``metric(sequence)`` over seeds 0-2: 8 characters, tight layout, 4 clips kept."""
     values = []
     for seed in range(3):
-        scene = _scene(sampler, seed=seed, cluster_spacing_m=1.6, group_offset_m=0.4,
-                       guidance=guidance)
+        scene = _scene(sampler, seed=seed, cluster_spacing_m=cluster_spacing_m,
+                       group_offset_m=group_offset_m, guidance=guidance)
         scene.reset(8)
         for _ in range(4):
             scene.step(plan_keep(scene))
@@ -105,8 +106,12 @@ def _penetration(seq) -> float:
 
 
 def test_guidance_lowers_penetration(sampler):
-    """Tight layout, 8 characters, seeds 0-2: guidance must cut penetration by a third."""
-    rates = {guided: _tight_layout_mean(sampler, GuidanceConfig(enabled=guided), _penetration)
+    """Tighter layout, 8 characters, seeds 0-2: guidance must cut penetration by a third."""
+    # Clusters 1.2 m apart, groups 0.6 m: unguided groups meet in every seed (penetration
+    # 0.02, 0.002, 0.01; guided 0). At 1.6 / 0.8 m one seed met in a few frames only (0.005)
+    # before rigid decoding and none after it, which left nothing to cut.
+    rates = {guided: _tight_layout_mean(sampler, GuidanceConfig(enabled=guided), _penetration,
+                                        cluster_spacing_m=1.2, group_offset_m=0.3)
              for guided in (True, False)}
     assert rates[True] < 0.67 * rates[False], rates
 

@@ -25,7 +25,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 
 from mcis_ros.core.interaction.clustering import Group, Members
 from mcis_ros.core.motion.sequence import MotionSequence
-from mcis_ros.core.motion.skeleton import NUM_JOINTS
+from mcis_ros.core.motion.skeleton import default_offsets_m, NUM_JOINTS
 import numpy as np
 
 
@@ -53,8 +53,14 @@ class ClipRecord:
 
 
 def to_sequence(clips: Sequence[ClipRecord], fps: float,
-                meta: Optional[Dict[str, object]] = None) -> MotionSequence:
-    """Return recorded clips as a MotionSequence (inactive frames padded); needs one clip."""
+                meta: Optional[Dict[str, object]] = None,
+                skeleton_offsets: Optional[Mapping[str, np.ndarray]] = None) -> MotionSequence:
+    """
+    Return recorded clips as a MotionSequence (inactive frames padded); needs one clip.
+
+    ``skeleton_offsets``: id -> rest offsets (22, 3) of each character's skeleton (ids
+    missing from it, or all without it, get the default skeleton).
+    """
     if not clips:
         raise ValueError('nothing recorded yet')
     ids: List[str] = []
@@ -83,7 +89,10 @@ def to_sequence(clips: Sequence[ClipRecord], fps: float,
         valid = np.flatnonzero(np.isfinite(pos[i, :, 0, 0]))
         near = valid[np.clip(np.searchsorted(valid, np.arange(total)), 0, valid.size - 1)]
         pos[i] = pos[i, near]
-    return MotionSequence(pos, fps, ids, virtual=virtual,
+    known = dict(skeleton_offsets or {})
+    offsets = np.stack([np.asarray(known[c]) if c in known else default_offsets_m()
+                        for c in ids])  # (C, 22, 3)
+    return MotionSequence(pos, fps, ids, virtual=virtual, skeleton_offsets=offsets,
                           clip_starts=np.array([c.start for c in clips]),
                           partners=partners, clusters=clusters, active=active,
                           meta=dict(meta or {}))

@@ -54,10 +54,10 @@ from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
 from mcis_ros.core.interaction.social import (
     batched_guidance, first_clip_guidance, sequential_guidance)
 from mcis_ros.core.motion.representation import (
-    feature_positions, heading_frame, heading_of, transform_features)
+    feature_positions, heading_frame, heading_of, rigid_features, transform_features)
 from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import Skeleton
-from mcis_ros.core.sampler.clips import PairClipSampler
+from mcis_ros.core.sampler.clips import PairClipSampler, rigid_pairs
 import numpy as np
 import torch
 
@@ -133,6 +133,7 @@ class InteractionScene:
         self._virtual_names = itertools.count()
         self._real_names = itertools.count()
         self.clips: List[ClipRecord] = []
+        self._offsets: Dict[str, np.ndarray] = {}  # id -> skeleton offsets (22, 3), ever seen
 
     def set_config(self, cfg: SceneConfig) -> None:
         """Use ``cfg`` from the next step on (the guidance is rebuilt from it)."""
@@ -190,6 +191,7 @@ class InteractionScene:
         if any(id_problem(c) for c in ids):
             raise SceneError(next(id_problem(c) for c in ids if id_problem(c)))
         self.characters.clear()
+        self._offsets.clear()
         self.groups, self.clusters, self.clips = [], {}, []
         self.frame = self.clip_index = 0
         names = list(ids)
@@ -230,9 +232,19 @@ class InteractionScene:
         return anchors, headings
 
     def _create(self, cid: str, virtual: bool, rows: np.ndarray) -> Character:
+        """
+        Add a character from its first generated window ``rows`` (T, 262), made rigid.
+
+        Its skeleton, and so its bone lengths for the rest of its life (also under a new id),
+        has the median bone lengths of that window as decoded (``Skeleton.from_positions``);
+        the window is projected onto them (``rigid_features``) before it becomes the history.
+        """
+        skeleton = Skeleton.from_positions(feature_positions(rows), name=cid)
+        rows = rigid_features(rows, skeleton.bone_lengths_m)
         ch = Character(cid, virtual, next(self._rank), np.asarray(rows, dtype=np.float32),
-                       Skeleton.from_positions(feature_positions(rows), name=cid), self.frame)
+                       skeleton, self.frame)
         self.characters[cid] = ch
+        self._offsets[cid] = skeleton.offsets_m
         return ch
 
     # ------------------------------------------------------------------ join / leave
@@ -321,6 +333,7 @@ class InteractionScene:
         ch.virtual = virtual
         ch.joined_frame = self.frame
         self.characters[new] = ch
+        self._offsets[new] = ch.skeleton.offsets_m
         self.groups = [tuple(new if c == old else c for c in g) for g in self.groups]
         self.clusters = {k: tuple(new if c == old else c for c in m)
                          for k, m in self.clusters.items()}
@@ -450,6 +463,11 @@ class InteractionScene:
         else:
             feats = self._sequential(hist_a, hist_b, steps)
         model_s = time.perf_counter() - t0
+        # Rigid decoding: every person's new frames onto its own bone lengths, so that the
+        # history (the next clip's inpainted prefix) and every output have rigid skeletons.
+        lengths = np.stack([[self.characters[c].skeleton.bone_lengths_m for c in g]
+                            for g in groups])  # (G, 2, 21)
+        feats = rigid_pairs(feats, lengths)
         for g, (a, b) in enumerate(groups):
             for p, cid in enumerate((a, b)):
                 ch = self.characters[cid]
@@ -521,10 +539,15 @@ class InteractionScene:
 
     # ------------------------------------------------------------------ export
     def to_sequence(self, meta: Optional[Dict[str, object]] = None) -> MotionSequence:
-        """Return everything recorded so far as a MotionSequence (inactive frames padded)."""
+        """
+        Return everything recorded so far as a MotionSequence (inactive frames padded).
+
+        Its ``skeleton_offsets`` are each character's own skeleton, whose bone lengths its
+        positions have (rigid decoding), so that IK-based exports (BVH) reproduce them.
+        """
         if not self.clips:
             raise SceneError('nothing recorded yet')
-        return to_sequence(self.clips, self.sampler.clip.fps, meta)
+        return to_sequence(self.clips, self.sampler.clip.fps, meta, self._offsets)
 
 
 def plan_keep(scene: InteractionScene) -> Dict[int, int]:

@@ -13,18 +13,21 @@
 # limitations under the License.
 
 """
-Forward and inverse kinematics of the 22-joint skeleton.
+Forward and inverse kinematics of the 22-joint skeleton, and rigid projection of positions.
 
 A pose is (root position (3,), local rotations (22, 3, 3)); local rotation j is relative to
 joint j's parent, and joint 0's local rotation is its global orientation. Rotations map rest
 pose vectors (skeleton offsets) to the posed frame: p_c = p_j + G_j @ offset_c.
+
+:func:`project_bone_lengths` makes joint positions that a model decoded (whose bones stretch
+from frame to frame) rigid: every bone set to a given length along its decoded direction.
 """
 
 from typing import Sequence, Tuple
 
 from mcis_ros.core.motion.rotations import kabsch, normalize, rotation_between
 from mcis_ros.core.motion.skeleton import (
-    HINGE_JOINTS, NUM_JOINTS, PARENTS, Skeleton, SPINE_TWIST)
+    default_offsets_m, HINGE_JOINTS, NUM_JOINTS, PARENTS, Skeleton, SPINE_TWIST)
 import numpy as np
 
 CHILDREN = tuple(tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
@@ -82,6 +85,36 @@ def _fk(off: np.ndarray, root_pos: np.ndarray, local_rot: np.ndarray) -> np.ndar
         p = PARENTS[j]
         pos[..., j, :] = pos[..., p, :] + (glob[..., p, :, :] @ off[..., j, :, None])[..., 0]
     return pos
+
+
+def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
+    """
+    Return positions (..., 22, 3) with bone j (parent -> j) exactly ``lengths_m[..., j - 1]``.
+
+    Walks the tree root-first: p'_0 = p_0 and p'_j = p'_parent + L_j * unit(p_j - p_parent),
+    so the pelvis stays where it is and every bone keeps its direction; only its length
+    changes. ``lengths_m`` (..., 21), metres in joint order 1..21 (``Skeleton.bone_lengths_m``),
+    broadcasts against the leading dimensions of ``positions``. A bone of (near) zero length
+    takes the direction of the default T-pose's bone instead.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f'positions must be (..., {NUM_JOINTS}, 3), got {pos.shape}')
+    lengths = np.asarray(lengths_m, dtype=np.float64)
+    if lengths.shape[-1:] != (NUM_JOINTS - 1,):
+        raise ValueError(f'need {NUM_JOINTS - 1} bone lengths, got shape {lengths.shape}')
+    parents = list(PARENTS[1:])
+    bone = pos[..., 1:, :] - pos[..., parents, :]  # (..., 21, 3) decoded bones
+    norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+    rest = default_offsets_m()[1:]
+    rest = rest / np.linalg.norm(rest, axis=-1, keepdims=True)
+    unit = np.where(norm > 1e-9, bone / np.maximum(norm, 1e-9), rest)
+    step = unit * lengths[..., None]  # (..., 21, 3) the rigid bones
+    out = np.empty(np.broadcast_shapes(pos.shape, step.shape[:-2] + (NUM_JOINTS, 3)))
+    out[..., 0, :] = pos[..., 0, :]
+    for j in range(1, NUM_JOINTS):  # parents precede children in the joint order
+        out[..., j, :] = out[..., PARENTS[j], :] + step[..., j - 1, :]
+    return out
 
 
 def _mv(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:

@@ -36,6 +36,7 @@ prepared: per-window floors would make consecutive clips of a live stream disagr
 from dataclasses import dataclass
 from typing import Tuple
 
+from mcis_ros.core.motion.kinematics import project_bone_lengths
 from mcis_ros.core.motion.rotations import matrix_to_6d, normalize, rot6d_to_matrix
 from mcis_ros.core.motion.skeleton import (
     FOOT_HEIGHT_THRESHOLDS_M, FOOT_JOINTS, FOOT_VELOCITY_THRESHOLD, L_HIP, MIRROR_PERMUTATION,
@@ -182,6 +183,29 @@ def transform_features(features: np.ndarray, frame: CanonicalFrame,
 def feature_positions(features: np.ndarray) -> np.ndarray:
     """Joint positions (..., 22, 3) stored in features (..., 262)."""
     return np.asarray(features)[..., POS_SLICE].reshape(np.shape(features)[:-1] + (NUM_JOINTS, 3))
+
+
+def rigid_features(features: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
+    """
+    Return features (..., T, 262) whose positions have the bone lengths ``lengths_m`` (..., 21).
+
+    Positions are projected onto the lengths (``kinematics.project_bone_lengths``: pelvis
+    and bone directions kept) and velocities recomputed from them, frame t's as the projected
+    frame t+1 minus the projected frame t; the last frame's next position is its own position
+    plus its velocity, projected likewise. Rotations and contacts are kept. ``lengths_m``
+    broadcasts against the leading dimensions (those before T).
+    """
+    f = np.array(features, dtype=np.float64, copy=True)
+    lead = f.shape[:-1]  # (..., T)
+    lengths = np.asarray(lengths_m, dtype=np.float64)[..., None, :]  # (..., 1, 21) over T
+    pos = feature_positions(f)  # (..., T, 22, 3)
+    vel = f[..., VEL_SLICE].reshape(pos.shape)
+    rigid = project_bone_lengths(pos, lengths)
+    after = project_bone_lengths(pos[..., -1:, :, :] + vel[..., -1:, :, :], lengths)
+    nxt = np.concatenate([rigid[..., 1:, :, :], after], axis=-3)  # (..., T, 22, 3)
+    f[..., POS_SLICE] = rigid.reshape(lead + (66,))
+    f[..., VEL_SLICE] = (nxt - rigid).reshape(lead + (66,))
+    return f
 
 
 def feature_rotations(features: np.ndarray) -> np.ndarray:

@@ -31,10 +31,12 @@ callback finds the count it runs under in its :class:`ClipContext`.
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
+from mcis_ros.core.metrics.kinematic import bone_lengths
 from mcis_ros.core.model.checkpoint import ModelBundle
 from mcis_ros.core.model.onnx_backend import backend_name, inference_model
 from mcis_ros.core.motion.representation import (
-    canonical_frame, CanonicalFrame, feature_positions, heading_frame, transform_features)
+    canonical_frame, CanonicalFrame, feature_positions, heading_frame, rigid_features,
+    transform_features)
 from mcis_ros.core.sampler.ddim import sample
 from mcis_ros.core.sampler.schedule import NoiseSchedule
 import numpy as np
@@ -166,23 +168,68 @@ class PairClipSampler:
         return feats[:, k:]
 
 
-def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips: int,
-                            seed: int = 0) -> np.ndarray:
+@dataclass
+class PairSequences:
+    """Chained two-person sequences: world features as output and as decoded."""
+
+    features: np.ndarray       # (B, T, 2, 262) world; rigid if generated with rigid=True
+    raw_features: np.ndarray   # (B, T, 2, 262) each clip as the model decoded it
+    bone_lengths_m: Optional[np.ndarray]  # (B, 2, 21) each person's lengths (rigid only)
+
+
+def chain_pair_clips(sampler: PairClipSampler, num_pairs: int, num_clips: int,
+                     seed: int = 0, rigid: bool = True) -> PairSequences:
     """
-    Chain clips into long two-person sequences; return world features (B, T, 2, 262).
+    Chain clips into long two-person sequences, as the interaction scene does.
 
     The first clip is a whole window placed at the origin facing +Z; each following clip is
     inpainted from the last ``prefix_frames`` rows. T = window + (num_clips - 1) * clip_frames.
+    With ``rigid`` (rigid decoding, as in the scene), each person's bone lengths are the
+    median over its first window as decoded, and every clip is projected onto them
+    (``rigid_features``) before its frames become the next clip's prefix.
     """
     gen = torch.Generator().manual_seed(int(seed))
     k = sampler.clip.prefix_frames
     frame = heading_frame(np.zeros((num_pairs, 3)), np.zeros(num_pairs))
-    feats = sampler.first_clip(frame, gen)
+    raw = sampler.first_clip(frame, gen)  # (B, T, 2, F)
+    lengths = pair_bone_lengths(raw) if rigid else None
+    feats = rigid_pairs(raw, lengths)
+    raws = [raw]
+    outs = [feats]
     for _ in range(num_clips - 1):
         hist = feats[:, -k:] if k else feats[:, :0]
-        nxt = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen)
-        feats = np.concatenate([feats, nxt], axis=1)
-    return feats
+        raw = sampler.next_clip(hist[:, :, 0], hist[:, :, 1], gen)
+        raws.append(raw)
+        outs.append(rigid_pairs(raw, lengths))
+        feats = outs[-1]
+    return PairSequences(np.concatenate(outs, axis=1), np.concatenate(raws, axis=1), lengths)
+
+
+def pair_bone_lengths(feats: np.ndarray) -> np.ndarray:
+    """Return each person's median bone lengths (B, 2, 21) over pair features (B, T, 2, F)."""
+    return np.median(bone_lengths(np.swapaxes(feature_positions(feats), 1, 2)), axis=-2)
+
+
+def rigid_pairs(feats: np.ndarray, lengths: Optional[np.ndarray]) -> np.ndarray:
+    """
+    Return pair features (B, T, 2, F) projected onto bone lengths (B, 2, 21) (rigid decoding).
+
+    ``representation.rigid_features`` per person; the features as they are without lengths.
+    """
+    if lengths is None:
+        return feats
+    return np.swapaxes(rigid_features(np.swapaxes(feats, 1, 2), lengths), 1, 2)
+
+
+def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips: int,
+                            seed: int = 0, rigid: bool = False) -> np.ndarray:
+    """
+    Chain clips into long two-person sequences; return world features (B, T, 2, 262).
+
+    :func:`chain_pair_clips`'s features; without ``rigid`` the clips as the model decoded
+    them (the prefix of each clip the previous one's frames as decoded).
+    """
+    return chain_pair_clips(sampler, num_pairs, num_clips, seed, rigid).features
 
 
 def capacity_refusal(real: int, capacity: int, steps: int, fewest: int,
