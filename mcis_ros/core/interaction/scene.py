@@ -29,6 +29,12 @@ this step); ``generation='batched'`` generates all groups in one batch, each gui
 other groups' x0 estimates from the previous denoising step. The DDIM step count is an
 argument of the step (``steps``; None: the sampler's default) and comes back in its result.
 
+Rigid decoding: the model decodes joint positions whose bones stretch from frame to frame.
+Each character keeps the bone lengths of its first generated window (median over its frames,
+as decoded: its :class:`Skeleton`) for its whole life, and every window it gets is projected
+onto them (``representation.rigid_features``) before it joins the history, so that the next
+clip's prefix, the step results, the recording and everything exported from them are rigid.
+
 Virtual characters fill groups and clusters that are short of real ones. They are generated
 like everybody else, flagged, never reported as real, and recycled: a character that leaves
 becomes virtual (so its partner's motion stays continuous), and a character that joins without
