@@ -54,15 +54,22 @@ def test_projection_keeps_root_and_directions_and_gives_the_lengths():
     rng = np.random.default_rng(0)
     raw = _random_pose(rng, (3, 40))  # (C, T, 22, 3)
     lengths = rng.uniform(0.05, 0.5, (3, 1, 21))  # per character, over all frames
-    out = project_bone_lengths(raw, lengths)
-    assert out.shape == raw.shape
-    np.testing.assert_array_equal(out[..., 0, :], raw[..., 0, :])
-    np.testing.assert_allclose(metrics.bone_lengths(out), np.broadcast_to(lengths, (3, 40, 21)),
-                               atol=1e-12)
     assert metrics.bone_length_cv(raw) > 0.05  # the input does stretch
-    assert metrics.bone_length_cv(out) < 1e-12
+    walk = project_bone_lengths(raw, lengths, sweeps=0)
+    out = project_bone_lengths(raw, lengths)  # the default: sweeps, then the walk
+    for p in (walk, out):
+        assert p.shape == raw.shape
+        np.testing.assert_array_equal(p[..., 0, :], raw[..., 0, :])
+        np.testing.assert_allclose(metrics.bone_lengths(p),
+                                   np.broadcast_to(lengths, (3, 40, 21)), atol=1e-12)
+        assert metrics.bone_length_cv(p) < 1e-12
+    # The walk alone keeps every decoded direction.
     unit = _bones(raw) / np.linalg.norm(_bones(raw), axis=-1, keepdims=True)
-    np.testing.assert_allclose(_bones(out) / lengths[..., None], unit, atol=1e-12)
+    np.testing.assert_allclose(_bones(walk) / lengths[..., None], unit, atol=1e-12)
+    # The sweeps share each error between a bone's ends: the joints move less.
+    moved = {n: np.linalg.norm(p - raw, axis=-1).mean()
+             for n, p in (('walk', walk), ('swept', out))}
+    assert moved['swept'] < 0.8 * moved['walk'], moved
 
 
 def test_projection_of_a_rigid_skeleton_changes_nothing():
@@ -73,11 +80,29 @@ def test_projection_of_a_rigid_skeleton_changes_nothing():
     np.testing.assert_allclose(project_bone_lengths(pos, skel.bone_lengths_m), pos, atol=1e-12)
 
 
+def test_the_sweeps_do_not_hand_joint_noise_down_the_chains():
+    """Rigid motion plus 5 mm of noise per joint (as decoded): the hands stay near the truth."""
+    rng = np.random.default_rng(3)
+    skel = Skeleton(default_offsets_m())
+    t = np.linspace(0.0, 2.0, 60)[:, None, None]
+    rot = axis_angle_to_matrix(0.5 * np.sin(t + rng.uniform(0, 6, (1, NUM_JOINTS, 3))))
+    truth = forward_kinematics(skel, np.zeros((60, 3)), rot)  # (T, 22, 3)
+    noisy = truth + rng.normal(0.0, 0.005, truth.shape)
+    noisy[:, 0] = truth[:, 0]
+    error = {n: np.linalg.norm(project_bone_lengths(noisy, skel.bone_lengths_m, sweeps=n)
+                               - truth, axis=-1)[:, [20, 21, 10, 11]].mean() for n in (0, 4)}
+    raw = np.linalg.norm(noisy - truth, axis=-1)[:, [20, 21, 10, 11]].mean()
+    # The walk alone adds every bone's direction noise up to the wrists and feet (measured:
+    # 10.7 mm off vs 7.1 mm with the sweeps; the noise itself moves them 7.9 mm).
+    assert error[4] < 0.8 * error[0] and error[4] < 1.2 * raw, (error, raw)
+
+
 def test_a_zero_length_bone_takes_the_rest_direction():
     pos = Skeleton(default_offsets_m()).rest_positions()
     pos[18] = pos[16]  # left elbow on the shoulder: the upper arm has no direction
     lengths = np.full(21, 0.3)
-    out = project_bone_lengths(pos, lengths)
+    assert np.all(np.isfinite(project_bone_lengths(pos, lengths)))
+    out = project_bone_lengths(pos, lengths, sweeps=0)
     assert np.all(np.isfinite(out))
     np.testing.assert_allclose(out[18] - out[16], [0.3, 0.0, 0.0], atol=1e-12)  # +X: left
     np.testing.assert_allclose(np.linalg.norm(_bones(out), axis=-1), lengths, atol=1e-12)

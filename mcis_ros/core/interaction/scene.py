@@ -63,7 +63,7 @@ from mcis_ros.core.motion.representation import (
     feature_positions, heading_frame, heading_of, rigid_features, transform_features)
 from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import Skeleton
-from mcis_ros.core.sampler.clips import PairClipSampler, rigid_pairs
+from mcis_ros.core.sampler.clips import pair_bone_lengths, PairClipSampler, rigid_pairs
 import numpy as np
 import torch
 
@@ -139,7 +139,8 @@ class InteractionScene:
         self._virtual_names = itertools.count()
         self._real_names = itertools.count()
         self.clips: List[ClipRecord] = []
-        self._offsets: Dict[str, np.ndarray] = {}  # id -> skeleton offsets (22, 3), ever seen
+        # id -> skeleton offsets (22, 3) of every id recorded (for to_sequence)
+        self._offsets: Dict[str, np.ndarray] = {}
 
     def set_config(self, cfg: SceneConfig) -> None:
         """Use ``cfg`` from the next step on (the guidance is rebuilt from it)."""
@@ -250,7 +251,8 @@ class InteractionScene:
         ch = Character(cid, virtual, next(self._rank), np.asarray(rows, dtype=np.float32),
                        skeleton, self.frame)
         self.characters[cid] = ch
-        self._offsets[cid] = skeleton.offsets_m
+        if self.record:
+            self._offsets[cid] = skeleton.offsets_m
         return ch
 
     # ------------------------------------------------------------------ join / leave
@@ -339,7 +341,8 @@ class InteractionScene:
         ch.virtual = virtual
         ch.joined_frame = self.frame
         self.characters[new] = ch
-        self._offsets[new] = ch.skeleton.offsets_m
+        if self.record:
+            self._offsets[new] = ch.skeleton.offsets_m
         self.groups = [tuple(new if c == old else c for c in g) for g in self.groups]
         self.clusters = {k: tuple(new if c == old else c for c in m)
                          for k, m in self.clusters.items()}
@@ -355,7 +358,10 @@ class InteractionScene:
         turns by a tenth of a radian a frame).
         """
         origin = heading_frame(np.zeros((1, 3)), np.zeros(1))
-        feats = self.sampler.first_clip(origin, self.generator)[0]  # (T, 2, F)
+        feats = self.sampler.first_clip(origin, self.generator)  # (1, T, 2, F)
+        # Rigid first (the lengths _create finds again), so that the hips turned to the pose
+        # are the ones streamed.
+        feats = rigid_pairs(feats, pair_bone_lengths(feats))[0]  # (T, 2, F)
         pos = feature_positions(feats[-2:, 0])  # A's last two poses (2, 22, 3)
         h_prev, h_last = heading_of(pos)
         turn = math.remainder(float(h_last - h_prev), 2.0 * math.pi)

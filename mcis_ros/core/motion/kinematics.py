@@ -27,7 +27,8 @@ from typing import Sequence, Tuple
 
 from mcis_ros.core.motion.rotations import kabsch, normalize, rotation_between
 from mcis_ros.core.motion.skeleton import (
-    default_offsets_m, HINGE_JOINTS, NUM_JOINTS, PARENTS, Skeleton, SPINE_TWIST)
+    default_offsets_m, HINGE_JOINTS, L_HIP, NUM_JOINTS, PARENTS, PELVIS, R_HIP, Skeleton,
+    SPINE_TWIST)
 import numpy as np
 
 CHILDREN = tuple(tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
@@ -87,15 +88,32 @@ def _fk(off: np.ndarray, root_pos: np.ndarray, local_rot: np.ndarray) -> np.ndar
     return pos
 
 
-def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
+# Gauss-Seidel sweeps of project_bone_lengths before its exact walk: at 4, the scenes' jerk
+# is below the decoded motion's (docs/model.md, "Rigid skeletons"); more change little.
+PROJECTION_SWEEPS = 4
+# Joints the sweeps never move for their children: the pelvis, and the hips, whose line is a
+# character's heading (``representation.facing_direction``), so that it stays as decoded.
+_SWEEP_PINNED = (PELVIS, L_HIP, R_HIP)
+
+
+def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray,
+                         sweeps: int = PROJECTION_SWEEPS) -> np.ndarray:
     """
     Return positions (..., 22, 3) with bone j (parent -> j) exactly ``lengths_m[..., j - 1]``.
 
-    Walks the tree root-first: p'_0 = p_0 and p'_j = p'_parent + L_j * unit(p_j - p_parent),
-    so the pelvis stays where it is and every bone keeps its direction; only its length
-    changes. ``lengths_m`` (..., 21), metres in joint order 1..21 (``Skeleton.bone_lengths_m``),
-    broadcasts against the leading dimensions of ``positions``. A bone of (near) zero length
-    takes the direction of the default T-pose's bone instead.
+    ``lengths_m`` (..., 21), metres in joint order 1..21 (``Skeleton.bone_lengths_m``),
+    broadcasts against the leading dimensions of ``positions``. The pelvis stays where it is.
+
+    First ``sweeps`` Gauss-Seidel sweeps over the bones, root first, of the distance
+    constraint of position-based dynamics (Mueller et al. 2007; unit masses): each bone's
+    error is split between its two ends, so that the joints move little and an error is not
+    handed down the chain to the hands and feet (whose jerk that would raise, frame by
+    frame). The pelvis and the hips take none of their children's errors: the hips only
+    slide along their bones from the pelvis, so that the heading (the hip line) stays as
+    decoded. Then the exact walk, root first: p'_j = p'_parent + L_j *
+    unit(p_j - p_parent) on the swept positions, so every bone has its length to float
+    precision. With ``sweeps=0`` only the walk runs, and every bone keeps its decoded
+    direction. A bone of (near) zero length takes the default T-pose's direction.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape[-2:] != (NUM_JOINTS, 3):
@@ -103,17 +121,29 @@ def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray) -> np.nda
     lengths = np.asarray(lengths_m, dtype=np.float64)
     if lengths.shape[-1:] != (NUM_JOINTS - 1,):
         raise ValueError(f'need {NUM_JOINTS - 1} bone lengths, got shape {lengths.shape}')
-    parents = list(PARENTS[1:])
-    bone = pos[..., 1:, :] - pos[..., parents, :]  # (..., 21, 3) decoded bones
-    norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+    shape = np.broadcast_shapes(pos.shape, lengths.shape[:-1] + (NUM_JOINTS, 3))
+    x = np.array(np.broadcast_to(pos, shape))  # (..., 22, 3), a copy
+    for _ in range(int(sweeps)):
+        for j in range(1, NUM_JOINTS):
+            p = PARENTS[j]
+            d = x[..., j, :] - x[..., p, :]
+            r = np.linalg.norm(d, axis=-1, keepdims=True)
+            corr = (1.0 - lengths[..., j - 1, None] / np.maximum(r, 1e-9)) * d
+            if p in _SWEEP_PINNED:  # the child takes the whole correction
+                x[..., j, :] -= corr
+            else:
+                x[..., p, :] += 0.5 * corr
+                x[..., j, :] -= 0.5 * corr
     rest = default_offsets_m()[1:]
     rest = rest / np.linalg.norm(rest, axis=-1, keepdims=True)
-    unit = np.where(norm > 1e-9, bone / np.maximum(norm, 1e-9), rest)
-    step = unit * lengths[..., None]  # (..., 21, 3) the rigid bones
-    out = np.empty(np.broadcast_shapes(pos.shape, step.shape[:-2] + (NUM_JOINTS, 3)))
-    out[..., 0, :] = pos[..., 0, :]
+    out = np.empty(shape)
+    out[..., 0, :] = x[..., 0, :]
     for j in range(1, NUM_JOINTS):  # parents precede children in the joint order
-        out[..., j, :] = out[..., PARENTS[j], :] + step[..., j - 1, :]
+        p = PARENTS[j]
+        bone = x[..., j, :] - x[..., p, :]
+        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        unit = np.where(norm > 1e-9, bone / np.maximum(norm, 1e-9), rest[j - 1])
+        out[..., j, :] = out[..., p, :] + lengths[..., j - 1, None] * unit
     return out
 
 
