@@ -122,29 +122,33 @@ def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray,
     if lengths.shape[-1:] != (NUM_JOINTS - 1,):
         raise ValueError(f'need {NUM_JOINTS - 1} bone lengths, got shape {lengths.shape}')
     shape = np.broadcast_shapes(pos.shape, lengths.shape[:-1] + (NUM_JOINTS, 3))
-    x = np.array(np.broadcast_to(pos, shape))  # (..., 22, 3), a copy
+    # Joints first, so that each joint's slice is contiguous: x (22, ..., 3), bone (21, ..., 1).
+    x = np.moveaxis(np.broadcast_to(pos, shape), -2, 0).copy()
+    bone_m = np.moveaxis(np.broadcast_to(lengths, shape[:-2] + (NUM_JOINTS - 1,)), -1, 0)
+    bone_m = bone_m[..., None].copy()
     for _ in range(int(sweeps)):
         for j in range(1, NUM_JOINTS):
             p = PARENTS[j]
-            d = x[..., j, :] - x[..., p, :]
-            r = np.linalg.norm(d, axis=-1, keepdims=True)
-            corr = (1.0 - lengths[..., j - 1, None] / np.maximum(r, 1e-9)) * d
+            d = x[j] - x[p]
+            r = np.sqrt(np.einsum('...i,...i->...', d, d))[..., None]
+            corr = d * (1.0 - bone_m[j - 1] / np.maximum(r, 1e-9))
             if p in _SWEEP_PINNED:  # the child takes the whole correction
-                x[..., j, :] -= corr
+                x[j] -= corr
             else:
-                x[..., p, :] += 0.5 * corr
-                x[..., j, :] -= 0.5 * corr
+                corr *= 0.5
+                x[p] += corr
+                x[j] -= corr
     rest = default_offsets_m()[1:]
     rest = rest / np.linalg.norm(rest, axis=-1, keepdims=True)
-    out = np.empty(shape)
-    out[..., 0, :] = x[..., 0, :]
+    out = np.empty_like(x)
+    out[0] = x[0]
     for j in range(1, NUM_JOINTS):  # parents precede children in the joint order
         p = PARENTS[j]
-        bone = x[..., j, :] - x[..., p, :]
-        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        bone = x[j] - x[p]
+        norm = np.sqrt(np.einsum('...i,...i->...', bone, bone))[..., None]
         unit = np.where(norm > 1e-9, bone / np.maximum(norm, 1e-9), rest[j - 1])
-        out[..., j, :] = out[..., p, :] + lengths[..., j - 1, None] * unit
-    return out
+        np.add(out[p], unit * bone_m[j - 1], out=out[j])
+    return np.moveaxis(out, 0, -2)
 
 
 def _mv(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:

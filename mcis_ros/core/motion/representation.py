@@ -200,9 +200,10 @@ def rigid_features(features: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
     lengths = np.asarray(lengths_m, dtype=np.float64)[..., None, :]  # (..., 1, 21) over T
     pos = feature_positions(f)  # (..., T, 22, 3)
     vel = f[..., VEL_SLICE].reshape(pos.shape)
-    rigid = project_bone_lengths(pos, lengths)
-    after = project_bone_lengths(pos[..., -1:, :, :] + vel[..., -1:, :, :], lengths)
-    nxt = np.concatenate([rigid[..., 1:, :, :], after], axis=-3)  # (..., T, 22, 3)
+    # One projection of the T frames and the one after the last: (..., T + 1, 22, 3).
+    both = project_bone_lengths(np.concatenate([pos, pos[..., -1:, :, :] + vel[..., -1:, :, :]],
+                                               axis=-3), lengths)
+    rigid, nxt = both[..., :-1, :, :], both[..., 1:, :, :]  # frames t and t + 1
     f[..., POS_SLICE] = rigid.reshape(lead + (66,))
     f[..., VEL_SLICE] = (nxt - rigid).reshape(lead + (66,))
     return f
