@@ -190,9 +190,9 @@ def rigid_features(features: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
     Return features (..., T, 262) whose positions have the bone lengths ``lengths_m`` (..., 21).
 
     Positions are projected onto the lengths (``kinematics.project_bone_lengths``: pelvis
-    and bone directions kept) and velocities recomputed from them, frame t's as the projected
-    frame t+1 minus the projected frame t; the last frame's next position is its own position
-    plus its velocity, projected likewise. Rotations and contacts are kept. ``lengths_m``
+    kept, the other joints moved little) and velocities recomputed from them, frame t's as
+    the projected frame t+1 minus the projected frame t; the last frame's next position is
+    its own position plus its velocity, projected likewise. Rotations and contacts are kept. ``lengths_m``
     broadcasts against the leading dimensions (those before T).
     """
     f = np.array(features, dtype=np.float64, copy=True)
