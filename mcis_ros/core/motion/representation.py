@@ -192,8 +192,8 @@ def rigid_features(features: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
     Positions are projected onto the lengths (``kinematics.project_bone_lengths``: pelvis
     kept, the other joints moved little) and velocities recomputed from them, frame t's as
     the projected frame t+1 minus the projected frame t; the last frame's next position is
-    its own position plus its velocity, projected likewise. Rotations and contacts are kept. ``lengths_m``
-    broadcasts against the leading dimensions (those before T).
+    its own position plus its velocity, projected likewise. Rotations and contacts are kept.
+    ``lengths_m`` broadcasts against the leading dimensions (those before T).
     """
     f = np.array(features, dtype=np.float64, copy=True)
     lead = f.shape[:-1]  # (..., T)
@@ -201,8 +201,8 @@ def rigid_features(features: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
     pos = feature_positions(f)  # (..., T, 22, 3)
     vel = f[..., VEL_SLICE].reshape(pos.shape)
     # One projection of the T frames and the one after the last: (..., T + 1, 22, 3).
-    both = project_bone_lengths(np.concatenate([pos, pos[..., -1:, :, :] + vel[..., -1:, :, :]],
-                                               axis=-3), lengths)
+    after = pos[..., -1:, :, :] + vel[..., -1:, :, :]  # (..., 1, 22, 3)
+    both = project_bone_lengths(np.concatenate([pos, after], axis=-3), lengths)
     rigid, nxt = both[..., :-1, :, :], both[..., 1:, :, :]  # frames t and t + 1
     f[..., POS_SLICE] = rigid.reshape(lead + (66,))
     f[..., VEL_SLICE] = (nxt - rigid).reshape(lead + (66,))
