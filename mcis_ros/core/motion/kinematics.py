@@ -13,18 +13,22 @@
 # limitations under the License.
 
 """
-Forward and inverse kinematics of the 22-joint skeleton.
+Forward and inverse kinematics of the 22-joint skeleton, and rigid projection of positions.
 
 A pose is (root position (3,), local rotations (22, 3, 3)); local rotation j is relative to
 joint j's parent, and joint 0's local rotation is its global orientation. Rotations map rest
 pose vectors (skeleton offsets) to the posed frame: p_c = p_j + G_j @ offset_c.
+
+:func:`project_bone_lengths` makes joint positions that a model decoded (whose bones stretch
+from frame to frame) rigid: every bone set to a given length along its decoded direction.
 """
 
 from typing import Sequence, Tuple
 
 from mcis_ros.core.motion.rotations import kabsch, normalize, rotation_between
 from mcis_ros.core.motion.skeleton import (
-    HINGE_JOINTS, NUM_JOINTS, PARENTS, Skeleton, SPINE_TWIST)
+    default_offsets_m, HINGE_JOINTS, L_HIP, NUM_JOINTS, PARENTS, PELVIS, R_HIP, Skeleton,
+    SPINE_TWIST)
 import numpy as np
 
 CHILDREN = tuple(tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
@@ -82,6 +86,69 @@ def _fk(off: np.ndarray, root_pos: np.ndarray, local_rot: np.ndarray) -> np.ndar
         p = PARENTS[j]
         pos[..., j, :] = pos[..., p, :] + (glob[..., p, :, :] @ off[..., j, :, None])[..., 0]
     return pos
+
+
+# Gauss-Seidel sweeps of project_bone_lengths before its exact walk: at 4, the scenes' jerk
+# is below the decoded motion's (docs/model.md, "Rigid skeletons"); more change little.
+PROJECTION_SWEEPS = 4
+# Joints the sweeps never move for their children: the pelvis, and the hips, whose line is a
+# character's heading (``representation.facing_direction``), so that it stays as decoded.
+_SWEEP_PINNED = (PELVIS, L_HIP, R_HIP)
+
+
+def project_bone_lengths(positions: np.ndarray, lengths_m: np.ndarray,
+                         sweeps: int = PROJECTION_SWEEPS) -> np.ndarray:
+    """
+    Return positions (..., 22, 3) with bone j (parent -> j) exactly ``lengths_m[..., j - 1]``.
+
+    ``lengths_m`` (..., 21), metres in joint order 1..21 (``Skeleton.bone_lengths_m``),
+    broadcasts against the leading dimensions of ``positions``. The pelvis stays where it is.
+
+    First ``sweeps`` Gauss-Seidel sweeps over the bones, root first, of the distance
+    constraint of position-based dynamics (Mueller et al. 2007; unit masses): each bone's
+    error is split between its two ends, so that the joints move little and an error is not
+    handed down the chain to the hands and feet (whose jerk that would raise, frame by
+    frame). The pelvis and the hips take none of their children's errors: the hips only
+    slide along their bones from the pelvis, so that the heading (the hip line) stays as
+    decoded. Then the exact walk, root first: p'_j = p'_parent + L_j *
+    unit(p_j - p_parent) on the swept positions, so every bone has its length to float
+    precision. With ``sweeps=0`` only the walk runs, and every bone keeps its decoded
+    direction. A bone of (near) zero length takes the default T-pose's direction.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f'positions must be (..., {NUM_JOINTS}, 3), got {pos.shape}')
+    lengths = np.asarray(lengths_m, dtype=np.float64)
+    if lengths.shape[-1:] != (NUM_JOINTS - 1,):
+        raise ValueError(f'need {NUM_JOINTS - 1} bone lengths, got shape {lengths.shape}')
+    shape = np.broadcast_shapes(pos.shape, lengths.shape[:-1] + (NUM_JOINTS, 3))
+    # Joints first, so that each joint's slice is contiguous: x (22, ..., 3), bone (21, ..., 1).
+    x = np.moveaxis(np.broadcast_to(pos, shape), -2, 0).copy()
+    bone_m = np.moveaxis(np.broadcast_to(lengths, shape[:-2] + (NUM_JOINTS - 1,)), -1, 0)
+    bone_m = bone_m[..., None].copy()
+    for _ in range(int(sweeps)):
+        for j in range(1, NUM_JOINTS):
+            p = PARENTS[j]
+            d = x[j] - x[p]
+            r = np.sqrt(np.einsum('...i,...i->...', d, d))[..., None]
+            corr = d * (1.0 - bone_m[j - 1] / np.maximum(r, 1e-9))
+            if p in _SWEEP_PINNED:  # the child takes the whole correction
+                x[j] -= corr
+            else:
+                corr *= 0.5
+                x[p] += corr
+                x[j] -= corr
+    rest = default_offsets_m()[1:]
+    rest = rest / np.linalg.norm(rest, axis=-1, keepdims=True)
+    out = np.empty_like(x)
+    out[0] = x[0]
+    for j in range(1, NUM_JOINTS):  # parents precede children in the joint order
+        p = PARENTS[j]
+        bone = x[j] - x[p]
+        norm = np.sqrt(np.einsum('...i,...i->...', bone, bone))[..., None]
+        unit = np.where(norm > 1e-9, bone / np.maximum(norm, 1e-9), rest[j - 1])
+        np.add(out[p], unit * bone_m[j - 1], out=out[j])
+    return np.moveaxis(out, 0, -2)
 
 
 def _mv(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:
