@@ -72,9 +72,13 @@ def register(sub) -> None:
 def _planners(args) -> int:
     from mcis_ros.core.planner.policy import load_planner, shipped_planners
     rows = []
-    for name, stem in shipped_planners().items():
+    shipped = shipped_planners()
+    weights = {name: stem.with_suffix('.safetensors').read_bytes()
+               for name, stem in shipped.items()}
+    for name, stem in shipped.items():
         planner = load_planner(stem)
-        rows.append({'name': name, 'smooth_weight': planner.cfg.smooth_weight,
+        same = [n for n in shipped if n != name and weights[n] == weights[name]]
+        rows.append({'name': name, 'same_as': same, 'smooth_weight': planner.cfg.smooth_weight,
                      'timesteps': planner.meta.get('timesteps'),
                      'final_return_mean': planner.meta.get('final_return_mean'),
                      'stem': str(stem)})
@@ -84,7 +88,8 @@ def _planners(args) -> int:
     if not rows:
         print('no planner is shipped (mcis train planner --ship)')
     for r in rows:
-        print(f"{r['name']:<12} smooth_weight {r['smooth_weight']:<6g} "
+        same = f" (= {', '.join(r['same_as'])})" if r['same_as'] else ''
+        print(f"{r['name'] + same:<24} smooth_weight {r['smooth_weight']:<6g} "
               f"trained {r['timesteps']} clips  {r['stem']}")
     return 0
 

@@ -91,7 +91,7 @@ def test_a_small_frontier_run_places_every_policy_and_writes_its_section(tmp_pat
     json.loads(frontier.dump(record))
 
 
-def test_shipped_planners_are_found_by_name(tmp_path, monkeypatch):
+def test_shipped_planners_are_found_by_name(tmp_path, monkeypatch, capsys):
     share = tmp_path / 'share'
     (share / 'weights').mkdir(parents=True)
     src = paths.find(paths.DEFAULT_PLANNER)
@@ -109,6 +109,10 @@ def test_shipped_planners_are_found_by_name(tmp_path, monkeypatch):
         resolve_planner('nope')
     # a path is a path, even where its name looks like a shipped one
     assert resolve_planner(str(share / 'weights' / 'planner_calm')).name == 'planner_calm'
+    assert main(['model', 'planners', '--json']) == 0
+    listed = json.loads(capsys.readouterr().out)
+    assert [(r['name'], r['same_as']) for r in listed] == [('default', ['calm']),
+                                                         ('calm', ['default'])]
 
 
 def test_frontier_and_planners_commands_refuse_bad_arguments(capsys):
