@@ -19,7 +19,8 @@ One parser per message kind (``core/interaction/wire.py``; the snapshot and the 
 ``balance.py``) returns a valid object or raises ValueError with the reason, never another
 exception: each case below crashed a node before (issue 15), and a seeded fuzz run feeds a few
 thousand generated texts (random nesting, wrong types, huge numbers, NaN and Infinity literals,
-deep recursion, mutations of valid messages) to every parser.
+deep recursion, mutations of valid messages: ``core/interaction/fuzz.py``, the generator that
+``mcis bench robustness`` sends to a live graph too) to every parser.
 """
 
 import copy
@@ -28,33 +29,13 @@ import math
 import random
 
 from mcis_ros.core.config import SceneConfig
-from mcis_ros.core.interaction.balance import (
-    CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
+from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.fuzz import (
+    fuzz_texts, SAMPLE_DECISIONS, sample_plan, sample_snapshot)
 from mcis_ros.core.interaction.ids import check_id, id_problem, MAX_ID_LENGTH
 from mcis_ros.core.interaction.wire import (
     MAX_CLIP, MessageError, parse_decisions, parse_tracked, Rejections)
 import pytest
-
-
-def _snapshot(clip: int = 5) -> SceneSnapshot:
-    chars = {f'c{i}': CharacterState(False, i, (1.5 * i, 0.3 * (i % 2)), 0.1 * i)
-             for i in range(6)}
-    snap = SceneSnapshot(clip, chars, [('c0', 'c1'), ('c2', 'c3'), ('c4', 'c5')], {}, 0)
-    plan = plan_rebalance(snap, SceneConfig())
-    for group, pose in plan.spawn:
-        for j, c in enumerate(group):
-            chars[c] = CharacterState(True, 6 + j, (pose[0], pose[1]), pose[2])
-    return SceneSnapshot(clip, chars, list(plan.groups), dict(plan.clusters),
-                         plan.next_cluster_id)
-
-
-def _plan(clip: int = 5) -> RebalancePlan:
-    chars = {f'c{i}': CharacterState(False, i, (1.5 * i, 0.3 * (i % 2)), 0.0) for i in range(6)}
-    snap = SceneSnapshot(clip, chars, [('c0', 'c1'), ('c2', 'c3'), ('c4', 'c5')], {}, 0)
-    return plan_rebalance(snap, SceneConfig())
-
-
-DECISIONS = json.dumps({'clip': 5, 'policy': 'keep', 'decisions': {'0': 1, '3': 2}})
 
 
 def _parsers():
@@ -82,10 +63,10 @@ def test_ids_follow_the_ros_name_token_rule_with_a_reason():
 
 
 def test_valid_messages_round_trip():
-    snap, plan = _snapshot(), _plan()
+    snap, plan = sample_snapshot(), sample_plan()
     assert SceneSnapshot.from_json(snap.to_json()) == snap
     assert RebalancePlan.from_json(plan.to_json()) == plan
-    assert parse_decisions(DECISIONS) == (5, {0: 1, 3: 2})
+    assert parse_decisions(SAMPLE_DECISIONS) == (5, {0: 1, 3: 2})
     assert parse_tracked('c0 late c2') == ['c0', 'late', 'c2']
     assert parse_tracked('') == []
 
@@ -124,7 +105,7 @@ def test_reported_crashes_are_refusals_with_the_reason(parser, text, reason):
 
 
 def test_snapshot_and_plan_fields_are_checked_strictly():
-    snap = json.loads(_snapshot().to_json())
+    snap = json.loads(sample_snapshot().to_json())
     cases = [
         (('characters', 'c0', 'pelvis_xz'), [1e308, 0.0], 'pelvis_xz: not a number in'),
         (('characters', 'c0', 'pelvis_xz'), [0.0], 'pelvis_xz: must have 2'),
@@ -148,7 +129,7 @@ def test_snapshot_and_plan_fields_are_checked_strictly():
     doc['characters']['7'] = doc['characters'].pop('c0')
     with pytest.raises(MessageError, match='characters: not a valid id'):
         SceneSnapshot.from_json(json.dumps(doc))
-    plan = json.loads(_plan().to_json())
+    plan = json.loads(sample_plan().to_json())
     plan['spawn'][0]['pose'] = [1.0, 2.0, 'x']
     with pytest.raises(MessageError, match='spawn pose: not a number'):
         RebalancePlan.from_json(json.dumps(plan))
@@ -170,86 +151,11 @@ def test_rejections_count_by_kind_and_reason():
                           'dropped: trajectory: malformed': 1}
 
 
-# ---------------------------------------------------------------------------------- fuzzing
-ATOMS = [0, 1, -1, 2, 3, 2 ** 31, 2 ** 63, -2 ** 70, 0.5, -1e308, 1e308, 1e-320, True, False,
-         None, '', 'c0', 'c1', 'virtual_0', '7', 'a-b', 'é', '{x}', 'x' * 300, '0', '-1',
-         '2147483648', 'keep']
-
-
-def _random_value(rng: random.Random, depth: int):
-    roll = rng.random()
-    if depth <= 0 or roll < 0.4:
-        return rng.choice(ATOMS)
-    if roll < 0.7:
-        return [_random_value(rng, depth - 1) for _ in range(rng.randrange(5))]
-    return {str(rng.choice(ATOMS)): _random_value(rng, depth - 1)
-            for _ in range(rng.randrange(5))}
-
-
-def _mutate(rng: random.Random, doc):
-    """Replace, drop or retype one node of a JSON document (a deep copy)."""
-    doc = copy.deepcopy(doc)
-    parents = []
-
-    def walk(node):
-        if isinstance(node, dict):
-            for k in list(node):
-                parents.append((node, k))
-                walk(node[k])
-        elif isinstance(node, list):
-            for i in range(len(node)):
-                parents.append((node, i))
-                walk(node[i])
-    walk(doc)
-    if not parents:
-        return _random_value(rng, 3)
-    for _ in range(rng.randrange(1, 4)):
-        parent, key = rng.choice(parents)
-        action = rng.random()
-        try:
-            if action < 0.2 and isinstance(parent, dict):
-                del parent[key]
-            elif action < 0.3 and isinstance(parent, list):
-                parent.append(rng.choice(ATOMS))
-            else:
-                parent[key] = _random_value(rng, 3)
-        except (KeyError, IndexError):
-            pass
-    return doc
-
-
-def _texts(rng: random.Random, n: int):
-    valid = [json.loads(_snapshot().to_json()), json.loads(_plan().to_json()),
-             json.loads(DECISIONS)]
-    raw = ['[' * 100_000, '{"a":' * 100_000, ']' * 10, 'NaN', 'Infinity', '-Infinity',
-           '{"clip": NaN}', '1e999', '9' * 5000, '', ' ', 'null', 'true', '"x"', '{', '{}',
-           '\x00', '\ud800', 'c0 ' * 5000, ' '.join(['c0'] * 3)]
-    yield from raw
-    for i in range(n):
-        kind = i % 4
-        if kind == 0:
-            text = json.dumps(_random_value(rng, rng.randrange(1, 6)))
-        elif kind == 1:
-            text = json.dumps(_mutate(rng, rng.choice(valid)))
-        elif kind == 2:  # a valid message cut short, or a character changed
-            text = json.dumps(rng.choice(valid))
-            cut = rng.randrange(len(text))
-            text = text[:cut] if rng.random() < 0.5 else \
-                text[:cut] + rng.choice('[]{}",:0e-.NI ') + text[cut + 1:]
-        else:
-            depth = rng.randrange(1, 3000)
-            text = rng.choice('[{') * depth if rng.random() < 0.5 else \
-                '[' * depth + '1' + ']' * depth
-            if text.startswith('{'):
-                text = '{"a":' * depth + '1' + '}' * depth
-        yield text
-
-
 def test_fuzzed_texts_are_parsed_or_refused_with_a_value_error():
     rng = random.Random(15)
     parsed = dict.fromkeys(_parsers(), 0)
     refused = dict.fromkeys(_parsers(), 0)
-    texts = list(_texts(rng, 4000))
+    texts = list(fuzz_texts(rng, 4000))
     assert len(texts) >= 4000
     for text in texts:
         for kind, parser in _parsers().items():

@@ -29,6 +29,7 @@ import math
 
 from mcis_ros.core.config import (
     leaves, LiveConfig, PlannerNodeConfig, SceneConfig, VisualizerConfig)
+from mcis_ros.core.interaction.fuzz import REPORTED_IDS
 from mcis_ros.core.interaction.ids import check_id
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
@@ -42,7 +43,6 @@ from std_msgs.msg import String
 
 pytestmark = pytest.mark.ros
 TIMEOUT_S = 30.0
-REPORTED_IDS = ('7', 'a-b', '\u00e9', '{x}', 'x' * 300)
 
 
 def test_spawn_requests_say_what_is_wrong_with_the_id():
