@@ -198,7 +198,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         stop = threading.Event()
         sampler = threading.Thread(target=watch.sample, args=(stop,), daemon=True)
         sampler.start()
-        probes = _start_probes(namespace, sorted(sampled), Path(tmp), duration_s, rt_priority)
+        probes = start_probes(namespace, sorted(sampled), Path(tmp), duration_s, rt_priority)
         trace: Dict[str, object] = {}
         tracer = None
         if sched_trace_s > 0:
@@ -210,23 +210,17 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             with contextlib.redirect_stdout(sys.stderr):
                 summary = runner.run()
         finally:
-            for _, proc in probes.values():
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+            stop_probes(probes)
         stop.set()
         sampler.join(timeout=3.0)
         probe_waits = None
         if tracer is not None:
             tracer.join(timeout=sched_trace_s + 120.0)
             probe_waits = _probe_waits(trace, watch, probes, sched_trace_s)
-        probed = _probe_rows(probes, 'normal', runner.t0, window)
+        probed = probe_rows(probes, 'normal', runner.t0, window)
         if probed is None:
             probed = np.zeros((0, 3), np.int64)
-        probed_rt = _probe_rows(probes, 'rt', runner.t0, window)
+        probed_rt = probe_rows(probes, 'rt', runner.t0, window)
     if not summary['ok'] and summary.get('error'):
         raise BenchError(f'live run failed: {summary["error"]}')
     record = {'characters': characters, 'duration_s': duration_s, 'warmup_s': warmup_s}
@@ -318,8 +312,8 @@ def _measures(watch: _Watch, summary: Dict[str, object], resolved, fps: float,
     }
 
 
-def _start_probes(namespace: str, ids: List[str], tmp: Path, duration_s: int,
-                  rt_priority: int) -> Dict[str, Tuple[Path, subprocess.Popen]]:
+def start_probes(namespace: str, ids: List[str], tmp: Path, duration_s: int,
+                 rt_priority: int) -> Dict[str, Tuple[Path, subprocess.Popen]]:
     """
     Start the latency probes: {'normal' | 'rt': (their output file, process)}.
 
@@ -358,8 +352,19 @@ def _probe_waits(trace: Dict[str, object], watch: _Watch, probes, seconds: float
     return waits
 
 
-def _probe_rows(probes, key: str, t0: Optional[float],
-                window: Tuple[float, float]) -> Optional[np.ndarray]:
+def stop_probes(probes: Dict[str, Tuple[Path, subprocess.Popen]]) -> None:
+    """Stop the probes of :func:`start_probes` (SIGINT: each writes its file), kill a hung one."""
+    for _, proc in probes.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def probe_rows(probes, key: str, t0: Optional[float],
+               window: Tuple[float, float]) -> Optional[np.ndarray]:
     """Return the probe's rows inside the window; None when it did not run."""
     if key not in probes or probes[key][1].returncode == 3:
         return None  # not asked for, or SCHED_FIFO refused (the probe said so)

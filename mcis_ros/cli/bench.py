@@ -25,7 +25,8 @@ from typing import Dict, Optional
 
 from mcis_ros.bench import STEPS_TABLE
 from mcis_ros.cli.common import (
-    CliError, fifo_priority, non_negative_int, positive_int, print_json, unit_fraction)
+    CliError, fifo_priority, non_negative_int, positive_float, positive_int, print_json,
+    unit_fraction)
 from mcis_ros.core.config import MODEL_BACKENDS, PLANNER_POLICIES, SPACINGS
 from mcis_ros.ros.sched_trace import perf_missing
 
@@ -115,6 +116,31 @@ def register(sub) -> None:
                     help='parameter override of every run, as mcis scene --param')
     cp.add_argument('--json', action='store_true')
     cp.set_defaults(func=_bench_capacity)
+    rb = bsub.add_parser(
+        'robustness', help='a seeded fuzz run of bad inputs against the live graph',
+        description='Run the real node graph (as mcis bench live) with --characters '
+                    'characters for --duration seconds and, after --warmup seconds, send bad '
+                    'inputs at --rate per second until 8 s before the end: add_character and '
+                    'remove_character requests with bad ids and spawn poses, set_parameters '
+                    'with invalid types and values on every float and integer parameter of '
+                    'the four nodes, and fuzzed texts on every JSON topic the nodes take '
+                    '(mcis_ros/bench/robustness.py), with a valid join and leave every 20 s. '
+                    'Report crashes, restarts, unrefused inputs (bad requests answered as '
+                    'successful, bad messages not counted as dropped on /diagnostics), the '
+                    'valid requests that failed, and the minimum joint-state rate (messages '
+                    'per 1 s window at a subscriber after the warm-up); targets_met: 0, 0, 0 '
+                    'and >= 29 Hz. The same --seed sends the same inputs per channel.')
+    rb.add_argument('--seed', type=non_negative_int, default=15, help='seed (default 15)')
+    rb.add_argument('--duration', type=positive_int, default=120,
+                    help='seconds streamed (default 120)')
+    rb.add_argument('--warmup', type=non_negative_int, default=10,
+                    help='seconds before the first input (default 10)')
+    rb.add_argument('--characters', type=positive_int, default=7,
+                    help='real characters (default 7: an odd count keeps a virtual one)')
+    rb.add_argument('--rate', type=positive_float, default=25.0,
+                    help='bad inputs per second, at most (default 25)')
+    rb.add_argument('--json', action='store_true')
+    rb.set_defaults(func=_bench_robustness)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -250,6 +276,14 @@ def _bench_capacity(args) -> int:
     from mcis_ros.bench.capacity import capacity_bench
     return _emit(capacity_bench(args.duration, args.warmup, args.lowest, args.highest,
                                 args.resolution, args.param), args.json)
+
+
+def _bench_robustness(args) -> int:
+    if args.duration > 3600:
+        raise CliError(f'--duration {args.duration}: at most 3600 s')
+    from mcis_ros.bench.robustness import robustness_bench
+    return _emit(robustness_bench(args.seed, args.duration, args.warmup, args.characters,
+                                  args.rate), args.json)
 
 
 def _bench_messages(args) -> int:

@@ -28,6 +28,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcis_ros.core.interaction import wire
+from mcis_ros.core.interaction.balance import MAX_ANGLE_RAD
 from mcis_ros.core.interaction.ids import check_id
 from mcis_ros.core.motion.kinematics import forward_kinematics
 from mcis_ros.core.motion.skeleton import Skeleton
@@ -133,7 +134,13 @@ def parse_decisions(text: str) -> Tuple[int, Dict[int, int]]:
 
 
 def parameter_values(params: Sequence[Parameter]) -> Dict[str, object]:
-    """Return {name: python value} of rcl_interfaces/Parameter messages."""
+    """
+    Return {name: python value} of rcl_interfaces/Parameter messages (a service's request).
+
+    Each must hold one bool, integer, double or string; any other value type (no value, an
+    array, a type that is no ParameterType) raises ValueError naming the parameter: read as
+    absent, an id of type 11 made add_character join a new character.
+    """
     out = {}
     for p in params:
         t = p.value.type
@@ -145,8 +152,13 @@ def parameter_values(params: Sequence[Parameter]) -> Dict[str, object]:
             out[p.name] = str(p.value.string_value)
         elif t == ParameterType.PARAMETER_BOOL:
             out[p.name] = bool(p.value.bool_value)
+        elif t == ParameterType.PARAMETER_NOT_SET:
+            raise ValueError(f'{p.name}: no value (PARAMETER_NOT_SET)')
+        elif ParameterType.PARAMETER_BYTE_ARRAY <= t <= ParameterType.PARAMETER_STRING_ARRAY:
+            raise ValueError(f'{p.name}: an array (parameter type {t}) where one value is '
+                             'expected')
         else:
-            out[p.name] = None
+            raise ValueError(f'{p.name}: invalid parameter type {t} (not a ParameterType)')
     return out
 
 
@@ -155,7 +167,8 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     Return (id, pose) of an add_character request; raises ValueError with the reason.
 
     The id follows the id rule (``core.interaction.ids``); the pose is REP-103 ``x``, ``y``
-    (m, world) and ``yaw`` (rad, any finite angle, wrapped to [-pi, pi]), converted to the motion
+    (m, world) and ``yaw`` (rad, at most ``MAX_ANGLE_RAD`` = 1000 in size, as a heading in a
+    message; wrapped to [-pi, pi]), converted to the motion
     frame's (x, z, heading) = (y, x, yaw). The scene refuses a pose beyond
     ``spawn_radius_m`` and an id that is taken.
     """
@@ -176,6 +189,8 @@ def spawn_request(values: Dict[str, object]) -> Tuple[Optional[str], Optional[Tu
     if not all(math.isfinite(float(v)) for v in nums):
         raise ValueError('malformed pose: x, y and yaw must be finite')
     x, y, yaw = (float(v) for v in nums)
+    if not abs(yaw) <= MAX_ANGLE_RAD:  # as a heading in a message; 1e308 wraps to noise
+        raise ValueError(f'yaw must be within +-{MAX_ANGLE_RAD:g} rad, got {yaw:g}')
     return cid, (y, x, math.remainder(yaw, math.tau))  # the scene bounds x and y
 
 

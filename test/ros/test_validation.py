@@ -15,9 +15,11 @@
 """
 Validation at the ROS boundary (issue 15): requests and messages a node refuses and survives.
 
-Without nodes: ``spawn_request`` answers the reported ids with what is wrong, every id the id
-rule takes makes valid topic names (rclpy's own check) and the reported ones do not, and every
-float parameter's descriptor and ``replace_dotted`` refuse non-finite and huge values. Over
+Without nodes: ``spawn_request`` answers the reported ids with what is wrong, and a request
+parameter of no usable type and a yaw beyond the heading bound too (both found by ``mcis bench
+robustness``); every id the id rule takes makes valid topic names (rclpy's own check) and the
+reported ones do not, and every float parameter's descriptor and ``replace_dotted`` refuse
+non-finite and huge values. Over
 real DDS: a ``set_parameters`` request with a value type that is no ``ParameterType`` is
 refused with a reason and the node keeps answering (it exited with code 2 before), and
 malformed messages on every JSON topic are dropped and counted by reason on ``/diagnostics``
@@ -57,6 +59,28 @@ def test_spawn_requests_say_what_is_wrong_with_the_id():
     cid, pose = conv.spawn_request({'id': 'g1', 'x': 1.0, 'y': 2.0, 'yaw': 7.0})
     assert cid == 'g1' and pose[:2] == (2.0, 1.0)
     assert pose[2] == pytest.approx(7.0 - 2.0 * math.pi)  # wrapped to [-pi, pi]
+
+
+@pytest.mark.parametrize('type_', [
+    ParameterType.PARAMETER_NOT_SET, 10, 11, 255, ParameterType.PARAMETER_BYTE_ARRAY,
+    ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_STRING_ARRAY])
+def test_a_request_parameter_without_one_usable_value_is_refused_not_taken_as_absent(type_):
+    # Found by mcis bench robustness: an id of type 11 (or NOT_SET, or an array) read as no id
+    # at all, and add_character answered id=c3: a new character joined on a bad request.
+    param = Parameter(name='id', value=ParameterValue(type=type_))
+    with pytest.raises(ValueError, match=r'^id: '):
+        conv.parameter_values([param])
+    good = Parameter(name='id', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                     string_value='late'))
+    assert conv.parameter_values([good]) == {'id': 'late'}
+
+
+def test_a_spawn_yaw_beyond_the_heading_bound_is_refused():
+    # Found by mcis bench robustness: yaw = -1e308 was taken (wrapped to a meaningless angle).
+    for yaw in (1e308, -1e308, 1000.5):
+        with pytest.raises(ValueError, match=r'^yaw must be within'):
+            conv.spawn_request({'id': 'g1', 'x': 1.0, 'y': 2.0, 'yaw': yaw})
+    assert conv.spawn_request({'id': 'g1', 'x': 1.0, 'y': 2.0, 'yaw': -999.0})[1] is not None
 
 
 def test_the_id_rule_makes_valid_topic_names_and_the_reported_ids_do_not():

@@ -28,7 +28,7 @@ import copy
 import json
 import math
 import random
-from typing import Any, Iterator, List, Optional
+from typing import Any, Iterator, List, Optional, Tuple
 
 from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.balance import (
@@ -146,3 +146,18 @@ def fuzz_texts(rng: random.Random, n: Optional[int] = None) -> Iterator[str]:
             if text.startswith('{'):
                 text = '{"a":' * depth + '1' + '}' * depth
         yield text
+
+
+def _limit_texts() -> Tuple[str, ...]:
+    """Return texts beyond the limits of every message kind: an empty list, 1e999, huge lists."""
+    snap = json.loads(sample_snapshot().to_json())
+    snap['groups'] = [['c0', 'c1']] * 5000
+    plan = json.loads(sample_plan().to_json())
+    plan['groups'] = [['c0', 'c1']] * 5000
+    decisions = {'clip': 5, 'decisions': {str(i): 0 for i in range(5000)}}
+    return ('[]', '1e999', '{"clip": 1e999}', '{not json', SPOOFED_TRACKED, json.dumps(snap),
+            json.dumps(plan), json.dumps(decisions), json.dumps(list(range(100_000))))
+
+
+# The first texts the fuzz bench sends on every topic (then those of fuzz_texts)
+LIMIT_TEXTS = _limit_texts()

@@ -1,0 +1,833 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``mcis bench robustness``: a seeded, time-bounded fuzz run of bad inputs against the live graph.
+
+The scene runner (:mod:`mcis_ros.ros.runner`) starts and supervises the four nodes as ``mcis
+scene`` does; a latency probe (:mod:`mcis_ros.ros.probe`, started as ``mcis bench live``
+starts it) takes c0's joint states. After the warm-up a fuzzer (a node of its own, in a
+private context) sends bad inputs at a steady rate on nine channels, each with a generator
+seeded from ``--seed`` and the channel's name, taken in turn:
+
+- the synthesis node's services (one request in flight): ``add_character`` with ids that are
+  not character ids, non-string ids, duplicates of real and of virtual ids, bad spawn poses
+  (inf, nan, 1e308, beyond ``scene.spawn_radius_m``, incomplete, not numbers), value types that
+  are no ``ParameterType`` and unknown parameters; ``remove_character`` with unknown, invalid
+  and virtual ids;
+- ``set_parameters`` (and ``set_parameters_atomically``) of each node (one request in flight
+  per node) on its writable float and integer parameters: value types that are no
+  ``ParameterType``, wrong types, inf and nan, +-1e308 (an integer: +-2^63, where its range
+  ends on that side) and values beyond the descriptor's range;
+- each JSON topic the nodes take (``scene_state``, ``clusters``, ``decisions``,
+  ``characters/tracked``): the texts of :func:`mcis_ros.core.interaction.fuzz.fuzz_texts`
+  (the generator of ``test/core/test_wire.py``) that the topic's parser refuses, after
+  ``[]``, ``1e999`` and lists beyond the limits; one text per topic every 0.2 s at most, and
+  on a latched topic not within 0.12 s of the graph's own message (a depth-1 reader keeps
+  one of two messages that arrive together).
+
+Valid joins and leaves run meanwhile (the runner's join and leave events, every 20 s). The
+record counts per input kind what was sent, refused, taken (``unrefused``: a bad request
+answered as successful) and unanswered; per node the messages it should have dropped (sent
+on the topics it subscribes to, from the graph) against the growth of its ``bad_messages``
+on ``/diagnostics``; crashes (node exits, and the synthesis node's worker or stream process
+reported stopped) and restarts; the valid requests that failed; the joint-state stream's
+messages per 1 s window at the probe after the warm-up (its minimum) and the underruns.
+"""
+
+import contextlib
+import itertools
+import math
+import os
+from pathlib import Path
+import random
+import sys
+import tempfile
+import threading
+import time
+from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from mcis_ros.bench import BenchError
+from mcis_ros.bench.live import probe_rows, start_probes, stop_probes
+from mcis_ros.core.interaction import fuzz
+from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.wire import parse_decisions, parse_tracked
+from mcis_ros.ros import qos, topics
+from mcis_ros.ros import runner as scene_runner
+from mcis_ros.ros.param_file import node_leaves
+from mcis_ros.ros.params import INT64_MAX, INT64_MIN
+import numpy as np
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+NAMESPACE = 'mcis'
+MIN_RATE_HZ = 29.0          # the target: joint states per 1 s window at a subscriber
+SETTLE_S = 8.0              # the run's last seconds: no input; the drop counters catch up
+ANSWER_TIMEOUT_S = 20.0     # a request unanswered this long counts as unanswered
+TOPIC_GAP_S = 0.2           # between two texts on one topic
+QUIET_S = 0.12              # no text on a latched topic this soon after the graph's own one
+VALID_PERIOD_S = 20.0       # a valid join, and its leave half a period later
+EXAMPLES = 10               # unrefused inputs kept in the record
+CLEANUP = 'cleanup'         # not an input: the leave of a wrongly taken join
+INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
+REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
+                 'add_duplicate_virtual_id', 'add_bad_pose', 'add_pose_beyond_radius',
+                 'add_invalid_type', 'add_unknown_parameter', 'remove_unknown_id',
+                 'remove_bad_id', 'remove_virtual_id')
+PARAM_KINDS = ('param_invalid_type', 'param_wrong_type', 'param_non_finite', 'param_huge',
+               'param_out_of_range')
+# topic: (its parser, its QoS); the nodes that take it come from the graph
+TOPICS: Dict[str, Tuple[Callable[[str], Any], Callable[[], Any]]] = {
+    topics.SCENE_STATE: (SceneSnapshot.from_json, qos.events),
+    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched),
+    topics.DECISIONS: (parse_decisions, qos.events),
+    topics.TRACKED: (parse_tracked, qos.latched),
+}
+LATCHED = (topics.CLUSTERS, topics.TRACKED)
+Request = Tuple[str, str, List[Parameter]]   # (kind, target, parameters)
+
+
+def message_kind(topic: str) -> str:
+    """Return the input kind of a text on ``topic`` (``msg_scene_state``, ``msg_tracked``...)."""
+    return 'msg_' + topic.rsplit('/', 1)[-1]
+
+
+def all_kinds() -> Tuple[str, ...]:
+    """Return every input kind the bench sends (the keys of the record's ``kinds``)."""
+    return REQUEST_KINDS + PARAM_KINDS + tuple(message_kind(t) for t in TOPICS)
+
+
+# ---------------------------------------------------------------------- the inputs
+def _value(type_: int, value: Any = None) -> ParameterValue:
+    """Return a ParameterValue of ``type_`` holding ``value`` (none for a type that is not one)."""
+    v = ParameterValue(type=type_)
+    field = {ParameterType.PARAMETER_BOOL: 'bool_value',
+             ParameterType.PARAMETER_INTEGER: 'integer_value',
+             ParameterType.PARAMETER_DOUBLE: 'double_value',
+             ParameterType.PARAMETER_STRING: 'string_value',
+             ParameterType.PARAMETER_BYTE_ARRAY: 'byte_array_value',
+             ParameterType.PARAMETER_BOOL_ARRAY: 'bool_array_value',
+             ParameterType.PARAMETER_INTEGER_ARRAY: 'integer_array_value',
+             ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array_value',
+             ParameterType.PARAMETER_STRING_ARRAY: 'string_array_value'}.get(type_)
+    if field is not None:
+        setattr(v, field, value)
+    return v
+
+
+def _typed(value: Any) -> ParameterValue:
+    """Return ``value`` (a Python value of :data:`fuzz.NON_STRING_IDS`) as its ParameterValue."""
+    if value is None:
+        return _value(ParameterType.PARAMETER_NOT_SET)
+    if isinstance(value, bool):
+        return _value(ParameterType.PARAMETER_BOOL, value)
+    if isinstance(value, int):
+        return _value(ParameterType.PARAMETER_INTEGER, value)
+    if isinstance(value, float):
+        return _value(ParameterType.PARAMETER_DOUBLE, value)
+    if all(isinstance(v, str) for v in value):
+        return _value(ParameterType.PARAMETER_STRING_ARRAY, list(value))
+    return _value(ParameterType.PARAMETER_INTEGER_ARRAY, list(value))
+
+
+def _param(name: str, value: ParameterValue) -> Parameter:
+    return Parameter(name=name, value=value)
+
+
+def _string(name: str, text: str) -> Parameter:
+    return _param(name, _value(ParameterType.PARAMETER_STRING, text))
+
+
+def _double(name: str, x: float) -> Parameter:
+    return _param(name, _value(ParameterType.PARAMETER_DOUBLE, float(x)))
+
+
+class _Scene:
+    """
+    What the fuzzer knows of the scene, from its scene states.
+
+    ``real``: the real ids of the first scene state that are still there (the valid joins
+    come and go); ``virtual``: the ids virtual in the last two scene states, none near a valid
+    join or leave (a join takes a virtual character over, a leave makes one: a request
+    naming it then may be valid).
+    """
+
+    def __init__(self):
+        self.first: Optional[List[str]] = None
+        self.real: List[str] = ['c0']
+        self.stable: List[str] = []
+        self.last_virtual: List[str] = []
+        self.spawn_radius_m = 100.0
+        self.fresh = 0
+        self.busy: List[Tuple[float, float]] = []   # monotonic spans around valid events
+        self.cleanups: List[str] = []               # ids a wrongly taken add_character gave
+
+    def update(self, real: List[str], virtual: List[str]) -> None:
+        """Take the ids of a scene state."""
+        if self.first is None:
+            self.first = real
+        self.real = [c for c in self.first if c in real] or self.real
+        self.stable = [c for c in virtual if c in self.last_virtual]
+        self.last_virtual = virtual
+
+    @property
+    def virtual(self) -> List[str]:
+        """Return the virtual ids a bad request may name now (none near a valid event)."""
+        now = time.monotonic()
+        return [] if any(a <= now <= b for a, b in self.busy) else self.stable
+
+    def fresh_id(self, prefix: str) -> str:
+        """Return an id that no character has (a valid one: the request's defect is elsewhere)."""
+        self.fresh += 1
+        return f'{prefix}{self.fresh}'
+
+
+def service_requests(rng: random.Random, scene: _Scene) -> Iterator[Request]:
+    """Yield bad add_character and remove_character requests, kinds in turn (without end)."""
+    while True:
+        kind = rng.choice(REQUEST_KINDS)
+        virtual = scene.virtual
+        if kind in ('add_duplicate_virtual_id', 'remove_virtual_id') and not virtual:
+            kind = kind.replace('virtual', 'real') if kind.startswith('add') else \
+                'remove_unknown_id'
+        pose = [_double(k, v) for k, v in zip(('x', 'y', 'yaw'), (1.0, -1.0, 0.5))]
+        if kind == 'add_bad_id':
+            params = [_string('id', rng.choice(fuzz.BAD_IDS))] + pose * rng.randrange(2)
+        elif kind == 'add_non_string_id':
+            params = [_param('id', _typed(rng.choice(fuzz.NON_STRING_IDS)))]
+        elif kind == 'add_duplicate_real_id':
+            params = [_string('id', rng.choice(scene.real))]
+        elif kind == 'add_duplicate_virtual_id':
+            params = [_string('id', rng.choice(virtual))]
+        elif kind == 'add_bad_pose':
+            values = [1.0, -1.0, 0.5]
+            for i in rng.sample(range(3), rng.randrange(1, 4)):
+                values[i] = rng.choice(fuzz.BAD_NUMBERS)
+            params = [_string('id', scene.fresh_id('fz_pose_'))]
+            roll = rng.random()
+            if roll < 0.6:
+                params += [_double(k, v) for k, v in zip(('x', 'y', 'yaw'), values)]
+            elif roll < 0.8:  # incomplete
+                params += [_double(k, 1.0) for k in rng.sample(('x', 'y', 'yaw'), 2)]
+            else:  # not numbers
+                params += [_string('x', 'north'), _double('y', 0.0),
+                           _param('yaw', _value(ParameterType.PARAMETER_BOOL, True))]
+        elif kind == 'add_pose_beyond_radius':
+            r = scene.spawn_radius_m * (1.0 + 2.0 * rng.random()) + 1.0
+            angle = rng.uniform(-math.pi, math.pi)
+            params = [_string('id', scene.fresh_id('fz_far_')), _double('x', r * math.cos(angle)),
+                      _double('y', r * math.sin(angle)), _double('yaw', 0.0)]
+        elif kind == 'add_invalid_type':
+            name = rng.choice(('id', 'x'))
+            params = [_param(name, _value(rng.choice(INVALID_TYPES)))]
+            if name == 'x':
+                params += [_double('y', 0.0), _double('yaw', 0.0)]
+        elif kind == 'add_unknown_parameter':
+            params = [_string('id', scene.fresh_id('fz_unknown_')),
+                      _double(rng.choice(('z', 'name', 'speed', '')), 1.0)]
+        elif kind == 'remove_unknown_id':
+            params = [_string('id', scene.fresh_id('nobody_'))]
+        elif kind == 'remove_bad_id':
+            roll = rng.random()
+            params = [_string('id', rng.choice(fuzz.BAD_IDS))] if roll < 0.4 else \
+                [_param('id', _typed(rng.choice(fuzz.NON_STRING_IDS)))] if roll < 0.7 else \
+                [_param('id', _value(rng.choice(INVALID_TYPES)))] if roll < 0.85 else \
+                [] if roll < 0.93 else [_string('id', 'c0'), _double('x', 1.0)]
+        else:  # remove_virtual_id
+            params = [_string('id', rng.choice(virtual))]
+        yield kind, 'add' if kind.startswith('add') else 'remove', params
+
+
+class ParamInfo:
+    """A writable float or integer parameter of a node and its range (from its descriptor)."""
+
+    def __init__(self, name: str, kind: type, lo: float, hi: float):
+        self.name, self.kind, self.lo, self.hi = name, kind, lo, hi
+
+
+def bad_parameter(rng: random.Random, p: ParamInfo) -> Tuple[str, ParameterValue]:
+    """Return (kind, value) of a value that ``p`` must refuse."""
+    kinds = ['param_invalid_type', 'param_wrong_type', 'param_out_of_range']
+    if p.kind is float:
+        kinds += ['param_non_finite', 'param_huge']
+    elif p.lo > INT64_MIN or p.hi < INT64_MAX:
+        kinds.append('param_huge')
+    kind = rng.choice(kinds)
+    if kind == 'param_invalid_type':
+        return kind, _value(rng.choice(INVALID_TYPES))
+    if kind == 'param_wrong_type':
+        t = ParameterType
+        wrong = [(t.PARAMETER_NOT_SET, None), (t.PARAMETER_STRING, '1'), (t.PARAMETER_BOOL, True),
+                 (t.PARAMETER_BYTE_ARRAY, [b'\x01']), (t.PARAMETER_DOUBLE_ARRAY, [1.0]),
+                 (t.PARAMETER_STRING_ARRAY, ['1']), (t.PARAMETER_INTEGER_ARRAY, [1])]
+        if p.kind is int:
+            wrong.append((t.PARAMETER_DOUBLE, float(max(p.lo, min(p.hi, 1))) + 0.5))
+        return kind, _value(*rng.choice(wrong))
+    if kind == 'param_non_finite':
+        return kind, _value(ParameterType.PARAMETER_DOUBLE,
+                            rng.choice((math.inf, -math.inf, math.nan)))
+    if kind == 'param_huge':
+        if p.kind is float:
+            return kind, _value(ParameterType.PARAMETER_DOUBLE, rng.choice((1e308, -1e308)))
+        sides = ([INT64_MAX] if p.hi < INT64_MAX else []) + \
+            ([INT64_MIN] if p.lo > INT64_MIN else [])
+        return kind, _value(ParameterType.PARAMETER_INTEGER, rng.choice(sides))
+    # out of range: beyond the descriptor's closed range (an open bound is its limit)
+    sides = ([1] if p.hi < (INT64_MAX if p.kind is int else math.inf) else []) + \
+        ([-1] if p.lo > (INT64_MIN if p.kind is int else -math.inf) else [])
+    side = rng.choice(sides) if sides else 1
+    if p.kind is float:
+        edge = p.hi if side > 0 else p.lo
+        return kind, _value(ParameterType.PARAMETER_DOUBLE,
+                            edge + side * max(1.0, abs(edge)) * (0.01 + rng.random()))
+    if not sides:  # an integer without a range: a wrong type instead
+        return 'param_wrong_type', _value(ParameterType.PARAMETER_STRING, 'many')
+    edge = int(p.hi if side > 0 else p.lo)
+    step = 1 + rng.randrange(1000)
+    return kind, _value(ParameterType.PARAMETER_INTEGER,
+                        max(INT64_MIN, min(INT64_MAX, edge + side * step)))
+
+
+def topic_texts(rng: random.Random, topic: str) -> Iterator[str]:
+    """Yield texts that the parser of ``topic`` refuses and a ROS string carries as they are."""
+    parser = TOPICS[topic][0]
+    for text in itertools.chain(fuzz.LIMIT_TEXTS, fuzz.fuzz_texts(rng)):
+        if '\x00' in text:
+            continue  # a ROS string ends at a NUL: not the text that was checked
+        try:
+            text.encode('utf-8')
+        except UnicodeEncodeError:
+            continue  # no ROS string holds it (rclpy refuses it before sending)
+        try:
+            parser(text)
+        except ValueError:
+            yield text
+
+
+# ---------------------------------------------------------------------- the counts
+class _Tally:
+    """Inputs by kind: sent, refused, unrefused (taken), unanswered; examples of the taken."""
+
+    def __init__(self):
+        # a text's fate is in the drop counters of the nodes that take it (dropped_messages)
+        self.kinds = {k: dict.fromkeys(('sent',) if k.startswith('msg_') else
+                                       ('sent', 'refused', 'unrefused', 'unanswered'), 0)
+                      for k in all_kinds()}
+        self.examples: List[Dict[str, str]] = []
+
+    def answer(self, kind: str, ok: Optional[bool], what: str, reason: str = '') -> None:
+        """Count the answer to one request (``ok`` None: none came)."""
+        row = self.kinds[kind]
+        key = 'unanswered' if ok is None else 'unrefused' if ok else 'refused'
+        row[key] += 1
+        if ok and len(self.examples) < EXAMPLES:
+            self.examples.append({'kind': kind, 'input': what[:300], 'answer': reason[:200]})
+
+
+def _describe(params: List[Parameter]) -> str:
+    """Return the parameters of a request in short (for the examples of the record)."""
+    out = []
+    for p in params:
+        v = p.value
+        value = {1: v.bool_value, 2: v.integer_value, 3: v.double_value, 4: v.string_value}.get(
+            v.type, '...')
+        out.append(f'{p.name}=<type {v.type}> {value!r}'[:80])
+    return ', '.join(out)
+
+
+class _Channel:
+    """One stream of inputs: the next one when ready (a free slot, a topic's gap passed)."""
+
+    def __init__(self, name: str, make: Iterator[Any], gap_s: float = 0.0):
+        self.name = name
+        self.make = make
+        self.gap_s = gap_s
+        self.last = -math.inf
+        self.pending: Optional[Tuple[Any, float, str, str]] = None  # future, t, kind, what
+
+
+class _Fuzzer:
+    """The node that sends the bad inputs (a thread of the bench; see the module docstring)."""
+
+    def __init__(self, seed: int, rate_hz: float, window: Tuple[float, float],
+                 runner: scene_runner.SceneRunner, diags: '_Diagnostics',
+                 spawn_radius_m: float):
+        self.seed = seed
+        self.rate_hz = rate_hz
+        self.window = window          # (start, stop) in runner seconds: inputs are sent inside
+        self.runner = runner
+        self.diags = diags
+        self.scene = _Scene()
+        self.scene.spawn_radius_m = spawn_radius_m
+        self.tally = _Tally()
+        self.expected: Dict[str, int] = {}     # node: messages it should have dropped
+        self.subscribers: Dict[str, List[str]] = {}
+        self.base: Dict[str, int] = {}
+        self.counted: Dict[str, Optional[int]] = {}
+        self.last_real: Dict[str, float] = {}  # topic: monotonic time of the graph's own
+        self.sent_s: Tuple[float, float] = (0.0, 0.0)
+        self.skipped = 0                       # ticks where no channel was ready
+        self.error: Optional[str] = None
+
+    # -------------------------------------------------------------- the thread
+    def run(self) -> None:
+        """Wait for the warm-up, send until the window ends, then let the counters settle."""
+        try:
+            while self.runner.t0 is None or self.runner.elapsed() < self.window[0] - 5.0:
+                if self.runner.stop_event.wait(0.1):
+                    return
+            self._session()
+        except Exception as exc:  # noqa: B902 - a bench that cannot fuzz says why and stops
+            self.error = f'{type(exc).__name__}: {exc}'
+            self.runner.stop('fuzzer failed')
+
+    def _session(self) -> None:
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('mcis_fuzz', namespace=f'/{NAMESPACE}', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def spin():
+            try:
+                executor.spin()
+            except ExternalShutdownException:
+                pass
+        spinner = threading.Thread(target=spin, name='mcis-fuzz-ros', daemon=True)
+        spinner.start()
+        try:
+            self._fuzz(node)
+        finally:
+            executor.shutdown(timeout_sec=2.0)
+            spinner.join(timeout=5.0)
+            node.destroy_node()
+            context.try_shutdown()
+
+    def _fuzz(self, node) -> None:
+        for topic in TOPICS:
+            node.create_subscription(String, topic, self._watcher(topic), TOPICS[topic][1]())
+        pubs = {t: node.create_publisher(String, t, TOPICS[t][1]()) for t in TOPICS}
+        services = {'add': node.create_client(SetParameters, topics.ADD_CHARACTER),
+                    'remove': node.create_client(SetParameters, topics.REMOVE_CHARACTER)}
+        setters = {n: (node.create_client(SetParameters, f'{n}/set_parameters'),
+                       node.create_client(SetParametersAtomically,
+                                          f'{n}/set_parameters_atomically'))
+                   for n in scene_runner.NODES}
+        for client in list(services.values()) + [c for pair in setters.values() for c in pair]:
+            if not client.wait_for_service(timeout_sec=30.0):
+                raise BenchError(f'service {client.srv_name} not available')
+        params = {n: self._writable(node, n) for n in scene_runner.NODES}
+        t0 = self.runner.t0
+        self.scene.busy = [(t0 + at - 2.0, t0 + at + 5.0) for at, _, _ in self.runner.events]
+        while self.runner.elapsed() < self.window[0]:
+            if self.runner.stop_event.wait(0.1):
+                return
+        self._subscribers(node)
+        missing = self.diags.wait_all(scene_runner.NODES, 15.0)
+        if missing:
+            raise BenchError(f'no diagnostics from {", ".join(missing)}')
+        self.base = {n: self.diags.bad(n) for n in scene_runner.NODES}
+        self.expected = dict.fromkeys(scene_runner.NODES, 0)
+
+        def rng(channel: str) -> random.Random:
+            return random.Random(f'{self.seed}:{channel}')
+        channels = [_Channel('services', service_requests(rng('services'), self.scene))]
+        for n in scene_runner.NODES:
+            if params[n]:
+                channels.append(_Channel(f'params:{n}', self._param_inputs(rng(n), n, params[n])))
+        for t in TOPICS:
+            channels.append(_Channel(f'topic:{t}', topic_texts(rng(t), t), TOPIC_GAP_S))
+        start = time.monotonic()
+        self.sent_s = (self.runner.elapsed(), self.runner.elapsed())
+        tick, turn = start, 0
+        while self.runner.elapsed() < self.window[1] and not self.runner.stop_event.is_set():
+            now = time.monotonic()
+            if now < tick:
+                time.sleep(min(tick - now, 0.05))
+                continue
+            tick = max(tick + 1.0 / self.rate_hz, now - 1.0)
+            for i in range(len(channels)):
+                ch = channels[(turn + i) % len(channels)]
+                if self._ready(ch, now):
+                    turn = (turn + i + 1) % len(channels)
+                    self._send(ch, now, services, setters, pubs)
+                    break
+            else:
+                self.skipped += 1
+        self.sent_s = (self.sent_s[0], self.runner.elapsed())
+        # the answers still to come, then the drop counters (diagnostics come once a second)
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        while any(ch.pending for ch in channels) and time.monotonic() < deadline:
+            for ch in channels:
+                self._ready(ch, time.monotonic())
+            time.sleep(0.05)
+        for ch in channels:
+            if ch.pending:
+                self._ready(ch, math.inf)
+        end = self.runner.t0 + self.runner.duration_s - 1.5
+        while time.monotonic() < end and not self.runner.stop_event.is_set():
+            if all(self.diags.bad(n) - self.base[n] >= self.expected[n] for n in self.base):
+                time.sleep(1.5)  # one more diagnostics round: nothing counted twice
+                break
+            time.sleep(0.1)
+        self.counted = {n: self.diags.bad(n) - self.base[n] for n in self.base}
+
+    # -------------------------------------------------------------- setup
+    def _watcher(self, topic: str) -> Callable[[String], None]:
+        parser = TOPICS[topic][0]
+
+        def on_message(msg: String) -> None:
+            try:
+                value = parser(msg.data)
+            except ValueError:
+                return  # one of ours
+            self.last_real[topic] = time.monotonic()
+            if topic == topics.SCENE_STATE:
+                chars = value.characters
+                self.scene.update(sorted(c for c, s in chars.items() if not s.virtual),
+                                  sorted(c for c, s in chars.items() if s.virtual))
+        return on_message
+
+    def _call(self, client, request, timeout: float = 10.0):
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if not future.done():
+            client.remove_pending_request(future)
+            raise BenchError(f'no answer from {client.srv_name} within {timeout:g} s')
+        return future.result()
+
+    def _writable(self, node, name: str) -> List[ParamInfo]:
+        """Return the node's writable float and integer parameters with their ranges."""
+        kinds = {k: leaf.kind for k, leaf in node_leaves(name).items()
+                 if leaf.kind in (float, int)}
+        client = node.create_client(DescribeParameters, f'{name}/describe_parameters')
+        if not client.wait_for_service(timeout_sec=30.0):
+            raise BenchError(f'service {client.srv_name} not available')
+        names = sorted(kinds)
+        described = self._call(client, DescribeParameters.Request(names=names)).descriptors
+        out = []
+        for key, d in zip(names, described):
+            if d.read_only:
+                continue
+            if kinds[key] is float and d.floating_point_range:
+                r = d.floating_point_range[0]
+                out.append(ParamInfo(key, float, r.from_value, r.to_value))
+            elif kinds[key] is float:
+                out.append(ParamInfo(key, float, -math.inf, math.inf))
+            elif d.integer_range:
+                r = d.integer_range[0]
+                out.append(ParamInfo(key, int, r.from_value, r.to_value))
+            else:
+                out.append(ParamInfo(key, int, INT64_MIN, INT64_MAX))
+        node.destroy_client(client)
+        return out
+
+    def _subscribers(self, node) -> None:
+        """Find which of the four nodes take each topic (the graph's subscriptions)."""
+        for topic in TOPICS:
+            full = f'/{NAMESPACE}/{topic}'
+            names = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(full)
+                            if i.node_name in scene_runner.NODES
+                            and i.node_namespace == f'/{NAMESPACE}'})
+            if not names:
+                raise BenchError(f'no node of the graph subscribes to {full}')
+            self.subscribers[topic] = names
+
+    def _param_inputs(self, rng: random.Random, node: str,
+                      params: List[ParamInfo]) -> Iterator[Tuple[str, bool, Parameter]]:
+        while True:
+            p = rng.choice(params)
+            kind, value = bad_parameter(rng, p)
+            yield kind, rng.random() < 0.25, _param(p.name, value)
+
+    # -------------------------------------------------------------- sending
+    def _ready(self, ch: _Channel, now: float) -> bool:
+        """Take a channel's answer if it came; return whether it can send now."""
+        if ch.pending is not None:
+            future, t, kind, what = ch.pending
+            if future.done():
+                ch.pending = None
+                self._answered(kind, what, future.result())
+            elif now - t > ANSWER_TIMEOUT_S:
+                ch.pending = None
+                if kind != CLEANUP:
+                    self.tally.answer(kind, None, what)
+            else:
+                return False
+        if ch.name.startswith('topic:'):
+            topic = ch.name[len('topic:'):]
+            if now - ch.last < ch.gap_s:
+                return False
+            if topic in LATCHED and now - self.last_real.get(topic, -math.inf) < QUIET_S:
+                return False
+        return True
+
+    def _answered(self, kind: str, what: str, response) -> None:
+        if kind == CLEANUP:
+            return
+        if isinstance(response, SetParametersAtomically.Response):
+            results = [response.result]
+        else:
+            results = list(response.results)
+        ok = bool(results) and all(r.successful for r in results)
+        reason = '; '.join(r.reason for r in results)
+        self.tally.answer(kind, ok, what, reason)
+        if ok and kind.startswith('add') and reason.startswith('id='):
+            self.scene.cleanups.append(reason[3:])
+
+    def _send(self, ch: _Channel, now: float, services, setters, pubs) -> None:
+        ch.last = now
+        if ch.name == 'services' and self.scene.cleanups:
+            # not an input: a wrongly taken join leaves again (it was counted when taken)
+            params = [_string('id', self.scene.cleanups.pop(0))]
+            ch.pending = (services['remove'].call_async(SetParameters.Request(parameters=params)),
+                          now, CLEANUP, '')
+            return
+        if ch.name == 'services':
+            kind, target, params = next(ch.make)
+            request = SetParameters.Request(parameters=params)
+            ch.pending = (services[target].call_async(request), now, kind,
+                          f'{target}_character({_describe(params)})')
+        elif ch.name.startswith('params:'):
+            node = ch.name[len('params:'):]
+            kind, atomic, param = next(ch.make)
+            if atomic:
+                future = setters[node][1].call_async(
+                    SetParametersAtomically.Request(parameters=[param]))
+            else:
+                future = setters[node][0].call_async(SetParameters.Request(parameters=[param]))
+            ch.pending = (future, now, kind, f'{node}: {_describe([param])}')
+        else:
+            topic = ch.name[len('topic:'):]
+            pubs[topic].publish(String(data=next(ch.make)))
+            for n in self.subscribers[topic]:
+                self.expected[n] += 1
+            kind = message_kind(topic)
+        self.tally.kinds[kind]['sent'] += 1
+
+
+class _Diagnostics:
+    """Each node's ``bad_messages`` (kept over a restart) and the synthesis node's health."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.latest: Dict[str, Dict[str, str]] = {}
+        self.folded: Dict[str, Dict[str, int]] = {}
+        self.stopped: Dict[str, int] = {'worker': 0, 'stream': 0}
+        self.synthesis_marks: Dict[str, Dict[str, str]] = {}
+
+    def on_message(self, topic: str, data: bytes, elapsed: float, window: Tuple[float, float]):
+        """Take one ``/diagnostics`` message (the runner's on_message hook)."""
+        for status in deserialize_message(data, DiagnosticArray).status:
+            if not status.name.startswith('mcis: '):
+                continue
+            node = status.name[len('mcis: '):]
+            values = {kv.key: kv.value for kv in status.values}
+            with self.lock:
+                old = self.latest.get(node, {})
+                fold = self.folded.setdefault(node, {})
+                for key in ('bad_messages', 'underruns'):
+                    before, now = _int(old.get(key)), _int(values.get(key))
+                    if now < before:  # a restarted node counts from zero
+                        fold[key] = fold.get(key, 0) + before
+                self.latest[node] = values
+                if node == 'synthesis':
+                    for flag, name in (('worker_alive', 'worker'), ('stream_alive', 'stream')):
+                        if values.get(flag) == 'False' and old.get(flag) != 'False':
+                            self.stopped[name] += 1
+                    if elapsed >= window[0]:
+                        self.synthesis_marks.setdefault('start', values)
+                        if elapsed <= window[1] + 1.5:
+                            self.synthesis_marks['end'] = values
+
+    def total(self, node: str, key: str) -> int:
+        """Return a counter of a node, over its restarts."""
+        with self.lock:
+            return self.folded.get(node, {}).get(key, 0) + \
+                _int(self.latest.get(node, {}).get(key))
+
+    def bad(self, node: str) -> int:
+        """Return the messages a node has dropped (its ``bad_messages``, over restarts)."""
+        return self.total(node, 'bad_messages')
+
+    def wait_all(self, nodes, timeout: float) -> List[str]:
+        """Wait for a status of every node; return those still missing."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                missing = [n for n in nodes if n not in self.latest]
+            if not missing:
+                return []
+            time.sleep(0.1)
+        return missing
+
+
+def _int(text: Optional[str]) -> int:
+    try:
+        return int(text or 0)
+    except ValueError:
+        return 0
+
+
+def _valid_events(warmup_s: float, stop_s: float) -> List[Tuple[float, str, Optional[str]]]:
+    """Return the valid joins and leaves: one pair every VALID_PERIOD_S inside the window."""
+    events = []
+    k, at = 0, warmup_s + 2.0
+    while at + VALID_PERIOD_S / 2 <= stop_s:
+        cid = f'fz_valid_{k}'
+        events += [(at, 'join', cid), (at + VALID_PERIOD_S / 2, 'leave', cid)]
+        k, at = k + 1, at + VALID_PERIOD_S
+    return events
+
+
+def rate_windows(rows: np.ndarray, t0: float, window: Tuple[float, float]) -> np.ndarray:
+    """Return the messages per whole 1 s window of ``window`` (runner seconds) at the probe."""
+    n = int(window[1] - window[0])
+    if n <= 0:
+        return np.zeros(0, np.int64)
+    epoch_offset_ns = time.time_ns() - time.monotonic_ns()
+    start_ns = int((t0 + window[0]) * 1e9) + epoch_offset_ns
+    idx = (rows[:, 2] - start_ns) // 1_000_000_000 if len(rows) else np.zeros(0, np.int64)
+    idx = idx[(idx >= 0) & (idx < n)]
+    return np.bincount(idx.astype(np.int64), minlength=n)
+
+
+def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
+                     rate_hz: float) -> Dict[str, object]:
+    """Run the graph, fuzz it (see the module docstring) and return the record."""
+    if duration_s - warmup_s < SETTLE_S + 5.0:
+        raise BenchError(f'--duration {duration_s}: leaves less than {SETTLE_S + 5.0:g} s '
+                         f'after --warmup {warmup_s}')
+    params_file, overrides, resolved = scene_runner.configure(
+        namespace=NAMESPACE, characters=characters, seed=seed)
+    fps = float(resolved['synthesis']['fps'])
+    window = (float(warmup_s), float(duration_s) - SETTLE_S)
+    diags = _Diagnostics()
+    events = _valid_events(warmup_s, window[1])
+    load_start = os.getloadavg()
+    holder: Dict[str, scene_runner.SceneRunner] = {}
+
+    def accept(topic: str) -> bool:
+        if topic.endswith('/joint_states'):
+            return topic.split('/')[-2] == 'c0'  # until the first: the start of streaming
+        return topic == topics.DIAGNOSTICS or topic.endswith(topics.TRACKED)
+
+    def on_message(topic: str, type_name: str, data: bytes, t_ns: int) -> None:
+        runner = holder.get('runner')
+        if runner is None or runner.t0 is None:
+            return
+        if topic.endswith('/joint_states'):
+            runner.drop_topic(topic)  # the probe takes the joint states
+        elif topic == topics.DIAGNOSTICS:
+            diags.on_message(topic, data, runner.elapsed(), (warmup_s, duration_s))
+
+    with tempfile.TemporaryDirectory(prefix='mcis_fuzz_') as tmp:
+        overrides_file = scene_runner.write_overrides(overrides, NAMESPACE, Path(tmp))
+        runner = scene_runner.SceneRunner(
+            params_file, overrides_file, NAMESPACE, scene_runner.NODES, float(duration_s),
+            events, None, 300.0, 3, fps, on_message=on_message, topic_filter=accept)
+        holder['runner'] = runner
+        fuzzer = _Fuzzer(seed, rate_hz, window, runner, diags,
+                         float(resolved['synthesis']['scene.spawn_radius_m']))
+        thread = threading.Thread(target=fuzzer.run, name='mcis-fuzz', daemon=True)
+        probes = start_probes(NAMESPACE, ['c0'], Path(tmp), duration_s, 0)
+        thread.start()
+        try:
+            with contextlib.redirect_stdout(sys.stderr):
+                summary = runner.run()
+        finally:
+            stop_probes(probes)
+        thread.join(timeout=ANSWER_TIMEOUT_S + 10.0)
+        rows = probe_rows(probes, 'normal', runner.t0, (warmup_s, duration_s))
+    if fuzzer.error:
+        raise BenchError(f'the fuzzer failed: {fuzzer.error}')
+    if runner.t0 is None:
+        raise BenchError(f'the graph did not stream: {summary.get("error")}')
+    return _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer, diags, summary,
+                   rate_windows(rows if rows is not None else np.zeros((0, 3), np.int64),
+                                runner.t0, (warmup_s, duration_s)),
+                   (load_start, os.getloadavg()))
+
+
+def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
+            diags: _Diagnostics, summary, windows: np.ndarray, loads) -> Dict[str, object]:
+    """Return the bench record from what the run kept."""
+    crashes_by_node = {}
+    for name, n in summary['nodes'].items():
+        codes = list(n['exit_codes'])
+        # every exit but the last (the stop), and the last too unless it was a clean stop
+        crashes_by_node[name] = len(codes[:-1]) + (
+            1 if codes and codes[-1] not in scene_runner.CLEAN_EXITS else 0)
+    crashes_by_node['synthesis/worker'] = diags.stopped['worker']
+    crashes_by_node['synthesis/stream'] = diags.stopped['stream']
+    restarts = {name: n['restarts'] for name, n in summary['nodes'].items()}
+    kinds = fuzzer.tally.kinds
+    requests_taken = sum(k.get('unrefused', 0) for k in kinds.values())
+    drops = {n: {'expected': fuzzer.expected.get(n, 0), 'counted': fuzzer.counted.get(n)}
+             for n in scene_runner.NODES}
+    missed = sum(max(0, d['expected'] - (d['counted'] or 0)) for d in drops.values())
+    for topic in TOPICS:
+        kinds[message_kind(topic)]['taken_by'] = fuzzer.subscribers.get(topic, [])
+    valid = summary['events']
+    seen = {c for _, ids in summary['tracked'] for c in ids}
+    joins = [e for e in valid if e['kind'] == 'join' and e['accepted']]
+    start, end = diags.synthesis_marks.get('start', {}), diags.synthesis_marks.get('end', {})
+
+    def delta(key):
+        if key not in start or key not in end:
+            return None
+        return _int(end[key]) - _int(start[key])
+    crashes = sum(crashes_by_node.values())
+    unrefused = requests_taken + missed
+    min_rate = int(windows.min()) if len(windows) else None
+    targets = {'crashes': crashes == 0, 'restarts': sum(restarts.values()) == 0,
+               'unrefused': unrefused == 0,
+               'min_rate_hz': min_rate is not None and min_rate >= MIN_RATE_HZ}
+    targets['all'] = all(targets.values())
+    inputs = sum(k['sent'] for k in kinds.values())
+    fuzz_s = fuzzer.sent_s[1] - fuzzer.sent_s[0]
+    return {
+        'seed': seed, 'characters': characters, 'duration_s': duration_s,
+        'warmup_s': warmup_s, 'rate_hz': rate_hz,
+        'fuzz_s': round(fuzz_s, 1), 'inputs': inputs,
+        'inputs_per_s': round(inputs / fuzz_s, 1) if fuzz_s > 0 else None,
+        'kinds': kinds,
+        'crashes': crashes, 'crashes_by_node': crashes_by_node,
+        'restarts': sum(restarts.values()), 'restarts_by_node': restarts,
+        'unrefused': unrefused, 'unrefused_requests': requests_taken,
+        'unrefused_messages': missed, 'dropped_messages': drops,
+        'unrefused_examples': fuzzer.tally.examples,
+        'unanswered': sum(k.get('unanswered', 0) for k in kinds.values()),
+        'valid_requests': {
+            'sent': len(valid), 'ok': sum(1 for e in valid if e['accepted']),
+            'failed': sum(1 for e in valid if not e['accepted']),
+            'joins_streamed': sum(1 for e in joins if e['id'] in seen), 'results': valid},
+        'joint_state_rate_hz_min': min_rate,
+        'joint_state_rate_hz_median': float(np.median(windows)) if len(windows) else None,
+        'rate_windows': int(len(windows)),
+        'rate_windows_below_target': int((windows < MIN_RATE_HZ).sum()),
+        'underruns': delta('underruns'), 'cluster_fallbacks': delta('cluster_fallbacks'),
+        'undecided': delta('undecided'),
+        'load_average_1m': [round(loads[0][0], 2), round(loads[1][0], 2)],
+        'targets_met': targets,
+        'graph_ok': bool(summary['ok']), 'graph_error': summary.get('error'),
+    }
