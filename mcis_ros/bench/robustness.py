@@ -31,9 +31,10 @@ seeded from ``--seed`` and the channel's name, taken in turn:
   ``ParameterType``, wrong types, inf and nan, +-1e308 (an integer: +-2^63, where its range
   ends on that side) and values beyond the descriptor's range;
 - each JSON topic the nodes take (``scene_state``, ``clusters``, ``decisions``,
-  ``characters/tracked``): the texts of :func:`mcis_ros.core.interaction.fuzz.fuzz_texts`
-  (the generator of ``test/core/test_wire.py``) that the topic's parser refuses, after
-  ``[]``, ``1e999`` and lists beyond the limits; one text per topic every 0.2 s at most, and
+  ``characters/tracked``): ``[]``, ``1e999``, non-JSON and lists beyond the limits (a spoofed
+  tracked list of 3000 ids, 5000 groups, 5000 decisions), then the texts of
+  :func:`mcis_ros.core.interaction.fuzz.fuzz_texts` (the generator of
+  ``test/core/test_wire.py``) that the topic's parser refuses; one per topic every 0.2 s, and
   on a latched topic not within 0.12 s of the graph's own message (a depth-1 reader keeps
   one of two messages that arrive together).
 
@@ -47,7 +48,6 @@ messages per 1 s window at the probe after the warm-up (its minimum) and the und
 """
 
 import contextlib
-import itertools
 import math
 import os
 from pathlib import Path
@@ -91,6 +91,7 @@ REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
                  'add_duplicate_virtual_id', 'add_bad_pose', 'add_pose_beyond_radius',
                  'add_invalid_type', 'add_unknown_parameter', 'remove_unknown_id',
                  'remove_bad_id', 'remove_virtual_id')
+VIRTUAL_KINDS = ('add_duplicate_virtual_id', 'remove_virtual_id')
 PARAM_KINDS = ('param_invalid_type', 'param_wrong_type', 'param_non_finite', 'param_huge',
                'param_out_of_range')
 # topic: (its parser, its QoS); the nodes that take it come from the graph
@@ -200,13 +201,24 @@ class _Scene:
 
 
 def service_requests(rng: random.Random, scene: _Scene) -> Iterator[Request]:
-    """Yield bad add_character and remove_character requests, kinds in turn (without end)."""
+    """
+    Yield bad add_character and remove_character requests (without end).
+
+    The kinds in rounds, each once per round in a shuffled order; one that names a virtual id
+    waits for one within its round (then falls back to a real or an unknown id).
+    """
+    queue: List[str] = []
     while True:
-        kind = rng.choice(REQUEST_KINDS)
+        if not queue:
+            queue = list(REQUEST_KINDS)
+            rng.shuffle(queue)
+        kind = queue.pop(0)
         virtual = scene.virtual
-        if kind in ('add_duplicate_virtual_id', 'remove_virtual_id') and not virtual:
-            kind = kind.replace('virtual', 'real') if kind.startswith('add') else \
-                'remove_unknown_id'
+        if kind in VIRTUAL_KINDS and not virtual:
+            if any(k not in VIRTUAL_KINDS for k in queue):
+                queue.append(kind)  # later in the round: no virtual id to name now
+                continue
+            kind = 'add_duplicate_real_id' if kind.startswith('add') else 'remove_unknown_id'
         pose = [_double(k, v) for k, v in zip(('x', 'y', 'yaw'), (1.0, -1.0, 0.5))]
         if kind == 'add_bad_id':
             params = [_string('id', rng.choice(fuzz.BAD_IDS))] + pose * rng.randrange(2)
@@ -262,53 +274,80 @@ class ParamInfo:
         self.name, self.kind, self.lo, self.hi = name, kind, lo, hi
 
 
-def bad_parameter(rng: random.Random, p: ParamInfo) -> Tuple[str, ParameterValue]:
-    """Return (kind, value) of a value that ``p`` must refuse."""
-    kinds = ['param_invalid_type', 'param_wrong_type', 'param_out_of_range']
-    if p.kind is float:
-        kinds += ['param_non_finite', 'param_huge']
-    elif p.lo > INT64_MIN or p.hi < INT64_MAX:
-        kinds.append('param_huge')
-    kind = rng.choice(kinds)
+def _bounded(p: ParamInfo) -> Tuple[bool, bool]:
+    """Return whether ``p``'s range ends below and above (an integer's type range: no end)."""
+    lowest, highest = (INT64_MIN, INT64_MAX) if p.kind is int else (-math.inf, math.inf)
+    return p.lo > lowest, p.hi < highest
+
+
+def applies(kind: str, p: ParamInfo) -> bool:
+    """Return whether a bad value of ``kind`` exists for ``p``."""
+    if kind == 'param_non_finite':
+        return p.kind is float
+    if kind in ('param_huge', 'param_out_of_range'):
+        return p.kind is float or any(_bounded(p))
+    return True
+
+
+def bad_parameter(rng: random.Random, p: ParamInfo, kind: str) -> ParameterValue:
+    """Return a value of ``kind`` that ``p`` must refuse (``applies(kind, p)``)."""
+    t = ParameterType
     if kind == 'param_invalid_type':
-        return kind, _value(rng.choice(INVALID_TYPES))
+        return _value(rng.choice(INVALID_TYPES))
     if kind == 'param_wrong_type':
-        t = ParameterType
         wrong = [(t.PARAMETER_NOT_SET, None), (t.PARAMETER_STRING, '1'), (t.PARAMETER_BOOL, True),
                  (t.PARAMETER_BYTE_ARRAY, [b'\x01']), (t.PARAMETER_DOUBLE_ARRAY, [1.0]),
                  (t.PARAMETER_STRING_ARRAY, ['1']), (t.PARAMETER_INTEGER_ARRAY, [1])]
         if p.kind is int:
             wrong.append((t.PARAMETER_DOUBLE, float(max(p.lo, min(p.hi, 1))) + 0.5))
-        return kind, _value(*rng.choice(wrong))
+        return _value(*rng.choice(wrong))
     if kind == 'param_non_finite':
-        return kind, _value(ParameterType.PARAMETER_DOUBLE,
-                            rng.choice((math.inf, -math.inf, math.nan)))
+        return _value(t.PARAMETER_DOUBLE, rng.choice((math.inf, -math.inf, math.nan)))
+    below, above = _bounded(p)
     if kind == 'param_huge':
         if p.kind is float:
-            return kind, _value(ParameterType.PARAMETER_DOUBLE, rng.choice((1e308, -1e308)))
-        sides = ([INT64_MAX] if p.hi < INT64_MAX else []) + \
-            ([INT64_MIN] if p.lo > INT64_MIN else [])
-        return kind, _value(ParameterType.PARAMETER_INTEGER, rng.choice(sides))
-    # out of range: beyond the descriptor's closed range (an open bound is its limit)
-    sides = ([1] if p.hi < (INT64_MAX if p.kind is int else math.inf) else []) + \
-        ([-1] if p.lo > (INT64_MIN if p.kind is int else -math.inf) else [])
-    side = rng.choice(sides) if sides else 1
+            return _value(t.PARAMETER_DOUBLE, rng.choice((1e308, -1e308)))
+        return _value(t.PARAMETER_INTEGER,
+                      rng.choice([INT64_MAX] * above + [INT64_MIN] * below))
+    # out of range: beyond the descriptor's closed range (an open bound shows as its limit)
+    side = rng.choice([1] * above + [-1] * below)
+    edge = p.hi if side > 0 else p.lo
     if p.kind is float:
-        edge = p.hi if side > 0 else p.lo
-        return kind, _value(ParameterType.PARAMETER_DOUBLE,
-                            edge + side * max(1.0, abs(edge)) * (0.01 + rng.random()))
-    if not sides:  # an integer without a range: a wrong type instead
-        return 'param_wrong_type', _value(ParameterType.PARAMETER_STRING, 'many')
-    edge = int(p.hi if side > 0 else p.lo)
-    step = 1 + rng.randrange(1000)
-    return kind, _value(ParameterType.PARAMETER_INTEGER,
-                        max(INT64_MIN, min(INT64_MAX, edge + side * step)))
+        return _value(t.PARAMETER_DOUBLE,
+                      edge + side * max(1.0, abs(edge)) * (0.01 + rng.random()))
+    return _value(t.PARAMETER_INTEGER,
+                  max(INT64_MIN, min(INT64_MAX, int(edge) + side * (1 + rng.randrange(1000)))))
+
+
+def parameter_inputs(rng: random.Random,
+                     params: List[ParamInfo]) -> Iterator[Tuple[str, bool, Parameter]]:
+    """
+    Yield (kind, atomically, parameter) of bad values for ``params`` (without end).
+
+    The kinds in rounds (each once per round, in a shuffled order), each on a parameter it
+    applies to; one in four through ``set_parameters_atomically``.
+    """
+    while True:
+        kinds = list(PARAM_KINDS)
+        rng.shuffle(kinds)
+        for kind in kinds:
+            fits = [p for p in params if applies(kind, p)]
+            if fits:
+                p = rng.choice(fits)
+                yield kind, rng.random() < 0.25, _param(p.name, bad_parameter(rng, p, kind))
 
 
 def topic_texts(rng: random.Random, topic: str) -> Iterator[str]:
-    """Yield texts that the parser of ``topic`` refuses and a ROS string carries as they are."""
+    """
+    Yield the texts to send on ``topic``: bad by construction, then generated ones it refuses.
+
+    First :data:`fuzz.LIMIT_TEXTS` (beyond the limits of every kind: sent whatever the parser
+    says, so that a parser that takes one shows as an unrefused message), then the texts of
+    :func:`fuzz.fuzz_texts` that the topic's parser refuses and a ROS string carries as they are.
+    """
     parser = TOPICS[topic][0]
-    for text in itertools.chain(fuzz.LIMIT_TEXTS, fuzz.fuzz_texts(rng)):
+    yield from fuzz.LIMIT_TEXTS
+    for text in fuzz.fuzz_texts(rng):
         if '\x00' in text:
             continue  # a ROS string ends at a NUL: not the text that was checked
         try:
@@ -435,7 +474,7 @@ class _Fuzzer:
                 raise BenchError(f'service {client.srv_name} not available')
         params = {n: self._writable(node, n) for n in scene_runner.NODES}
         t0 = self.runner.t0
-        self.scene.busy = [(t0 + at - 2.0, t0 + at + 5.0) for at, _, _ in self.runner.events]
+        self.scene.busy = [(t0 + at - 1.0, t0 + at + 3.0) for at, _, _ in self.runner.events]
         while self.runner.elapsed() < self.window[0]:
             if self.runner.stop_event.wait(0.1):
                 return
@@ -451,7 +490,7 @@ class _Fuzzer:
         channels = [_Channel('services', service_requests(rng('services'), self.scene))]
         for n in scene_runner.NODES:
             if params[n]:
-                channels.append(_Channel(f'params:{n}', self._param_inputs(rng(n), n, params[n])))
+                channels.append(_Channel(f'params:{n}', parameter_inputs(rng(n), params[n])))
         for t in TOPICS:
             channels.append(_Channel(f'topic:{t}', topic_texts(rng(t), t), TOPIC_GAP_S))
         start = time.monotonic()
@@ -551,13 +590,6 @@ class _Fuzzer:
             if not names:
                 raise BenchError(f'no node of the graph subscribes to {full}')
             self.subscribers[topic] = names
-
-    def _param_inputs(self, rng: random.Random, node: str,
-                      params: List[ParamInfo]) -> Iterator[Tuple[str, bool, Parameter]]:
-        while True:
-            p = rng.choice(params)
-            kind, value = bad_parameter(rng, p)
-            yield kind, rng.random() < 0.25, _param(p.name, value)
 
     # -------------------------------------------------------------- sending
     def _ready(self, ch: _Channel, now: float) -> bool:

@@ -25,6 +25,8 @@ Shared fixtures of the ROS tests: real nodes over real DDS, isolated per test se
 - ``probe`` (function): a :class:`Probe`, an rclpy node in the namespace ``/mcis`` in a private
   ``rclpy.Context`` (the test process never touches the global context).
 
+``run_bench(*argv)`` runs ``mcis bench ARGV`` in a subprocess (the bench tests).
+
 Nodes run with ``OMP_NUM_THREADS=1``; their output is kept in a log file that assertion
 messages can quote (``NodeProcess.output()``).
 """
@@ -38,6 +40,7 @@ import time
 from typing import Callable, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from mcis_ros.core import paths
 from mcis_ros.ros.spin import BACKSTOP_S, TEARDOWN_TIMEOUT_S
 import pytest
 import rclpy
@@ -80,6 +83,17 @@ def node_command(module: str, params: Dict[str, object], namespace: str = NAMESP
     for name, value in params.items():
         cmd += ['-p', f'{name}:={ros_arg(value)}']
     return cmd, dict(os.environ, OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+
+
+def run_bench(*argv: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    """Run ``mcis bench ARGV`` on the shipped model (skip without one); return the process."""
+    try:
+        paths.find(paths.DEFAULT_MODEL)
+    except FileNotFoundError as exc:
+        pytest.skip(f'no shipped model: {exc}')
+    return subprocess.run([sys.executable, '-m', 'mcis_ros.cli.main', 'bench', *argv],
+                          capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ, OMP_NUM_THREADS='1'))
 
 
 class NodeProcess:

@@ -20,30 +20,16 @@ that belong to a graph that kept up, and the per-process memory adds up to the t
 """
 
 import json
-import os
-import subprocess
-import sys
 
-from mcis_ros.core import paths
+from conftest import run_bench
 import pytest
 
 REQUIRED = ('characters', 'duration_s', 'realtime_factor', 'underruns', 'clip_compute_ms_p50',
             'clip_compute_ms_p99', 'joint_state_latency_ms_p99', 'cpu_percent', 'rss_mb')
 
 
-def _bench(*argv) -> subprocess.CompletedProcess:
-    """Run ``mcis bench ARGV`` on the shipped model (skip without one); return the process."""
-    try:
-        paths.find(paths.DEFAULT_MODEL)
-    except FileNotFoundError as exc:
-        pytest.skip(f'no shipped model: {exc}')
-    return subprocess.run([sys.executable, '-m', 'mcis_ros.cli.main', 'bench', *argv],
-                          capture_output=True, text=True, timeout=240,
-                          env=dict(os.environ, OMP_NUM_THREADS='1'))
-
-
 def test_a_short_live_bench_prints_one_complete_record(ros_domain):
-    proc = _bench('live', '--characters', '4', '--duration', '14', '--warmup', '4', '--json')
+    proc = run_bench('live', '--characters', '4', '--duration', '14', '--warmup', '4', '--json')
     assert proc.returncode == 0, proc.stderr[-4000:]
     d = json.loads(proc.stdout)  # stdout carries the record alone
     missing = [k for k in REQUIRED if k not in d]
@@ -70,8 +56,8 @@ def test_a_short_live_bench_prints_one_complete_record(ros_domain):
 
 
 def test_a_capacity_run_reports_the_size_with_the_hosts_speed(ros_domain):
-    proc = _bench('capacity', '--min', '2', '--max', '2', '--duration', '8', '--warmup', '3',
-                  '--json')
+    proc = run_bench('capacity', '--min', '2', '--max', '2', '--duration', '8', '--warmup', '3',
+                     '--json')
     assert proc.returncode == 0, proc.stderr[-4000:]
     d = json.loads(proc.stdout)
     # one real run of 2 characters; whether it held is the host's, the record says which

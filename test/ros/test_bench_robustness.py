@@ -1,0 +1,121 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``mcis bench robustness``: its seeded inputs, and a short fuzz run of the live graph.
+
+Without a graph: the same seed gives the same inputs, every request and parameter kind comes
+once per round, and every text sent on a topic is one its parser refuses. The run (5
+characters, about 500 bad inputs in 20 s, one valid join and leave): no node crashed or was
+restarted, every bad request was refused and every bad message counted as dropped by every
+node that takes it, every kind was sent, and the valid join and leave were taken. The
+stream's rate is the host's: the record has it (``mcis bench robustness`` reports it against
+its target), this test does not assert it.
+"""
+
+import itertools
+import json
+import math
+import random
+
+from conftest import run_bench
+from mcis_ros.bench import robustness as rb
+import pytest
+from rcl_interfaces.msg import ParameterType
+
+KINDS = rb.all_kinds()
+
+
+def _scene() -> 'rb._Scene':
+    scene = rb._Scene()
+    scene.update(['c0', 'c1', 'c2'], ['virtual_0_1'])
+    scene.update(['c0', 'c1', 'c2'], ['virtual_0_1'])
+    return scene
+
+
+def test_the_same_seed_sends_the_same_requests_and_every_kind_each_round():
+    def first(n):
+        return [(kind, target, [(p.name, p.value.type, p.value.string_value,
+                                 repr(p.value.double_value)) for p in params])
+                for kind, target, params in itertools.islice(
+                    rb.service_requests(random.Random('15:services'), _scene()), n)]
+    assert first(60) == first(60)
+    n = len(rb.REQUEST_KINDS)
+    rounds = first(5 * n)
+    for r in range(5):
+        kinds = [k for k, _, _ in rounds[r * n:(r + 1) * n]]
+        assert sorted(kinds) == sorted(rb.REQUEST_KINDS), kinds
+    # without a virtual character, the kinds that name one fall back at the end of the round
+    scene = rb._Scene()
+    kinds = [k for k, _, _ in itertools.islice(rb.service_requests(random.Random(1), scene),
+                                               len(rb.REQUEST_KINDS))]
+    assert not set(kinds) & set(rb.VIRTUAL_KINDS)
+    assert 'add_duplicate_real_id' in kinds and 'remove_unknown_id' in kinds
+
+
+def test_every_bad_parameter_is_outside_what_the_parameter_takes():
+    params = [rb.ParamInfo('f', float, 0.0, 10.0), rb.ParamInfo('i', int, 1, 100),
+              rb.ParamInfo('seed', int, rb.INT64_MIN, rb.INT64_MAX)]
+    seen = set()
+    for kind, _, p in itertools.islice(rb.parameter_inputs(random.Random(3), params), 400):
+        seen.add(kind)
+        v, info = p.value, next(q for q in params if q.name == p.name)
+        if v.type == ParameterType.PARAMETER_DOUBLE and info.kind is float:
+            assert not (info.lo <= v.double_value <= info.hi), (kind, v.double_value)
+        elif v.type == ParameterType.PARAMETER_INTEGER:
+            assert info.kind is int and not (info.lo <= v.integer_value <= info.hi), kind
+        elif v.type == ParameterType.PARAMETER_DOUBLE:
+            assert not float(v.double_value).is_integer() or not math.isfinite(v.double_value)
+        else:
+            assert kind in ('param_invalid_type', 'param_wrong_type'), kind
+        if p.name == 'seed':  # no range: only values of the wrong type
+            assert kind in ('param_invalid_type', 'param_wrong_type'), kind
+    assert seen == set(rb.PARAM_KINDS), seen
+
+
+def test_every_text_sent_is_refused_by_the_topics_parser():
+    for topic, (parser, _) in rb.TOPICS.items():
+        texts = list(itertools.islice(rb.topic_texts(random.Random(topic), topic), 300))
+        assert texts[0] == '[]' and len(set(texts)) > 200
+        for text in texts:
+            assert '\x00' not in text
+            with pytest.raises(ValueError):
+                parser(text)
+
+
+def test_a_short_fuzz_run_crashes_nothing_and_every_bad_input_is_refused(ros_domain):
+    proc = run_bench('robustness', '--characters', '5', '--duration', '36', '--warmup', '8',
+                     '--rate', '25', '--seed', '15', '--json', timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    d = json.loads(proc.stdout)  # stdout carries the record alone
+    assert d['seed'] == 15 and d['machine']['matmul_gflop_per_s_2threads'] > 0
+    assert d['crashes'] == 0, (d['crashes_by_node'], proc.stderr[-4000:])
+    assert d['restarts'] == 0, d['restarts_by_node']
+    assert d['unrefused'] == 0, (d['unrefused_examples'], d['dropped_messages'])
+    assert d['unanswered'] == 0, d['kinds']
+    not_sent = [k for k in KINDS if d['kinds'][k]['sent'] == 0]
+    assert not not_sent, d['kinds']
+    assert d['inputs'] >= 300, d['inputs']
+    for kind in KINDS:
+        row = d['kinds'][kind]
+        if not kind.startswith('msg_'):
+            assert row['refused'] == row['sent'], (kind, row)
+    # every node took some of the texts and counted each as dropped
+    for node, drops in d['dropped_messages'].items():
+        assert drops['expected'] > 0 and drops['counted'] >= drops['expected'], (node, drops)
+    valid = d['valid_requests']
+    assert valid['sent'] == 2 and valid['ok'] == 2 and valid['failed'] == 0, valid
+    assert valid['joins_streamed'] == 1, valid
+    assert set(d['targets_met']) == {'crashes', 'restarts', 'unrefused', 'min_rate_hz', 'all'}
+    assert d['joint_state_rate_hz_min'] is not None and d['rate_windows'] >= 20
