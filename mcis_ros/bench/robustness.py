@@ -34,9 +34,10 @@ seeded from ``--seed`` and the channel's name, taken in turn:
   ``characters/tracked``): ``[]``, ``1e999``, non-JSON and lists beyond the limits (a spoofed
   tracked list of 3000 ids, 5000 groups, 5000 decisions), then the texts of
   :func:`mcis_ros.core.interaction.fuzz.fuzz_texts` (the generator of
-  ``test/core/test_wire.py``) that the topic's parser refuses; one per topic every 0.2 s, and
-  on a latched topic not within 0.12 s of the graph's own message (a depth-1 reader keeps
-  one of two messages that arrive together).
+  ``test/core/test_wire.py``) that the topic's parser refuses; one per topic every 0.2 s
+  (0.3 s on a latched one, and then only where no message of the graph's own follows it
+  closely: a depth-1 reader keeps one of two messages that arrive together; see
+  :data:`CLIP_MIDDLE_S`).
 
 Valid joins and leaves run meanwhile (the runner's join and leave events, every 20 s). The
 record counts per input kind what was sent, refused, taken (``unrefused``: a bad request
@@ -60,7 +61,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.bench import BenchError
-from mcis_ros.bench.live import probe_rows, start_probes, stop_probes
+from mcis_ros.bench.live import pct, probe_rows, start_probes, stop_probes
 from mcis_ros.core.interaction import fuzz
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.wire import parse_decisions, parse_tracked
@@ -81,8 +82,15 @@ NAMESPACE = 'mcis'
 MIN_RATE_HZ = 29.0          # the target: joint states per 1 s window at a subscriber
 SETTLE_S = 8.0              # the run's last seconds: no input; the drop counters catch up
 ANSWER_TIMEOUT_S = 20.0     # a request unanswered this long counts as unanswered
-TOPIC_GAP_S = 0.2           # between two texts on one topic
-QUIET_S = 0.12              # no text on a latched topic this soon after the graph's own one
+TOPIC_GAP_S = 0.2           # between two texts on one topic (a latched one: 0.3 s)
+# A latched topic's reader keeps one message (depth 1): a text of ours that the graph's own
+# message follows before the node took it is lost, not dropped. So the clusters texts go out
+# in the middle of a clip, 0.35-0.65 s after a scene state (the clustering node answers each
+# within cluster_timeout_s), and neither latched topic takes a text just before or after a
+# valid join or leave (the synthesis node publishes the plan at once; the tracked list
+# changes at a clip within lookahead_clips + 1 clips).
+CLIP_MIDDLE_S = (0.35, 0.65)
+LATCHED_QUIET_S = {topics.CLUSTERS: (0.3, 1.5), topics.TRACKED: (0.3, 4.5)}
 VALID_PERIOD_S = 20.0       # a valid join, and its leave half a period later
 EXAMPLES = 10               # unrefused inputs kept in the record
 CLEANUP = 'cleanup'         # not an input: the leave of a wrongly taken join
@@ -417,13 +425,19 @@ class _Fuzzer:
         self.scene.spawn_radius_m = spawn_radius_m
         self.tally = _Tally()
         self.expected: Dict[str, int] = {}     # node: messages it should have dropped
+        self.expected_kinds: Dict[str, Dict[str, int]] = {}   # node: {message kind: count}
+        self.base_kinds: Dict[str, Dict[str, int]] = {}
+        self.counted_kinds: Dict[str, Dict[str, int]] = {}
         self.subscribers: Dict[str, List[str]] = {}
         self.base: Dict[str, int] = {}
         self.counted: Dict[str, Optional[int]] = {}
         self.last_real: Dict[str, float] = {}  # topic: monotonic time of the graph's own
+        self.event_times: List[float] = []     # monotonic times of the valid joins and leaves
         self.sent_s: Tuple[float, float] = (0.0, 0.0)
         self.skipped = 0                       # ticks where no channel was ready
         self.error: Optional[str] = None
+        self.done_at: Dict[int, float] = {}    # id(future): when its answer came
+        self.answer_ms: Dict[str, List[float]] = {'services': [], 'parameters': []}
 
     # -------------------------------------------------------------- the thread
     def run(self) -> None:
@@ -475,6 +489,7 @@ class _Fuzzer:
         params = {n: self._writable(node, n) for n in scene_runner.NODES}
         t0 = self.runner.t0
         self.scene.busy = [(t0 + at - 1.0, t0 + at + 3.0) for at, _, _ in self.runner.events]
+        self.event_times = [t0 + at for at, _, _ in self.runner.events]
         while self.runner.elapsed() < self.window[0]:
             if self.runner.stop_event.wait(0.1):
                 return
@@ -483,6 +498,7 @@ class _Fuzzer:
         if missing:
             raise BenchError(f'no diagnostics from {", ".join(missing)}')
         self.base = {n: self.diags.bad(n) for n in scene_runner.NODES}
+        self.base_kinds = {n: self.diags.reasons(n) for n in scene_runner.NODES}
         self.expected = dict.fromkeys(scene_runner.NODES, 0)
 
         def rng(channel: str) -> random.Random:
@@ -492,7 +508,8 @@ class _Fuzzer:
             if params[n]:
                 channels.append(_Channel(f'params:{n}', parameter_inputs(rng(n), params[n])))
         for t in TOPICS:
-            channels.append(_Channel(f'topic:{t}', topic_texts(rng(t), t), TOPIC_GAP_S))
+            channels.append(_Channel(f'topic:{t}', topic_texts(rng(t), t),
+                                     TOPIC_GAP_S * (1.5 if t in LATCHED else 1.0)))
         start = time.monotonic()
         self.sent_s = (self.runner.elapsed(), self.runner.elapsed())
         tick, turn = start, 0
@@ -527,6 +544,10 @@ class _Fuzzer:
                 break
             time.sleep(0.1)
         self.counted = {n: self.diags.bad(n) - self.base[n] for n in self.base}
+        for n in self.base:
+            now = self.diags.reasons(n)
+            self.counted_kinds[n] = {k: v - self.base_kinds[n].get(k, 0) for k, v in now.items()
+                                     if v != self.base_kinds[n].get(k, 0)}
 
     # -------------------------------------------------------------- setup
     def _watcher(self, topic: str) -> Callable[[String], None]:
@@ -598,6 +619,10 @@ class _Fuzzer:
             future, t, kind, what = ch.pending
             if future.done():
                 ch.pending = None
+                done = self.done_at.pop(id(future), now)
+                if kind != CLEANUP:
+                    group = 'services' if ch.name == 'services' else 'parameters'
+                    self.answer_ms[group].append((min(done, now) - t) * 1000.0)
                 self._answered(kind, what, future.result())
             elif now - t > ANSWER_TIMEOUT_S:
                 ch.pending = None
@@ -609,8 +634,15 @@ class _Fuzzer:
             topic = ch.name[len('topic:'):]
             if now - ch.last < ch.gap_s:
                 return False
-            if topic in LATCHED and now - self.last_real.get(topic, -math.inf) < QUIET_S:
-                return False
+            if topic in LATCHED:
+                before, after = LATCHED_QUIET_S[topic]
+                if now - self.last_real.get(topic, -math.inf) < before or \
+                        any(at - before <= now <= at + after for at in self.event_times):
+                    return False
+            if topic == topics.CLUSTERS:
+                since = now - self.last_real.get(topics.SCENE_STATE, -math.inf)
+                if not CLIP_MIDDLE_S[0] <= since <= CLIP_MIDDLE_S[1]:
+                    return False
         return True
 
     def _answered(self, kind: str, what: str, response) -> None:
@@ -653,8 +685,15 @@ class _Fuzzer:
             pubs[topic].publish(String(data=next(ch.make)))
             for n in self.subscribers[topic]:
                 self.expected[n] += 1
+                by_kind = self.expected_kinds.setdefault(n, {})
+                leaf = topic.rsplit('/', 1)[-1]
+                by_kind[leaf] = by_kind.get(leaf, 0) + 1
             kind = message_kind(topic)
         self.tally.kinds[kind]['sent'] += 1
+        if ch.pending is not None:
+            key = id(ch.pending[0])
+            ch.pending[0].add_done_callback(
+                lambda _: self.done_at.__setitem__(key, time.monotonic()))
 
 
 class _Diagnostics:
@@ -696,6 +735,17 @@ class _Diagnostics:
         with self.lock:
             return self.folded.get(node, {}).get(key, 0) + \
                 _int(self.latest.get(node, {}).get(key))
+
+    def reasons(self, node: str) -> Dict[str, int]:
+        """Return a node's dropped messages by kind (its ``dropped: <kind>: ...`` values)."""
+        with self.lock:
+            values = dict(self.latest.get(node, {}))
+        out: Dict[str, int] = {}
+        for key, value in values.items():
+            if key.startswith('dropped: '):
+                kind = key[len('dropped: '):].split(':', 1)[0]
+                out[kind] = out.get(kind, 0) + _int(value)
+        return out
 
     def bad(self, node: str) -> int:
         """Return the messages a node has dropped (its ``bad_messages``, over restarts)."""
@@ -814,7 +864,13 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
     restarts = {name: n['restarts'] for name, n in summary['nodes'].items()}
     kinds = fuzzer.tally.kinds
     requests_taken = sum(k.get('unrefused', 0) for k in kinds.values())
-    drops = {n: {'expected': fuzzer.expected.get(n, 0), 'counted': fuzzer.counted.get(n)}
+    # per node, and by message kind from its 'dropped: <kind>: <reason>' values ('other':
+    # the reasons beyond the 32 a node names)
+    drops = {n: {'expected': fuzzer.expected.get(n, 0), 'counted': fuzzer.counted.get(n),
+                 'by_kind': {k: {'expected': fuzzer.expected_kinds.get(n, {}).get(k, 0),
+                                 'counted': fuzzer.counted_kinds.get(n, {}).get(k, 0)}
+                             for k in sorted(set(fuzzer.expected_kinds.get(n, {}))
+                                             | set(fuzzer.counted_kinds.get(n, {})))}}
              for n in scene_runner.NODES}
     missed = sum(max(0, d['expected'] - (d['counted'] or 0)) for d in drops.values())
     for topic in TOPICS:
@@ -849,6 +905,10 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
         'unrefused_messages': missed, 'dropped_messages': drops,
         'unrefused_examples': fuzzer.tally.examples,
         'unanswered': sum(k.get('unanswered', 0) for k in kinds.values()),
+        # how long a refusal took to come (the services wait for the scene between clips)
+        'answer_ms': {group: {'p50': pct(np.array(ms), 50), 'p99': pct(np.array(ms), 99),
+                              'max': round(max(ms), 1) if ms else None}
+                      for group, ms in fuzzer.answer_ms.items()},
         'valid_requests': {
             'sent': len(valid), 'ok': sum(1 for e in valid if e['accepted']),
             'failed': sum(1 for e in valid if not e['accepted']),
