@@ -433,6 +433,7 @@ class _Fuzzer:
         self.counted: Dict[str, Optional[int]] = {}
         self.last_real: Dict[str, float] = {}  # topic: monotonic time of the graph's own
         self.event_times: List[float] = []     # monotonic times of the valid joins and leaves
+        self.parameters: Dict[str, List[str]] = {}   # node: the parameters fuzzed
         self.sent_s: Tuple[float, float] = (0.0, 0.0)
         self.skipped = 0                       # ticks where no channel was ready
         self.error: Optional[str] = None
@@ -487,6 +488,7 @@ class _Fuzzer:
             if not client.wait_for_service(timeout_sec=30.0):
                 raise BenchError(f'service {client.srv_name} not available')
         params = {n: self._writable(node, n) for n in scene_runner.NODES}
+        self.parameters = {n: sorted(p.name for p in params[n]) for n in params}
         t0 = self.runner.t0
         self.scene.busy = [(t0 + at - 1.0, t0 + at + 3.0) for at, _, _ in self.runner.events]
         self.event_times = [t0 + at for at, _, _ in self.runner.events]
@@ -899,6 +901,8 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
         'fuzz_s': round(fuzz_s, 1), 'inputs': inputs,
         'inputs_per_s': round(inputs / fuzz_s, 1) if fuzz_s > 0 else None,
         'kinds': kinds,
+        # the writable float and integer parameters fuzzed, per node
+        'parameters': fuzzer.parameters,
         'crashes': crashes, 'crashes_by_node': crashes_by_node,
         'restarts': sum(restarts.values()), 'restarts_by_node': restarts,
         'unrefused': unrefused, 'unrefused_requests': requests_taken,
