@@ -30,15 +30,16 @@ import math
 import random
 
 from conftest import run_bench
-from mcis_ros.bench import robustness as rb
+from mcis_ros.bench import bad_inputs as rb
+from mcis_ros.ros.params import INT64_MAX, INT64_MIN
 import pytest
 from rcl_interfaces.msg import ParameterType
 
 KINDS = rb.all_kinds()
 
 
-def _scene() -> 'rb._Scene':
-    scene = rb._Scene()
+def _scene() -> rb.SceneIds:
+    scene = rb.SceneIds()
     scene.update(['c0', 'c1', 'c2'], ['virtual_0_1'])
     scene.update(['c0', 'c1', 'c2'], ['virtual_0_1'])
     return scene
@@ -57,7 +58,7 @@ def test_the_same_seed_sends_the_same_requests_and_every_kind_each_round():
         kinds = [k for k, _, _ in rounds[r * n:(r + 1) * n]]
         assert sorted(kinds) == sorted(rb.REQUEST_KINDS), kinds
     # without a virtual character, the kinds that name one fall back at the end of the round
-    scene = rb._Scene()
+    scene = rb.SceneIds()
     kinds = [k for k, _, _ in itertools.islice(rb.service_requests(random.Random(1), scene),
                                                len(rb.REQUEST_KINDS))]
     assert not set(kinds) & set(rb.VIRTUAL_KINDS)
@@ -66,7 +67,7 @@ def test_the_same_seed_sends_the_same_requests_and_every_kind_each_round():
 
 def test_every_bad_parameter_is_outside_what_the_parameter_takes():
     params = [rb.ParamInfo('f', float, 0.0, 10.0), rb.ParamInfo('i', int, 1, 100),
-              rb.ParamInfo('seed', int, rb.INT64_MIN, rb.INT64_MAX)]
+              rb.ParamInfo('seed', int, INT64_MIN, INT64_MAX)]
     seen = set()
     for kind, _, p in itertools.islice(rb.parameter_inputs(random.Random(3), params), 400):
         seen.add(kind)

@@ -1,0 +1,313 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The bad inputs of ``mcis bench robustness`` as ROS requests and texts, from seeded generators.
+
+Requests to the synthesis node's services (:func:`service_requests`), bad parameter values
+(:func:`parameter_inputs`) and the texts of each JSON topic (:func:`topic_texts`), built
+from the plain values of :mod:`mcis_ros.core.interaction.fuzz` (the generator that the
+parser tests use too); :mod:`mcis_ros.bench.robustness` sends them to a live graph. Each
+generator is endless and takes its own ``random.Random``: a seed gives the same inputs.
+"""
+
+import math
+import random
+import time
+from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
+
+from mcis_ros.core.interaction import fuzz
+from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.wire import parse_decisions, parse_tracked
+from mcis_ros.ros import qos, topics
+from mcis_ros.ros.params import INT64_MAX, INT64_MIN
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
+REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
+                 'add_duplicate_virtual_id', 'add_bad_pose', 'add_pose_beyond_radius',
+                 'add_invalid_type', 'add_unknown_parameter', 'remove_unknown_id',
+                 'remove_bad_id', 'remove_virtual_id')
+VIRTUAL_KINDS = ('add_duplicate_virtual_id', 'remove_virtual_id')
+PARAM_KINDS = ('param_invalid_type', 'param_wrong_type', 'param_non_finite', 'param_huge',
+               'param_out_of_range')
+# topic: (its parser, its QoS); the nodes that take it come from the graph
+TOPICS: Dict[str, Tuple[Callable[[str], Any], Callable[[], Any]]] = {
+    topics.SCENE_STATE: (SceneSnapshot.from_json, qos.events),
+    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched),
+    topics.DECISIONS: (parse_decisions, qos.events),
+    topics.TRACKED: (parse_tracked, qos.latched),
+}
+LATCHED = (topics.CLUSTERS, topics.TRACKED)
+Request = Tuple[str, str, List[Parameter]]   # (kind, target, parameters)
+
+
+def message_kind(topic: str) -> str:
+    """Return the input kind of a text on ``topic`` (``msg_scene_state``, ``msg_tracked``...)."""
+    return 'msg_' + topic.rsplit('/', 1)[-1]
+
+
+def all_kinds() -> Tuple[str, ...]:
+    """Return every input kind the bench sends (the keys of the record's ``kinds``)."""
+    return REQUEST_KINDS + PARAM_KINDS + tuple(message_kind(t) for t in TOPICS)
+
+
+# ---------------------------------------------------------------------- the inputs
+def _value(type_: int, value: Any = None) -> ParameterValue:
+    """Return a ParameterValue of ``type_`` holding ``value`` (none for a type that is not one)."""
+    v = ParameterValue(type=type_)
+    field = {ParameterType.PARAMETER_BOOL: 'bool_value',
+             ParameterType.PARAMETER_INTEGER: 'integer_value',
+             ParameterType.PARAMETER_DOUBLE: 'double_value',
+             ParameterType.PARAMETER_STRING: 'string_value',
+             ParameterType.PARAMETER_BYTE_ARRAY: 'byte_array_value',
+             ParameterType.PARAMETER_BOOL_ARRAY: 'bool_array_value',
+             ParameterType.PARAMETER_INTEGER_ARRAY: 'integer_array_value',
+             ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array_value',
+             ParameterType.PARAMETER_STRING_ARRAY: 'string_array_value'}.get(type_)
+    if field is not None:
+        setattr(v, field, value)
+    return v
+
+
+def _typed(value: Any) -> ParameterValue:
+    """Return ``value`` (a Python value of :data:`fuzz.NON_STRING_IDS`) as its ParameterValue."""
+    if value is None:
+        return _value(ParameterType.PARAMETER_NOT_SET)
+    if isinstance(value, bool):
+        return _value(ParameterType.PARAMETER_BOOL, value)
+    if isinstance(value, int):
+        return _value(ParameterType.PARAMETER_INTEGER, value)
+    if isinstance(value, float):
+        return _value(ParameterType.PARAMETER_DOUBLE, value)
+    if all(isinstance(v, str) for v in value):
+        return _value(ParameterType.PARAMETER_STRING_ARRAY, list(value))
+    return _value(ParameterType.PARAMETER_INTEGER_ARRAY, list(value))
+
+
+def _param(name: str, value: ParameterValue) -> Parameter:
+    return Parameter(name=name, value=value)
+
+
+def _string(name: str, text: str) -> Parameter:
+    return _param(name, _value(ParameterType.PARAMETER_STRING, text))
+
+
+def id_param(cid: str) -> Parameter:
+    """Return the ``id`` parameter of a request (a string)."""
+    return _string('id', cid)
+
+
+def _double(name: str, x: float) -> Parameter:
+    return _param(name, _value(ParameterType.PARAMETER_DOUBLE, float(x)))
+
+
+class SceneIds:
+    """
+    What the fuzzer knows of the scene, from its scene states.
+
+    ``real``: the real ids of the first scene state that are still there (the valid joins
+    come and go); ``virtual``: the ids virtual in the last two scene states, none near a valid
+    join or leave (a join takes a virtual character over, a leave makes one: a request
+    naming it then may be valid).
+    """
+
+    def __init__(self):
+        self.first: Optional[List[str]] = None
+        self.real: List[str] = ['c0']
+        self.stable: List[str] = []
+        self.last_virtual: List[str] = []
+        self.spawn_radius_m = 100.0
+        self.fresh = 0
+        self.busy: List[Tuple[float, float]] = []   # monotonic spans around valid events
+        self.cleanups: List[str] = []               # ids a wrongly taken add_character gave
+
+    def update(self, real: List[str], virtual: List[str]) -> None:
+        """Take the ids of a scene state."""
+        if self.first is None:
+            self.first = real
+        self.real = [c for c in self.first if c in real] or self.real
+        self.stable = [c for c in virtual if c in self.last_virtual]
+        self.last_virtual = virtual
+
+    @property
+    def virtual(self) -> List[str]:
+        """Return the virtual ids a bad request may name now (none near a valid event)."""
+        now = time.monotonic()
+        return [] if any(a <= now <= b for a, b in self.busy) else self.stable
+
+    def fresh_id(self, prefix: str) -> str:
+        """Return an id that no character has (a valid one: the request's defect is elsewhere)."""
+        self.fresh += 1
+        return f'{prefix}{self.fresh}'
+
+
+def service_requests(rng: random.Random, scene: SceneIds) -> Iterator[Request]:
+    """
+    Yield bad add_character and remove_character requests (without end).
+
+    The kinds in rounds, each once per round in a shuffled order; one that names a virtual id
+    waits for one within its round (then falls back to a real or an unknown id).
+    """
+    queue: List[str] = []
+    while True:
+        if not queue:
+            queue = list(REQUEST_KINDS)
+            rng.shuffle(queue)
+        kind = queue.pop(0)
+        virtual = scene.virtual
+        if kind in VIRTUAL_KINDS and not virtual:
+            if any(k not in VIRTUAL_KINDS for k in queue):
+                queue.append(kind)  # later in the round: no virtual id to name now
+                continue
+            kind = 'add_duplicate_real_id' if kind.startswith('add') else 'remove_unknown_id'
+        pose = [_double(k, v) for k, v in zip(('x', 'y', 'yaw'), (1.0, -1.0, 0.5))]
+        if kind == 'add_bad_id':
+            params = [_string('id', rng.choice(fuzz.BAD_IDS))] + pose * rng.randrange(2)
+        elif kind == 'add_non_string_id':
+            params = [_param('id', _typed(rng.choice(fuzz.NON_STRING_IDS)))]
+        elif kind == 'add_duplicate_real_id':
+            params = [_string('id', rng.choice(scene.real))]
+        elif kind == 'add_duplicate_virtual_id':
+            params = [_string('id', rng.choice(virtual))]
+        elif kind == 'add_bad_pose':
+            values = [1.0, -1.0, 0.5]
+            for i in rng.sample(range(3), rng.randrange(1, 4)):
+                values[i] = rng.choice(fuzz.BAD_NUMBERS)
+            params = [_string('id', scene.fresh_id('fz_pose_'))]
+            roll = rng.random()
+            if roll < 0.6:
+                params += [_double(k, v) for k, v in zip(('x', 'y', 'yaw'), values)]
+            elif roll < 0.8:  # incomplete
+                params += [_double(k, 1.0) for k in rng.sample(('x', 'y', 'yaw'), 2)]
+            else:  # not numbers
+                params += [_string('x', 'north'), _double('y', 0.0),
+                           _param('yaw', _value(ParameterType.PARAMETER_BOOL, True))]
+        elif kind == 'add_pose_beyond_radius':
+            r = scene.spawn_radius_m * (1.0 + 2.0 * rng.random()) + 1.0
+            angle = rng.uniform(-math.pi, math.pi)
+            params = [_string('id', scene.fresh_id('fz_far_')), _double('x', r * math.cos(angle)),
+                      _double('y', r * math.sin(angle)), _double('yaw', 0.0)]
+        elif kind == 'add_invalid_type':
+            name = rng.choice(('id', 'x'))
+            params = [_param(name, _value(rng.choice(INVALID_TYPES)))]
+            if name == 'x':
+                params += [_double('y', 0.0), _double('yaw', 0.0)]
+        elif kind == 'add_unknown_parameter':
+            params = [_string('id', scene.fresh_id('fz_unknown_')),
+                      _double(rng.choice(('z', 'name', 'speed', '')), 1.0)]
+        elif kind == 'remove_unknown_id':
+            params = [_string('id', scene.fresh_id('nobody_'))]
+        elif kind == 'remove_bad_id':
+            roll = rng.random()
+            params = [_string('id', rng.choice(fuzz.BAD_IDS))] if roll < 0.4 else \
+                [_param('id', _typed(rng.choice(fuzz.NON_STRING_IDS)))] if roll < 0.7 else \
+                [_param('id', _value(rng.choice(INVALID_TYPES)))] if roll < 0.85 else \
+                [] if roll < 0.93 else [_string('id', 'c0'), _double('x', 1.0)]
+        else:  # remove_virtual_id
+            params = [_string('id', rng.choice(virtual))]
+        yield kind, 'add' if kind.startswith('add') else 'remove', params
+
+
+class ParamInfo:
+    """A writable float or integer parameter of a node and its range (from its descriptor)."""
+
+    def __init__(self, name: str, kind: type, lo: float, hi: float):
+        self.name, self.kind, self.lo, self.hi = name, kind, lo, hi
+
+
+def _bounded(p: ParamInfo) -> Tuple[bool, bool]:
+    """Return whether ``p``'s range ends below and above (an integer's type range: no end)."""
+    lowest, highest = (INT64_MIN, INT64_MAX) if p.kind is int else (-math.inf, math.inf)
+    return p.lo > lowest, p.hi < highest
+
+
+def applies(kind: str, p: ParamInfo) -> bool:
+    """Return whether a bad value of ``kind`` exists for ``p``."""
+    if kind == 'param_non_finite':
+        return p.kind is float
+    if kind in ('param_huge', 'param_out_of_range'):
+        return p.kind is float or any(_bounded(p))
+    return True
+
+
+def bad_parameter(rng: random.Random, p: ParamInfo, kind: str) -> ParameterValue:
+    """Return a value of ``kind`` that ``p`` must refuse (``applies(kind, p)``)."""
+    t = ParameterType
+    if kind == 'param_invalid_type':
+        return _value(rng.choice(INVALID_TYPES))
+    if kind == 'param_wrong_type':
+        wrong = [(t.PARAMETER_NOT_SET, None), (t.PARAMETER_STRING, '1'), (t.PARAMETER_BOOL, True),
+                 (t.PARAMETER_BYTE_ARRAY, [b'\x01']), (t.PARAMETER_DOUBLE_ARRAY, [1.0]),
+                 (t.PARAMETER_STRING_ARRAY, ['1']), (t.PARAMETER_INTEGER_ARRAY, [1])]
+        if p.kind is int:
+            wrong.append((t.PARAMETER_DOUBLE, float(max(p.lo, min(p.hi, 1))) + 0.5))
+        return _value(*rng.choice(wrong))
+    if kind == 'param_non_finite':
+        return _value(t.PARAMETER_DOUBLE, rng.choice((math.inf, -math.inf, math.nan)))
+    below, above = _bounded(p)
+    if kind == 'param_huge':
+        if p.kind is float:
+            return _value(t.PARAMETER_DOUBLE, rng.choice((1e308, -1e308)))
+        return _value(t.PARAMETER_INTEGER,
+                      rng.choice([INT64_MAX] * above + [INT64_MIN] * below))
+    # out of range: beyond the descriptor's closed range (an open bound shows as its limit)
+    side = rng.choice([1] * above + [-1] * below)
+    edge = p.hi if side > 0 else p.lo
+    if p.kind is float:
+        return _value(t.PARAMETER_DOUBLE,
+                      edge + side * max(1.0, abs(edge)) * (0.01 + rng.random()))
+    return _value(t.PARAMETER_INTEGER,
+                  max(INT64_MIN, min(INT64_MAX, int(edge) + side * (1 + rng.randrange(1000)))))
+
+
+def parameter_inputs(rng: random.Random,
+                     params: List[ParamInfo]) -> Iterator[Tuple[str, bool, Parameter]]:
+    """
+    Yield (kind, atomically, parameter) of bad values for ``params`` (without end).
+
+    The kinds in rounds (each once per round, in a shuffled order), each on a parameter it
+    applies to; one in four through ``set_parameters_atomically``.
+    """
+    while True:
+        kinds = list(PARAM_KINDS)
+        rng.shuffle(kinds)
+        for kind in kinds:
+            fits = [p for p in params if applies(kind, p)]
+            if fits:
+                p = rng.choice(fits)
+                yield kind, rng.random() < 0.25, _param(p.name, bad_parameter(rng, p, kind))
+
+
+def topic_texts(rng: random.Random, topic: str) -> Iterator[str]:
+    """
+    Yield the texts to send on ``topic``: bad by construction, then generated ones it refuses.
+
+    First :data:`fuzz.LIMIT_TEXTS` (beyond the limits of every kind: sent whatever the parser
+    says, so that a parser that takes one shows as an unrefused message), then the texts of
+    :func:`fuzz.fuzz_texts` that the topic's parser refuses and a ROS string carries as they are.
+    """
+    parser = TOPICS[topic][0]
+    yield from fuzz.LIMIT_TEXTS
+    for text in fuzz.fuzz_texts(rng):
+        if '\x00' in text:
+            continue  # a ROS string ends at a NUL: not the text that was checked
+        try:
+            text.encode('utf-8')
+        except UnicodeEncodeError:
+            continue  # no ROS string holds it (rclpy refuses it before sending)
+        try:
+            parser(text)
+        except ValueError:
+            yield text
