@@ -37,7 +37,7 @@ import json
 import os
 from pathlib import Path
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Union
 
 from mcis_ros.bench.markdown import replace_section
 from mcis_ros.bench.timing import machine
@@ -78,13 +78,22 @@ def summarise(runs: Sequence[Dict[str, object]]) -> Dict[str, object]:
 
 
 def run_point(policy: str, seeds: Sequence[int], clips: int, setting: str,
-              planner: Optional[str] = None, regroup_rate: Optional[float] = None,
+              planner: Optional[str] = None,
+              regroup_rate: Union[None, float, Sequence[float]] = None,
               threads: int = 0) -> Dict[str, object]:
-    """Run one policy on every seed; return its per-seed metrics and their summary."""
+    """
+    Run one policy on every seed; return its per-seed metrics and their summary.
+
+    ``regroup_rate`` (random only): one probability for every seed, or one per seed.
+    """
+    per_seed = (list(regroup_rate) if isinstance(regroup_rate, (list, tuple))
+                else [regroup_rate] * len(seeds))
+    if len(per_seed) != len(seeds):
+        raise ValueError(f'{len(per_seed)} regroup rates for {len(seeds)} seeds')
     runs = []
-    for seed in seeds:
+    for seed, rate in zip(seeds, per_seed):
         scene = build_scene(seed=seed, threads=threads, scene_cfg=setting_config(setting))
-        run_scene(scene, 4, clips, make_policy(policy, seed, planner, regroup_rate))
+        run_scene(scene, 4, clips, make_policy(policy, seed, planner, rate))
         m = scene_metrics(scene.to_sequence())
         runs.append({k: m[k] for k in KEYS})
     point = {'policy': policy, 'setting': setting, 'regroup_probability': regroup_rate,
@@ -100,8 +109,11 @@ def compare(learned: Dict[str, object], matched: Dict[str, object]) -> Dict[str,
     diff = ts_l - ts_r
     ratio = float(ts_l.mean() / ts_r.mean())
     rate_gap = abs(learned['regroup_rate'] - matched['regroup_rate'])
+    seed_gaps = [abs(a['regroup_rate'] - b['regroup_rate'])
+                 for a, b in zip(learned['per_seed'], matched['per_seed'])]
     return {'rate_learned': learned['regroup_rate'], 'rate_random': matched['regroup_rate'],
-            'rate_gap': rate_gap, 'matched': rate_gap <= MATCH_TOLERANCE,
+            'rate_gap': rate_gap, 'rate_gap_seed_max': float(max(seed_gaps)),
+            'matched': rate_gap <= MATCH_TOLERANCE,
             'ts_learned': float(ts_l.mean()), 'ts_learned_std': float(ts_l.std()),
             'ts_random': float(ts_r.mean()), 'ts_random_std': float(ts_r.std()),
             'ts_ratio': ratio, 'paired_diff_mean': float(diff.mean()),
@@ -140,8 +152,12 @@ def run_frontier(planners: Dict[str, str], seeds: int = 5, clips: int = 20,
         for label, stem in planners.items():
             p = point('learned', label, planner=str(stem))
             p['smooth_weight'] = weights[label]
-            rate = float(np.clip(round(p['regroup_rate'], 3), 0.0, 1.0))
-            m = point('random', f'random at {label} rate (R={rate:g})', regroup_rate=rate)
+            # matched seed by seed: random at each seed's own rate of the planner (one rate
+            # for all seeds would let a planner whose rate differs between seeds look smoother
+            # only because TS is concave in the rate)
+            seed_rates = [float(np.clip(round(r['regroup_rate'], 3), 0.0, 1.0))
+                          for r in p['per_seed']]
+            m = point('random', f"random at {label}'s rate per seed", regroup_rate=seed_rates)
             m['matched_to'] = label
             c = compare(p, m)
             c.update(setting=setting, planner=label, smooth_weight=weights[label])
@@ -242,9 +258,9 @@ def frontier_markdown(record: Dict[str, object], png: str, command: str) -> str:
                      f"{_ms(p, 'ts')} | {_ms(p, 'ts_regroup')} | {_ms(p, 'ts_keep')} | "
                      f"{_ms(p, 'partner_distance_mean_m', '.3f')} |")
     lines += ['', '### Learned against random at the same rate', '',
-              "Random re-grouping run at the planner's measured rate on the same seeds; "
-              f'matched: rates within {MATCH_TOLERANCE}; paired difference: learned - random '
-              'TS per seed.', '',
+              'Random re-grouping run on the same seeds, each at the rate the planner had '
+              f'on that seed; matched: mean rates within {MATCH_TOLERANCE} (the largest gap '
+              'of one seed in brackets); paired difference: learned - random TS per seed.', '',
               '| setting | planner (L) | rate learned / random | matched | TS learned | '
               'TS random | ratio | paired difference | seeds where learned is smoother |',
               '|---|---|---|---|---|---|---|---|---|']
@@ -252,7 +268,8 @@ def frontier_markdown(record: Dict[str, object], png: str, command: str) -> str:
         lines.append(
             f"| {c['setting']} | {c['planner']} ({c['smooth_weight']:g}) | "
             f"{c['rate_learned']:.3f} / {c['rate_random']:.3f} | "
-            f"{'yes' if c['matched'] else 'no'} | {c['ts_learned']:.4f} ± "
+            f"{'yes' if c['matched'] else 'no'} ({c['rate_gap_seed_max']:.2f}) | "
+            f"{c['ts_learned']:.4f} ± "
             f"{c['ts_learned_std']:.4f} | {c['ts_random']:.4f} ± {c['ts_random_std']:.4f} | "
             f"{c['ts_ratio']:.3f} | {c['paired_diff_mean']:+.4f} ± "
             f"{c['paired_diff_std']:.4f} | {c['seeds_learned_smoother']} of {c['seeds']} |")

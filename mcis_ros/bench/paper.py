@@ -280,8 +280,9 @@ whose capsules overlap at all.
 
 The same in numbers (`mcis_ros.core.metrics.density`): a Gaussian KDE of every (frame, pair)
 squared hip distance of the rows above (Silverman's bandwidth, reflected at 0), its peaks of
-at least {MIN_PEAK_HEIGHT:g} of the highest, and the lowest density between the two highest
-over the lower of them; bimodal: two peaks with a dip ratio of at most {MAX_DIP_RATIO:g}.
+at least {MIN_PEAK_HEIGHT:g} of the highest, and the deepest dip between two of them (the
+lowest density between two peaks over the lower of the two, smallest over the pairs);
+bimodal: two peaks with a dip ratio of at most {MAX_DIP_RATIO:g}.
 The seed's figure: two modes for ours, one for InterGen-dagger and InterGen, InterGen's at a
 much smaller distance.
 

@@ -56,6 +56,11 @@ def test_compare_pairs_by_seed_and_the_target_needs_rate_and_ratio_in_every_sett
     assert not frontier.default_target([], 'a')['rate_met']
 
 
+def test_a_rate_per_seed_needs_one_rate_for_every_seed():
+    with pytest.raises(ValueError, match='2 regroup rates for 3 seeds'):
+        frontier.run_point('random', [0, 1, 2], 2, 'seed', regroup_rate=[0.1, 0.2])
+
+
 def test_settings_switch_only_the_boundary_continuity():
     seed, ours = frontier.setting_config('seed'), frontier.setting_config('continuity')
     assert seed.guidance.continuity_frames == 0 and ours.guidance.continuity_frames > 0
@@ -69,16 +74,20 @@ def test_a_small_frontier_run_places_every_policy_and_writes_its_section(tmp_pat
     results.write_text('# R\n\n## Discussion\n\nmine\n\n## Smoothness against partner-change '
                        'rate\n\nold table\n\n## Later\n\nkept\n')
     record = frontier.run_frontier({'default': 'default'}, seeds=1, clips=2, rates=(0.0, 1.0),
-                                   settings=('seed',), threads=1, default='default',
-                                   log=lambda m: None)
-    by_label = {p['label']: p for p in record['points']}
+                                   settings=('continuity', 'seed'), threads=1,
+                                   default='default', log=lambda m: None)
+    for setting in ('continuity', 'seed'):  # every setting places the same policies
+        assert [p['label'] for p in record['points'] if p['setting'] == setting] == [
+            'keep', 'random R=0', 'random R=1', 'default', "random at default's rate per seed"]
+    by_label = {p['label']: p for p in record['points'] if p['setting'] == 'seed'}
     assert by_label['keep']['regroup_rate'] == 0.0 and by_label['keep']['ts_regroup'] is None
     assert by_label['random R=1']['regroup_rate'] == 1.0
     assert by_label['random R=1']['ts_keep'] is None
     matched = [p for p in record['points'] if p.get('matched_to') == 'default']
-    assert len(matched) == 1
-    assert matched[0]['regroup_probability'] == pytest.approx(
-        by_label['default']['regroup_rate'], abs=1e-3)
+    assert len(matched) == 2
+    assert matched[0]['regroup_probability'] == [pytest.approx(
+        by_label['default']['per_seed'][0]['regroup_rate'], abs=1e-3)]
+    assert record['comparisons'][0]['rate_gap_seed_max'] >= 0.0
     assert record['seeds'] == [frontier.SEED_BASE]
     assert record['machine']['matmul_gflop_per_s_2threads'] > 0
     png = tmp_path / 'img' / 'frontier.png'
@@ -88,6 +97,7 @@ def test_a_small_frontier_run_places_every_policy_and_writes_its_section(tmp_pat
     assert 'old table' not in text and text.count('## Smoothness against') == 1
     assert '## Discussion\n\nmine\n' in text and text.endswith('## Later\n\nkept\n')
     assert '| seed | keep | 0.000 ± 0.000 |' in text
+    assert '| continuity | random R=1 | 1.000 ± 0.000 |' in text
     json.loads(frontier.dump(record))
 
 

@@ -19,9 +19,10 @@ The seed reads its Figure (density of hip distances) by eye: two modes for its p
 for InterGen-dagger and InterGen. :func:`density_modes` says the same in numbers: a Gaussian
 kernel density estimate (Silverman's bandwidth, reflected at a lower bound such as 0 for
 squared distances so that a pile-up at the bound is not cut into a false peak), its local
-maxima of at least ``min_height`` of the highest, and the dip between the two highest: the
-lowest density between them over the lower of the two peaks. ``bimodal``: two such peaks
-with a dip of at most ``max_dip_ratio`` (the density falls by at least 10 % between them).
+maxima of at least ``min_height`` of the highest, and the deepest dip between any two of
+them: the lowest density between two peaks over the lower of the two, smallest over the
+pairs. ``bimodal``: two such peaks with a dip of at most ``max_dip_ratio`` (the density
+falls by at least 10 % between them); small wiggles on one broad mode are not a dip.
 """
 
 from typing import Dict, Optional
@@ -59,7 +60,7 @@ def density_modes(values: np.ndarray, lower: Optional[float] = 0.0,
                   bandwidth: Optional[float] = None, min_height: float = MIN_PEAK_HEIGHT,
                   max_dip_ratio: float = MAX_DIP_RATIO) -> Dict[str, object]:
     """
-    Return the peaks of the KDE of ``values`` and the dip between the two highest.
+    Return the peaks of the KDE of ``values`` and the deepest dip between two of them.
 
     Keys: ``bandwidth``, ``peaks`` (list of {x, density}, by position), ``modes`` (their
     number), ``dip_x`` / ``dip_density`` / ``dip_ratio`` (None with fewer than two peaks),
@@ -82,10 +83,15 @@ def density_modes(values: np.ndarray, lower: Optional[float] = 0.0,
                                      for i in peaks],
            'modes': len(peaks), 'dip_x': None, 'dip_density': None, 'dip_ratio': None,
            'bimodal': False}
-    if len(peaks) >= 2:
-        a, b = sorted(sorted(peaks, key=lambda i: d[i])[-2:])
-        dip = a + int(np.argmin(d[a:b + 1]))
-        ratio = float(d[dip] / min(d[a], d[b]))
+    best = None
+    for n, a in enumerate(peaks):  # the deepest dip between any two peaks
+        for b in peaks[n + 1:]:
+            dip = a + int(np.argmin(d[a:b + 1]))
+            ratio = float(d[dip] / min(d[a], d[b]))
+            if best is None or ratio < best[0]:
+                best = (ratio, dip)
+    if best is not None:
+        ratio, dip = best
         out.update(dip_x=float(grid[dip]), dip_density=float(d[dip]), dip_ratio=ratio,
                    bimodal=ratio <= max_dip_ratio)
     return out
