@@ -17,9 +17,10 @@ Launch the live scene: synthesis, clustering, planner and visualizer (and RViz).
 
 Parameters come from one file (``params_file``, default ``share/mcis_ros/config/scene.yaml``);
 the arguments ``characters``, ``seed``, ``fps``, ``model``, ``planner`` and
-``use_learned_planner`` override it only when given (left empty, the file decides: defaults live in one place). Every
-topic the nodes exchange can be remapped with ``<topic>_topic:=<name>`` (applied to all four
-nodes, so the graph stays connected). Example::
+``use_learned_planner`` override it only when given (left empty, the file decides: defaults
+live in one place). Every topic the nodes exchange can be remapped with
+``<topic>_topic:=<name>`` (applied to all four nodes, so the graph stays connected).
+Example::
 
     ros2 launch mcis_ros scene.launch.py characters:=6 rviz:=false
 """

@@ -70,11 +70,12 @@ from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros import topics
 from mcis_ros.ros.param_file import node_leaves
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
+from mcis_ros.ros.spin import spin_in_background
 import numpy as np
 from rcl_interfaces.msg import Parameter
 from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -188,13 +189,7 @@ class _Fuzzer:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
 
-        def spin():
-            try:
-                executor.spin()
-            except ExternalShutdownException:
-                pass
-        spinner = threading.Thread(target=spin, name='mcis-fuzz-ros', daemon=True)
-        spinner.start()
+        spinner = spin_in_background(executor, 'mcis-fuzz-ros')
         try:
             self._fuzz(node)
         finally:

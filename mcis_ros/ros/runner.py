@@ -61,10 +61,11 @@ from mcis_ros.ros.param_file import (
     nest, node_defaults, PARAMS_KEY, read_params_file, resolve)
 from mcis_ros.ros.qos import transport_environment
 from mcis_ros.ros.recorder import GraphRecorder, McapRecorder
+from mcis_ros.ros.spin import spin_in_background
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -496,14 +497,7 @@ class SceneRunner:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
 
-        def spin():
-            try:
-                executor.spin()
-            except ExternalShutdownException:
-                pass
-
-        spinner = threading.Thread(target=spin, name='mcis-scene-ros', daemon=True)
-        spinner.start()
+        spinner = spin_in_background(executor, 'mcis-scene-ros')
         events = threading.Thread(target=self._events, name='mcis-scene-events', daemon=True)
         events.start()
         try:

@@ -87,6 +87,18 @@ TEARDOWN_TIMEOUT_S = 8.0
 BACKSTOP_S = 4.0  # after the timeout, for a hang that holds the interpreter lock
 
 
+def spin_in_background(executor: Executor, name: str) -> threading.Thread:
+    """Spin ``executor`` in a started daemon thread until its context shuts down."""
+    def target():
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+    thread = threading.Thread(target=target, name=name, daemon=True)
+    thread.start()
+    return thread
+
+
 class TeardownGuard:
     """The watchdogs of :func:`teardown_guard`; ``cancel()`` when the teardown is done."""
 

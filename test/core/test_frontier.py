@@ -121,8 +121,8 @@ def test_shipped_planners_are_found_by_name(tmp_path, monkeypatch, capsys):
     assert resolve_planner(str(share / 'weights' / 'planner_calm')).name == 'planner_calm'
     assert main(['model', 'planners', '--json']) == 0
     listed = json.loads(capsys.readouterr().out)
-    assert [(r['name'], r['same_as']) for r in listed] == [('default', ['calm']),
-                                                         ('calm', ['default'])]
+    assert [(r['name'], r['same_as']) for r in listed] == [
+        ('default', ['calm']), ('calm', ['default'])]
 
 
 def test_frontier_and_planners_commands_refuse_bad_arguments(capsys):
