@@ -191,6 +191,13 @@ def plot_frontier(record: Dict[str, object], out: Path) -> None:
                              squeeze=False)
     for ax, setting in zip(axes[0], settings):
         pts = [p for p in record['points'] if p['setting'] == setting]
+        named = set()
+
+        def once(label):  # one legend entry per kind of point
+            if label in named:
+                return None
+            named.add(label)
+            return label
         rnd = sorted((p for p in pts if p['policy'] == 'random' and 'matched_to' not in p),
                      key=lambda p: p['regroup_rate'])
         ax.errorbar([p['regroup_rate'] for p in rnd], [p['ts'] for p in rnd],
@@ -203,13 +210,11 @@ def plot_frontier(record: Dict[str, object], out: Path) -> None:
             elif 'matched_to' in p:
                 ax.errorbar(p['regroup_rate'], p['ts'], yerr=p['ts_std'], fmt='o',
                             mfc='none', color='tab:blue', capsize=3,
-                            label="random at a planner's rate" if p is _first(
-                                pts, 'matched_to') else None)
+                            label=once("random at a planner's rate, seed by seed"))
             elif p['policy'] == 'learned':
                 ax.errorbar(p['regroup_rate'], p['ts'], yerr=p['ts_std'], fmt='D',
                             color='tab:red', capsize=3,
-                            label='learned planner (L: smooth weight)' if p is _first(
-                                pts, 'smooth_weight') else None)
+                            label=once('learned planner (L: smooth weight)'))
                 ax.annotate(f"L={p['smooth_weight']:g}", (p['regroup_rate'], p['ts']),
                             textcoords='offset points', xytext=(5, 6), fontsize=8)
         ax.set_xlabel('partner changes per character per clip boundary (regroup_rate)')
@@ -224,10 +229,6 @@ def plot_frontier(record: Dict[str, object], out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)
     plt.close(fig)
-
-
-def _first(points, key):
-    return next(p for p in points if key in p)
 
 
 def _ms(p, key, digits='.4f'):

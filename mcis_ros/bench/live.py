@@ -205,12 +205,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
             tracer = threading.Thread(target=_sched_trace, daemon=True,
                                       args=(watch, stop, sched_trace_s, tmp, trace))
             tracer.start()
-        try:
-            # the runner's progress lines go to stderr: stdout carries only the JSON record
-            with contextlib.redirect_stdout(sys.stderr):
-                summary = runner.run()
-        finally:
-            stop_probes(probes)
+        summary = run_probed(runner, probes)
         stop.set()
         sampler.join(timeout=3.0)
         probe_waits = None
@@ -350,6 +345,16 @@ def _probe_waits(trace: Dict[str, object], watch: _Watch, probes, seconds: float
                                   probes['normal'][1].pid, names)
     waits['trace_s'] = seconds
     return waits
+
+
+def run_probed(runner, probes: Dict[str, Tuple[Path, subprocess.Popen]]) -> Dict[str, object]:
+    """Run the scene runner (its progress lines to stderr), then stop the probes."""
+    try:
+        # stdout carries only the JSON record
+        with contextlib.redirect_stdout(sys.stderr):
+            return runner.run()
+    finally:
+        stop_probes(probes)
 
 
 def stop_probes(probes: Dict[str, Tuple[Path, subprocess.Popen]]) -> None:

@@ -237,7 +237,8 @@ def _write_results(out: Path, seeds: int, clips: int, large: int,
     if training:
         planner_s = (
             f'From `{planner_run}/eval.csv` (`mcis train planner`): PPO over '
-            f"{training['timesteps']} clips in {training['seconds'] / 60:.0f} min. Held-out "
+            f"{training['timesteps']} clips in {training['seconds'] / 60:.0f} min (the run's own "
+            'clock; the run folder does not record the GFLOP/s of its host then). Held-out '
             'return per 12-clip episode (deterministic policy, 4 held-out seeds): '
             f"{training['first_return']:.2f} untrained, {training['final_return']:.2f} "
             f"trained (r_smooth {training['final_r_smooth']:.2f} + r_div "
@@ -246,10 +247,13 @@ def _write_results(out: Path, seeds: int, clips: int, large: int,
             '![planner learning curve](img/planner_learning.png)\n')
     else:
         planner_s = '(not reported: run with `--planner-run` to include the learning curve)\n'
+    gflops, minutes = m.get('matmul_gflop_per_s_2threads'), seconds / 60
+    speed = (f' (2-thread fp32 1024 x 1024 matmul {gflops:.0f} GFLOP/s at its end)'
+             if gflops else '')
     md = f"""# The seed's evaluation, reproduced on our model
 
 Written by `mcis eval paper --seeds {seeds} --clips {clips} --large {large}`
-on {m.get('cpu')}, {m['cpus']} cores, {time.strftime('%Y-%m-%d')}, in {seconds / 60:.0f} min;
+on {m.get('cpu')}, {m['cpus']} cores, {time.strftime('%Y-%m-%d')}, in {minutes:.0f} min{speed};
 shipped diffusion model and planner, seeds {', '.join(map(str, range(seeds)))}. Each run
 is `mcis generate` + `mcis eval scene` (definitions: `mcis eval scene --help`): TS is the
 peak jerk around each clip boundary (per-frame units), HD the seed's squared hip distance,

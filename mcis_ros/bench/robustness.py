@@ -49,12 +49,10 @@ reported stopped) and restarts; the valid requests that failed; the joint-state 
 messages per 1 s window at the probe after the warm-up (its minimum) and the underruns.
 """
 
-import contextlib
 import math
 import os
 from pathlib import Path
 import random
-import sys
 import tempfile
 import threading
 import time
@@ -65,7 +63,7 @@ from mcis_ros.bench import BenchError
 from mcis_ros.bench.bad_inputs import (
     all_kinds, id_param, LATCHED, message_kind, parameter_inputs, ParamInfo, SceneIds,
     service_requests, topic_texts, TOPICS)
-from mcis_ros.bench.live import pct, probe_rows, start_probes, stop_probes
+from mcis_ros.bench.live import pct, probe_rows, run_probed, start_probes
 from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros import topics
 from mcis_ros.ros.param_file import node_leaves
@@ -559,11 +557,7 @@ def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
         thread = threading.Thread(target=fuzzer.run, name='mcis-fuzz', daemon=True)
         probes = start_probes(NAMESPACE, ['c0'], Path(tmp), duration_s, 0)
         thread.start()
-        try:
-            with contextlib.redirect_stdout(sys.stderr):
-                summary = runner.run()
-        finally:
-            stop_probes(probes)
+        summary = run_probed(runner, probes)
         thread.join(timeout=ANSWER_TIMEOUT_S + 10.0)
         rows = probe_rows(probes, 'normal', runner.t0, (warmup_s, duration_s))
     if fuzzer.error:

@@ -308,14 +308,26 @@ def _eval_frontier(args) -> int:
                                        log=lambda m: print(m, file=sys.stderr), **kw)
     except PlannerLoadError as exc:
         raise CliError(str(exc)) from exc
-    command = 'mcis eval frontier ' + ' '.join(sys.argv[3:]) if len(sys.argv) > 3 else \
-        'mcis eval frontier'
-    frontier.write_frontier(record, args.out, args.png, command.strip())
+    frontier.write_frontier(record, args.out, args.png, _frontier_command(args))
     if args.record:
         args.record.write_text(frontier.dump(record))
     if args.json:
         print(frontier.dump(record))
     return 0
+
+
+def _frontier_command(args) -> str:
+    """Return the command line that measured the record (not where it wrote it)."""
+    parts = ['mcis eval frontier'] + [f'--planner {k}={v}' for k, v in args.planner or []]
+    for flag, value, default in (('--default', args.default, 'default'),
+                                 ('--seeds', args.seeds, 5), ('--clips', args.clips, 20)):
+        if value != default:
+            parts.append(f'{flag} {value}')
+    if args.rates:
+        parts.append('--rates ' + ','.join(f'{r:g}' for r in args.rates))
+    if tuple(args.settings) != ('continuity', 'seed'):
+        parts.append('--settings ' + ','.join(args.settings))
+    return ' '.join(parts)
 
 
 def _eval_paper(args) -> int:

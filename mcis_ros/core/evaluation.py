@@ -58,12 +58,12 @@ def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, ob
     bounds = [int(b) for b in seq.clip_starts[1:]]
     both = active_clip[1:] & active_clip[:-1]  # present on both sides of each boundary
     changed = metrics.changed_partners(seq.partners, seq.active)[:, real] & both
-    ts = metrics.transition_smoothness(pos, bounds, characters=both) if bounds else None
-    ts_r = (metrics.transition_smoothness(pos, bounds, characters=changed)
-            if bounds and changed.any() else None)
-    kept = both & ~changed
-    ts_k = (metrics.transition_smoothness(pos, bounds, characters=kept)
-            if bounds and kept.any() else None)
+    jk = metrics.jerk(pos) if bounds else None  # one jerk for the three selections
+
+    def ts_of(selected):
+        return (metrics.transition_smoothness(pos, bounds, characters=selected, jerk_values=jk)
+                if bounds and selected.any() else None)
+    ts, ts_r, ts_k = ts_of(both), ts_of(changed), ts_of(both & ~changed)
     groups = metrics.per_frame(metrics.groups_from_partners(seq.partners), seq.clip_starts,
                                frames)[real]
     out = {

@@ -139,3 +139,15 @@ def test_frontier_and_planners_commands_refuse_bad_arguments(capsys):
     assert main(['model', 'planners', '--json']) == 0
     listed = json.loads(capsys.readouterr().out)
     assert listed[0]['name'] == 'default' and listed[0]['smooth_weight'] >= 0
+
+
+def test_the_report_names_the_command_that_measured_it_not_the_files_it_wrote():
+    import argparse
+    from mcis_ros.cli.eval import _frontier_command
+    args = argparse.Namespace(planner=[('a', 'smooth5')], default='a', seeds=5, clips=20,
+                              rates=(0.0, 0.5), settings=('seed',))
+    assert _frontier_command(args) == ('mcis eval frontier --planner a=smooth5 --default a '
+                                       '--rates 0,0.5 --settings seed')
+    plain = argparse.Namespace(planner=None, default='default', seeds=3, clips=20, rates=None,
+                               settings=('continuity', 'seed'))
+    assert _frontier_command(plain) == 'mcis eval frontier --seeds 3'

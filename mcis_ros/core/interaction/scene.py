@@ -238,16 +238,19 @@ class InteractionScene:
                 headings[2 * c + j] = 0.0 if sign < 0 else math.pi
         return anchors, headings
 
-    def _create(self, cid: str, virtual: bool, rows: np.ndarray) -> Character:
+    def _create(self, cid: str, virtual: bool, rows: np.ndarray,
+                rigid: bool = False) -> Character:
         """
         Add a character from its first generated window ``rows`` (T, 262), made rigid.
 
         Its skeleton, and so its bone lengths for the rest of its life (also under a new id),
         has the median bone lengths of that window as decoded (``Skeleton.from_positions``);
-        the window is projected onto them (``rigid_features``) before it becomes the history.
+        the window is projected onto them (``rigid_features``) before it becomes the history,
+        unless ``rigid`` says it already was (a spawned pair, :meth:`_spawn_pairs`).
         """
         skeleton = Skeleton.from_positions(feature_positions(rows), name=cid)
-        rows = rigid_features(rows, skeleton.bone_lengths_m)
+        if not rigid:
+            rows = rigid_features(rows, skeleton.bone_lengths_m)
         ch = Character(cid, virtual, next(self._rank), np.asarray(rows, dtype=np.float32),
                        skeleton, self.frame)
         self.characters[cid] = ch
@@ -359,8 +362,8 @@ class InteractionScene:
         """
         origin = heading_frame(np.zeros((1, 3)), np.zeros(1))
         feats = self.sampler.first_clip(origin, self.generator)  # (1, T, 2, F)
-        # Rigid first (the lengths _create finds again), so that the hips turned to the pose
-        # are the ones streamed.
+        # Rigid first (the lengths _create finds again, and does not project again), so that
+        # the hips turned to the pose are the ones streamed.
         feats = rigid_pairs(feats, pair_bone_lengths(feats))[0]  # (T, 2, F)
         pos = feature_positions(feats[-2:, 0])  # A's last two poses (2, 22, 3)
         h_prev, h_last = heading_of(pos)
@@ -370,7 +373,7 @@ class InteractionScene:
         rows = np.stack([transform_features(transform_features(feats[:, p], last, False),
                                             spawn, True) for p in range(2)], axis=1)
         for p, (cid, virtual) in enumerate(pair):
-            self._create(cid, virtual, rows[:, p])
+            self._create(cid, virtual, rows[:, p], rigid=True)
         self.groups = self.groups + [(pair[0][0], pair[1][0])]
 
     # ------------------------------------------------------------------ virtual balance

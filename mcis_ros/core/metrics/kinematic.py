@@ -78,7 +78,8 @@ def transition_jerk_offsets(window: int = DEFAULT_TS_WINDOW) -> np.ndarray:
 
 def transition_smoothness(positions: np.ndarray, boundaries: Sequence[int],
                           window: int = DEFAULT_TS_WINDOW,
-                          characters: Optional[np.ndarray] = None) -> TransitionSmoothness:
+                          characters: Optional[np.ndarray] = None,
+                          jerk_values: Optional[np.ndarray] = None) -> TransitionSmoothness:
     """
     Compute TS, the peak jerk around transitions, for positions (C, T, J, 3).
 
@@ -91,6 +92,8 @@ def transition_smoothness(positions: np.ndarray, boundaries: Sequence[int],
     characters, and the transition's value is the maximum of that mean over the window.
     ``characters``: (K, C) or (C,) bool, which characters count at each transition (e.g.
     :func:`changed_partners`); default all. A transition with none selected is NaN.
+    ``jerk_values``: :func:`jerk` of ``positions``, where the caller has it already (several
+    selections of one sequence).
     ``mean`` averages the finite per-transition peaks (NaN if none). ``curve`` is the
     character-mean jerk aligned on ``b`` (offset order of :func:`transition_jerk_offsets`)
     and averaged over transitions, and ``peak_of_mean`` its maximum, as FlowMDM reports.
@@ -112,7 +115,7 @@ def transition_smoothness(positions: np.ndarray, boundaries: Sequence[int],
         sel = np.broadcast_to(sel, (k, c)) if sel.ndim == 1 else sel
         if sel.shape != (k, c):
             raise ValueError(f'characters must be (K={k}, C={c}) or (C,), got {sel.shape}')
-    jk = jerk(pos)  # (C, T-3)
+    jk = jerk(pos) if jerk_values is None else np.asarray(jerk_values)  # (C, T-3)
     offsets = transition_jerk_offsets(int(window))
     curves = np.full((k, offsets.size), np.nan)
     for n, b in enumerate(bounds):
