@@ -311,6 +311,7 @@ class PlannerNode(Node):
         track_ms = np.array(self.track_ms) if self.track_ms else np.zeros(1)
         values = dict(self.stats, **self.intake.values(), policy=self.policy,
                       clip=self.last['clip'],
+                      scene_clip=-1 if self.scene_clip is None else self.scene_clip,
                       clusters=self.last['clusters'], decisions_last=self.last['decisions'],
                       missing_last=self.last['missing'], subscriptions=len(self.members),
                       act_ms_p50=round(float(np.percentile(ms, 50)), 3),

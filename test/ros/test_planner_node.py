@@ -239,7 +239,8 @@ def test_a_plan_from_far_ahead_does_not_leave_the_planner_deaf(start_node, probe
                              for i, c in enumerate(members_of(plan))}, list(plan.groups),
                          dict(plan.clusters), plan.next_cluster_id)
     states.publish(String(data=snap.to_json()))
-    probe.spin_for(0.3)
+    assert probe.spin_until(lambda: diags.get('mcis: planner', {}).get('scene_clip') == '6',
+                            TIMEOUT_S), diags
     feed.plan(dataclasses.replace(plan, clip=10 ** 9, spawn=[], drop=[]))
     key = 'dropped: clusters: clip far ahead of the scene state'
     assert probe.spin_until(lambda: diags.get('mcis: planner', {}).get(key) == '1',

@@ -28,6 +28,7 @@ while the nodes keep running.
 
 import json
 import math
+from typing import Callable
 
 from mcis_ros.core.config import (
     leaves, LiveConfig, PlannerNodeConfig, SceneConfig, VisualizerConfig)
@@ -166,24 +167,29 @@ def test_malformed_messages_are_dropped_and_counted_by_reason(start_node, probe)
     wanted = {topics.SCENE_STATE: 2, topics.CLUSTERS: 2, topics.TRACKED: 1}
     assert probe.spin_until(lambda: all(pubs[t].get_subscription_count() >= n
                                         for t, n in wanted.items()), TIMEOUT_S)
-    # One at a time (the latched topics keep one message): each is taken before the next.
-    for text in BAD_TEXTS:
-        for topic in (topics.SCENE_STATE, topics.CLUSTERS, topics.DECISIONS):
-            pubs[topic].publish(String(data=text))
-        probe.spin_for(0.3)
-    pubs[topics.TRACKED].publish(String(data=' '.join(f'c{i}' for i in range(3000))))
-    probe.spin_for(0.3)
-    pubs[topics.TRACKED].publish(String(data='c0 a-b'))
-    # The latched '[]' stays on the clusters topic (it stopped the graph before).
-    pubs[topics.CLUSTERS].publish(String(data='[]'))
     n = len(BAD_TEXTS)
 
-    def counted():
-        c, v, p = (diags.get(f'mcis: {k}', {})
-                   for k in ('clustering', 'visualizer', 'planner'))
-        return c.get('bad_messages') == str(n) and v.get('bad_messages') == str(n + 3) and \
-            p.get('bad_messages') == str(2 * n + 1)
-    assert probe.spin_until(counted, TIMEOUT_S), diags
+    def counted(c_n: int, v_n: int, p_n: int) -> Callable[[], bool]:
+        def done() -> bool:
+            c, v, p = (diags.get(f'mcis: {k}', {})
+                       for k in ('clustering', 'visualizer', 'planner'))
+            return c.get('bad_messages') == str(c_n) and v.get('bad_messages') == str(v_n) \
+                and p.get('bad_messages') == str(p_n)
+        return done
+
+    # One at a time, each counted before the next: the latched topics keep one message, and a
+    # second one sent before the first was taken replaces it (a fixed pause lost one under load).
+    for k, text in enumerate(BAD_TEXTS, 1):
+        for topic in (topics.SCENE_STATE, topics.CLUSTERS, topics.DECISIONS):
+            pubs[topic].publish(String(data=text))
+        assert probe.spin_until(counted(k, k, 2 * k), TIMEOUT_S), (text, diags)
+    pubs[topics.TRACKED].publish(String(data=' '.join(f'c{i}' for i in range(3000))))
+    assert probe.spin_until(counted(n, n + 1, 2 * n), TIMEOUT_S), diags
+    pubs[topics.TRACKED].publish(String(data='c0 a-b'))
+    assert probe.spin_until(counted(n, n + 2, 2 * n), TIMEOUT_S), diags
+    # The latched '[]' stays on the clusters topic (it stopped the graph before).
+    pubs[topics.CLUSTERS].publish(String(data='[]'))
+    assert probe.spin_until(counted(n, n + 3, 2 * n + 1), TIMEOUT_S), diags
     assert all(node.running for node in nodes), [node.output() for node in nodes]
     clustering, visualizer = diags['mcis: clustering'], diags['mcis: visualizer']
     assert clustering['dropped: scene_state: not a JSON object'] == '2'  # '[]' and '"plan"'
