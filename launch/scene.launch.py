@@ -18,7 +18,9 @@ Launch the live scene: synthesis, clustering, planner and visualizer (and RViz).
 Parameters come from one file (``params_file``, default ``share/mcis_ros/config/scene.yaml``);
 the arguments ``characters``, ``seed``, ``fps``, ``model``, ``planner`` and
 ``use_learned_planner`` override it only when given (left empty, the file decides: defaults
-live in one place). Every topic the nodes exchange can be remapped with
+live in one place). A node that dies is started again after ``respawn_delay`` seconds
+(``respawn:=false`` to stop that); the synthesis node then resumes its scene from its resume
+file. Every topic the nodes exchange can be remapped with
 ``<topic>_topic:=<name>`` (applied to all four nodes, so the graph stays connected).
 Example::
 
@@ -94,15 +96,28 @@ def _nodes(context):
     transport = {}
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
         transport = {k: v for k, v in TRANSPORT_ENV.items() if k not in os.environ}
+    respawn = _text(context, 'respawn').lower()
+    if respawn not in BOOLEANS:
+        raise RuntimeError(f'respawn:={respawn!r}: use true or false')
+    try:
+        delay = float(_text(context, 'respawn_delay'))
+    except ValueError:
+        delay = -1.0
+    if not 0.0 <= delay <= 60.0:
+        raise RuntimeError(f'respawn_delay:={_text(context, "respawn_delay")!r}: use a number '
+                           'of seconds in [0, 60]')
     nodes = []
     for name in NODES:
         parameters = [params_file]
         if overrides[name]:
             parameters.append(overrides[name])
+        # A node that dies is started again (launch logs it); a synthesis node goes on from
+        # its resume file (resume_file) with the same characters, partners and clip counter.
         nodes.append(Node(
             package=PACKAGE, executable=name, name=name, namespace=namespace,
             parameters=parameters, remappings=remappings, output='screen',
-            emulate_tty=True, additional_env=transport))
+            emulate_tty=True, additional_env=transport, respawn=BOOLEANS[respawn],
+            respawn_delay=delay))
     return nodes
 
 
@@ -133,6 +148,11 @@ def generate_launch_description():
         DeclareLaunchArgument('use_learned_planner', default_value='',
                               description='true: learned re-grouping policy, false: random '
                                           '(empty: params_file)'),
+        DeclareLaunchArgument('respawn', default_value='true',
+                              description='start a node that died again (the synthesis node '
+                                          'resumes its scene from its resume file)'),
+        DeclareLaunchArgument('respawn_delay', default_value='0.5',
+                              description='seconds before a node that died is started again'),
         DeclareLaunchArgument('rviz', default_value='true', choices=['true', 'false'],
                               description='start RViz with share/mcis_ros/rviz/scene.rviz'),
     ]

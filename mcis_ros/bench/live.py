@@ -190,7 +190,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         return not topic.endswith(('/trajectory', '/markers', '/robot_description'))
 
     with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
-        overrides_file = scene_runner.write_overrides(overrides, namespace, Path(tmp))
+        overrides_file = scene_runner.write_overrides(overrides, namespace, Path(tmp), resolved)
         runner = scene_runner.SceneRunner(
             params_file, overrides_file, namespace, scene_runner.NODES, float(duration_s), [],
             None, 300.0, 0, fps, on_message=watch.on_message, topic_filter=accept)

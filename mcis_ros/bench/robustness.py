@@ -547,7 +547,7 @@ def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
             diags.on_message(topic, data, runner.elapsed(), (warmup_s, duration_s))
 
     with tempfile.TemporaryDirectory(prefix='mcis_fuzz_') as tmp:
-        overrides_file = scene_runner.write_overrides(overrides, NAMESPACE, Path(tmp))
+        overrides_file = scene_runner.write_overrides(overrides, NAMESPACE, Path(tmp), resolved)
         runner = scene_runner.SceneRunner(
             params_file, overrides_file, NAMESPACE, scene_runner.NODES, float(duration_s),
             events, None, 300.0, 3, fps, on_message=on_message, topic_filter=accept)

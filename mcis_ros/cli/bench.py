@@ -142,6 +142,30 @@ def register(sub) -> None:
                     help='bad inputs per second, at most (default 25)')
     rb.add_argument('--json', action='store_true')
     rb.set_defaults(func=_bench_robustness)
+    fa = bsub.add_parser(
+        'faults', help='kill each part of the live graph in turn; gaps and resumes',
+        description='Run the real node graph (as mcis scene) with --characters characters '
+                    'and, after --warmup seconds, SIGKILL one part every --period seconds in '
+                    'turn: the clustering, planner and visualizer nodes, the synthesis '
+                    "node's stream and generation children and the synthesis node itself, "
+                    '--rounds times (mcis_ros/bench/faults.py). Report per kill the longest '
+                    "wait between c0's joint states at a subscriber, the time until they came "
+                    'back, how far c0 moved across the gap, and whether the same characters, '
+                    'partners and clip counter went on; targets_met: a dead node beside the '
+                    'synthesis node never holds the stream more than 0.1 s, a dead child or '
+                    'synthesis node is back with the same scene within 3 s '
+                    '(docs/reliability.md).')
+    fa.add_argument('--seed', type=non_negative_int, default=15, help='seed (default 15)')
+    fa.add_argument('--characters', type=positive_int, default=8,
+                    help='real characters (default 8)')
+    fa.add_argument('--rounds', type=positive_int, default=2,
+                    help='kills of each part (default 2)')
+    fa.add_argument('--period', type=positive_float, default=15.0,
+                    help='seconds between two kills (default 15, at least 10)')
+    fa.add_argument('--warmup', type=positive_float, default=15.0,
+                    help='seconds streamed before the first kill (default 15)')
+    fa.add_argument('--json', action='store_true')
+    fa.set_defaults(func=_bench_faults)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -285,6 +309,14 @@ def _bench_robustness(args) -> int:
     from mcis_ros.bench.robustness import robustness_bench
     return _emit(robustness_bench(args.seed, args.duration, args.warmup, args.characters,
                                   args.rate), args.json)
+
+
+def _bench_faults(args) -> int:
+    if args.rounds > 20:
+        raise CliError(f'--rounds {args.rounds}: at most 20')
+    from mcis_ros.bench.faults import faults_bench
+    return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
+                              args.warmup), args.json)
 
 
 def _bench_messages(args) -> int:

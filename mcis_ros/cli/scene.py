@@ -180,7 +180,7 @@ def _scene(args) -> int:
     with tempfile.TemporaryDirectory(prefix='mcis_scene_') as tmp:
         record = args.record or (Path(tmp) / 'scene.mcap'
                                  if args.sequence or args.render else None)
-        overrides_file = write_overrides(overrides, args.namespace, Path(tmp))
+        overrides_file = write_overrides(overrides, args.namespace, Path(tmp), resolved)
         print(f'mcis scene: {", ".join(nodes)} in /{args.namespace.strip("/")} with '
               f'{params_file}' + (f' and {overrides_file.name} '
                                   f'{json.dumps({k: v for k, v in overrides.items() if v})}'

@@ -626,6 +626,17 @@ class LiveConfig:
                                      'limit (as ros2_control, which asks for 50 too), a refusal '
                                      'is logged once and the stream runs normally',
                                  ge=0, le=99, read_only=True)
+    resume_file: str = param('', 'resume file: the scene as its playing clip ends, written as '
+                                 'each clip starts playing and read at start, so that a node '
+                                 'restarted after a crash (or a restarted child) goes on with '
+                                 'the same characters, partners and clip counter (empty: '
+                                 '$ROS_HOME/mcis/<namespace>_<node>.resume, ROS_HOME defaulting '
+                                 'to ~/.ros; removed when the node stops cleanly; '
+                                 'docs/ros_interfaces.md, "Faults")', read_only=True)
+    resume_max_age_s: float = param(30.0, 'resume only from a resume file written at most this '
+                                          'long ago (s; an older one is from an earlier run); '
+                                          '0: never resume and write no file', ge=0.0,
+                                    le=86400.0, read_only=True)
 
     def __post_init__(self):
         check_fields(self)

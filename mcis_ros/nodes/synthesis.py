@@ -37,6 +37,7 @@ from typing import Deque, Dict, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, SceneConfig
+from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import SceneProcessError
 from mcis_ros.core.interaction.scene import SceneError
@@ -61,6 +62,7 @@ from std_msgs.msg import String
 
 @dataclass
 class _Queued:
+    clip: int                       # clip index
     start: int                      # first global frame
     length: int
     virtual: Dict[str, bool]        # every character of the clip, real and virtual
@@ -89,15 +91,9 @@ class SynthesisNode(Node):
         self.params = ConfigParameters(self, LiveConfig())
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
-        # Two children (mcis_ros/ros/stream.py, start_children): the scene process generates
-        # (never holding this process's interpreter lock) and sends each clip's joint values
-        # over a pipe to the stream process, which publishes everything on the frame grid.
-        self.scene, self.stream = start_children(
-            self.get_namespace(), f'{self.get_name()}_stream', live,
-            live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
-            StreamSettings.of(live))
-        for level, text in startup_notes(self.scene, self.stream, live):
-            getattr(self.get_logger(), level)(text)
+        self.resume_path = resume.resume_path(live.resume_file, live.resume_max_age_s,
+                                              self.get_namespace(), self.get_name())
+        self._start_children()
         self.w = int(self.scene.clip_cfg['clip_frames'])
         self.scene_params.on_change = self._on_scene_config
         self.params.on_change = lambda cfg: self.stream.configure(StreamSettings.of(cfg))
@@ -108,7 +104,9 @@ class SynthesisNode(Node):
         self.descriptions = CharacterRegistry(  # the worker's only
             lambda cid, virtual: _Description(self, cid, virtual))
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
-                      'bad_messages': 0}
+                      'bad_messages': 0, 'child_restarts': 0}
+        self.resumed_clip = -1    # the clip the scene last resumed at (-1: never)
+        self.fatal = False        # the worker stopped on an error
         self.intake = Intake(self, self.stats)  # the parsers of the messages it takes
         self.clip_ms: Deque[float] = deque(maxlen=200)
         self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
@@ -135,41 +133,102 @@ class SynthesisNode(Node):
         self.worker.start()
 
     # ------------------------------------------------------------------ generation
+    def _start_children(self) -> None:
+        """
+        Start the two children (mcis_ros/ros/stream.py, start_children).
+
+        The scene process generates (never holding this process's interpreter lock) and sends
+        each clip's joint values over a pipe to the stream process, which publishes everything
+        on the frame grid.
+        """
+        live = self.params.config
+        self.scene, self.stream = start_children(
+            self.get_namespace(), f'{self.get_name()}_stream', live,
+            live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
+            StreamSettings.of(live))
+        for level, text in startup_notes(self.scene, self.stream, live):
+            getattr(self.get_logger(), level)(text)
+
     def _work(self) -> None:
         try:
             # Give a clustering node a moment to discover us (bounded; it is optional), before
-            # the first clip starts the stream's clock.
-            deadline = time.monotonic() + 2.0
+            # the first clip of a new scene starts the stream's clock (a resumed scene's first
+            # clip keeps its groups: no plan to wait for).
+            resuming = self.resume_path is not None and self.resume_path.exists()
+            deadline = time.monotonic() + (0.0 if resuming else 2.0)
             while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
-            with self.lock:
-                result = self.scene.reset(self.params.config.characters)
-                self.counts = tuple(result['counts'])
-            self._queue_clip(result)
+            self._first_clip()
             while self.running and rclpy.ok():
-                target, deadline = self._planning_round()
-                self._wait_for_room()  # the planner decides meanwhile
-                self._await_decisions(target, deadline)
-                if not self.running:
-                    break
-                live = self.params.config
-                steps = self._steps(live)
-                with self.lock:
-                    plan = self.decisions.pop(self.counts[2], {})
-                    t0 = time.perf_counter()
-                    result = self.scene.step(plan, steps)
-                    self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
-                    self.counts = tuple(result['counts'])
-                self.steps_now = int(result['steps'])  # the count the clip was made with
-                self.stats['undecided'] += result['undecided_clusters']
-                self.stats['ignored'] += result['ignored_decisions']
-                self._queue_clip(result)
+                try:
+                    self._next_clip()
+                except (StreamProcessError, SceneProcessError) as exc:
+                    if not (self.running and rclpy.ok()):
+                        return
+                    self._restart_children(exc)
         except Exception as exc:  # noqa: B902 - report and stop the worker, not the process
             if not (self.running and rclpy.ok()):
                 return  # shutting down: the context (or the scene process) went away
             self.get_logger().fatal(f'generation worker stopped: {exc!r}')
             self.running = False
+            self.fatal = True
             raise
+
+    def _first_clip(self) -> None:
+        """Go on from the resume file if there is a fresh one that fits, else start anew."""
+        live = self.params.config
+        with self.lock:
+            resumed = None
+            if self.resume_path is not None and self.resume_path.exists():
+                try:
+                    resumed = self.scene.restore(self.resume_path, live.resume_max_age_s)
+                except SceneError as exc:
+                    self.get_logger().warn(f'not resumed: {exc}; a new scene starts')
+            if resumed is None:
+                result = self.scene.reset(live.characters)
+            else:
+                # The first clip of a resumed scene keeps every group (no planning round yet)
+                # and has the fewest steps: the streams wait for it.
+                result = self.scene.step({}, live.fewest_steps)
+                self.resumed_clip = int(resumed['clip'])
+                real = sorted(c for c, v in resumed['ids'].items() if not v)
+                self.get_logger().info(
+                    f'resumed at clip {resumed["clip"]} (frame {resumed["frame"]}) from '
+                    f'{self.resume_path}: {len(real)} characters ({", ".join(real)})')
+            self.counts = tuple(result['counts'])
+        self._queue_clip(result)
+
+    def _restart_children(self, exc: Exception) -> None:
+        """Replace dead children (both: they share the clip pipe) and resume the scene."""
+        self.get_logger().error(f'{exc}; restarting the generation and stream processes')
+        with self.lock:
+            for child in (self.stream, self.scene):
+                child.close()
+            self.queued.clear()
+            self.clip_ms.clear()
+            self._start_children()
+            self.stats['child_restarts'] += 1
+        self._first_clip()
+
+    def _next_clip(self) -> None:
+        """One round of the per-clip protocol and the clip it generates."""
+        target, deadline = self._planning_round()
+        self._wait_for_room()  # the planner decides meanwhile
+        self._await_decisions(target, deadline)
+        if not self.running:
+            return
+        live = self.params.config
+        steps = self._steps(live)
+        with self.lock:
+            plan = self.decisions.pop(self.counts[2], {})
+            t0 = time.perf_counter()
+            result = self.scene.step(plan, steps)
+            self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
+            self.counts = tuple(result['counts'])
+        self.steps_now = int(result['steps'])  # the count the clip was made with
+        self.stats['undecided'] += result['undecided_clusters']
+        self.stats['ignored'] += result['ignored_decisions']
+        self._queue_clip(result)
 
     def _steps(self, live: LiveConfig) -> int:
         """Return the DDIM steps of the next clip (fewer while clips run over the budget)."""
@@ -236,7 +295,8 @@ class SynthesisNode(Node):
         self.skeletons = {c: self.skeletons.get(c) or Skeleton(offsets, name=c, hinge_axes=hinges)
                           for c, (offsets, hinges) in result['skeletons'].items()}
         virtual = {c: bool(result['virtual'].get(c, False)) for c in result['ids']}
-        self.queued.append(_Queued(int(result['start_frame']), int(result['frames']), virtual))
+        self.queued.append(_Queued(int(result['clip_index']), int(result['start_frame']),
+                                   int(result['frames']), virtual))
         self._sync_descriptions()
         self.stats['clips'] += 1
         # The planner decides on this clip's trajectories: they go out before the next round
@@ -251,13 +311,21 @@ class SynthesisNode(Node):
         self.descriptions.sync(newest_keys(clip.virtual for clip in self.queued))
 
     def _retire(self) -> None:
-        """Forget played clips; a character leaves when no clip from the playing one has it."""
+        """
+        Forget played clips; a character leaves when no clip from the playing one has it.
+
+        As a clip starts playing, the scene at its end goes to the resume file: a restart
+        goes on from there, at most a clip ahead of what the subscribers saw last.
+        """
         frame, played = self.stream.next_frame, False
         while len(self.queued) > 1 and self.queued[1].start <= frame:
             self.queued.popleft()
             played = True
         if played:  # else the playing clip is the same as at the last call: nobody left since
             self._sync_descriptions()
+            if self.resume_path is not None:
+                with self.lock:
+                    self.scene.checkpoint(self.queued[0].clip, self.resume_path)
 
     def _on_scene_config(self, cfg: SceneConfig) -> None:
         with self.lock:
@@ -328,6 +396,7 @@ class SynthesisNode(Node):
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
                       sample_steps=self.steps_now, model_backend=self.scene.backend,
+                      resumed_clip=self.resumed_clip,
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)
         healthy = self.worker.is_alive() and stream['stream_alive']
@@ -349,6 +418,8 @@ class SynthesisNode(Node):
         self.scene.close()
         if not self.worker.is_alive():
             self.descriptions.close_all()
+        if not self.fatal:
+            resume.discard(self.resume_path)  # a scene that stopped cleanly is not resumed
         return super().destroy_node()
 
 

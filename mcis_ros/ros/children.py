@@ -20,7 +20,8 @@ module when it starts, never loads the model's libraries (torch) that the scene 
 needs: the stream stays a small process (about 90 MB resident).
 """
 
-from typing import List, Tuple
+import threading
+from typing import Dict, List, Tuple
 
 from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
@@ -39,25 +40,38 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
     the model's frame rate is not ``live.fps``.
     """
     receiver, sender = clip_pipe()
+    # Both start at once (the stream in a thread of its own): the scene process's start
+    # (torch and the model) takes longest, and a restart waits for both.
+    started: Dict[str, object] = {}
+
+    def start_stream() -> None:
+        try:
+            started['stream'] = StreamProcess(namespace, name, live.fps, receiver,
+                                              live.stream_priority, settings)
+        except StreamProcessError as exc:
+            started['error'] = str(exc)
+    thread = threading.Thread(target=start_stream, name='mcis-stream-start', daemon=True)
+    thread.start()
     try:
         scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
                              niceness=live.generation_niceness, policy=live.generation_policy,
                              backend=live.model_backend,
                              spacing=sampler_spacing(live.sample_spacing), clips=sender)
     except SceneProcessError as exc:
-        receiver.close()
+        thread.join()
+        if 'stream' in started:
+            started['stream'].close()
         raise ValueError(str(exc)) from exc
+    thread.join()
     try:
+        if 'error' in started:
+            raise ValueError(started['error'])
+        stream = started['stream']
         if abs(scene.clip_cfg['fps'] - live.fps) > 1e-6:
+            stream.close()
             raise ValueError(f'fps {live.fps} differs from the model frame rate '
                              f'{scene.clip_cfg["fps"]}')
-        try:
-            stream = StreamProcess(namespace, name, live.fps, receiver, live.stream_priority,
-                                   settings)
-        except StreamProcessError as exc:
-            raise ValueError(str(exc)) from exc
     except ValueError:
-        receiver.close()
         scene.close()
         raise
     if live.generation_yield_ms > 0:

@@ -26,8 +26,9 @@ name:=value`` would lose against the file's ``/**/<node>`` section). The runner:
 - checks the parameter file first (a key that no node declares, or a value its config
   rejects, is an error here; ROS would ignore or crash on it);
 - supervises the children: one that dies is restarted after a back-off (0.5 s doubling to
-  8 s; counted; joins and leaves are replayed into a restarted synthesis node, asked again
-  while unanswered); exit code 2
+  8 s; counted); a restarted synthesis node goes on from the run's resume file (same
+  characters, partners and clip counter), and the joins and leaves it lacks are replayed into
+  it, asked again while unanswered; exit code 2
   (bad parameters) or more than ``--max-restarts`` restarts of one node stops the scene;
 - counts time from the first joint state (``--duration``, ``--join-at``, ``--leave-at``);
   joins and leaves go through the ``add_character`` / ``remove_character`` services;
@@ -81,7 +82,7 @@ RUNNER_TEARDOWN_S = 30.0  # the runner's own middleware teardown, at most
 STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
 SYNTHESIS_STATUS = 'mcis: synthesis'
 COUNTERS = ('underruns', 'late_frames', 'clips', 'cluster_fallbacks', 'undecided', 'ignored',
-            'bad_messages')
+            'bad_messages', 'child_restarts')
 
 
 class RunnerError(UserError):
@@ -179,8 +180,17 @@ def configure(*, params_file: Optional[Path] = None, namespace: str = 'mcis',
 
 
 def write_overrides(overrides: Dict[str, Dict[str, Any]], namespace: str,
-                    folder: Path) -> Path:
-    """Write the per-node overrides as a parameter file keyed by full node names."""
+                    folder: Path, resolved: Optional[Dict[str, Dict[str, Any]]] = None) -> Path:
+    """
+    Write the per-node overrides as a parameter file keyed by full node names.
+
+    With the ``resolved`` parameters: a synthesis node whose ``resume_file`` is not set keeps
+    it in ``folder`` (this run's own), so that a restarted one goes on with this run's scene
+    and no other run ever resumes it.
+    """
+    if resolved is not None and not resolved.get('synthesis', {}).get('resume_file'):
+        overrides = dict(overrides, synthesis=dict(overrides.get('synthesis', {}),
+                                                   resume_file=str(folder / 'synthesis.resume')))
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
     doc = {f'{ns}/{node}': {PARAMS_KEY: nest(values)} for node, values in overrides.items()
            if values}
@@ -370,19 +380,19 @@ class SceneRunner:
         The killed node's service stays matched until its participant's lease runs out, and
         the new node's may not be matched yet when it first streams: a request sent then
         reaches no live server and is never answered. So an unanswered request is sent again,
-        every REPLAY_ATTEMPT_S up to SERVICE_TIMEOUT_S; since it carries the id, a repeat of
-        one that did get through is recognised by the node's answer (the id exists already,
-        or has gone already) and counts as done.
+        every REPLAY_ATTEMPT_S up to SERVICE_TIMEOUT_S. Since it carries the id, one the node
+        has already carried out (a repeat that did get through, or a node that resumed the
+        scene from its resume file) is recognised by the answer (the id exists already, or has
+        gone already) and counts as done: replaying gives the scene what it lacks.
         """
         deadline = time.monotonic() + SERVICE_TIMEOUT_S
         attempts = 0
         while True:
             attempts += 1
             ok, reason = self._do(kind, cid, REPLAY_ATTEMPT_S)
-            if attempts > 1 and not ok and (
-                    (kind == 'join' and 'already exists' in reason) or
-                    (kind == 'leave' and reason.startswith('unknown id'))):
-                ok = True
+            if not ok and ((kind == 'join' and 'already exists' in reason) or
+                           (kind == 'leave' and reason.startswith('unknown id'))):
+                ok, reason = True, 'already done'
             if ok or not reason.startswith('no answer') or self.stop_event.is_set():
                 break
             if time.monotonic() + REPLAY_ATTEMPT_S > deadline:

@@ -19,8 +19,9 @@ A ``spawn``-ed child of the synthesis node with a ROS node of its own (``<synthe
 name>_stream``, same namespace). The scene child sends each generated clip's joint values
 straight to it over the clip pipe (``mcis_ros/core/processes.py``: the synthesis node made the
 pipe and handed one end to each child; it only gets the clip's metadata back). The stream
-process owns the frame clock (:class:`mcis_ros.core.frame_clock.FrameClock`, frame 0 due
-``start_delay_s`` after the first clip arrives) and publishes, in one thread:
+process owns the frame clock (:class:`mcis_ros.core.frame_clock.FrameClock`, the first clip's
+first frame due ``start_delay_s`` after it arrives: frame 0, or a later frame of a scene that
+resumed from a resume file) and publishes, in one thread:
 
 - at each due frame, every real character's ``sensor_msgs/JointState`` stamped with the due
   time, and the tracked list at each clip change;
@@ -195,7 +196,13 @@ class _Streamer:
     def take_clip(self, clip: ClipValues) -> None:
         """Buffer a clip from the scene process; queue its trajectories."""
         if self.clock is None:
-            self.clock = FrameClock.at_fps(time.time_ns() + self.start_delay_ns, self.fps)
+            # The first clip's first frame is due start_delay_s from now; it is frame 0 of a
+            # new scene, or a later one of a resumed scene (the grid goes on from there).
+            self.next_frame = int(clip.start)
+            self.shared[NEXT_FRAME] = self.next_frame
+            period = 1e9 / self.fps
+            self.clock = FrameClock.at_fps(time.time_ns() + self.start_delay_ns
+                                           - int(round(self.next_frame * period)), self.fps)
             self._set_windows()
             self.shared[T0_NS] = self.clock.t0_ns
         settings = self.settings

@@ -204,13 +204,18 @@ class Probe:
 
 
 @pytest.fixture(scope='session')
-def ros_domain():
-    """Give this test session its own DDS domain, on localhost only; return the domain id."""
-    keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+def ros_domain(tmp_path_factory):
+    """
+    Give this test session its own DDS domain, on localhost only; return the domain id.
+
+    And its own ROS_HOME (logs, synthesis resume files), never the user's.
+    """
+    keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_HOME')
     saved = {k: os.environ.get(k) for k in keys}
     domain = session_domain_id()
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_HOME'] = str(tmp_path_factory.mktemp('ros_home'))
     yield domain
     for k, v in saved.items():
         if v is None:
@@ -227,6 +232,9 @@ def start_node(ros_domain, tmp_path):
     def start(module: str, params: Optional[Dict[str, object]] = None,
               env: Optional[Dict[str, str]] = None) -> NodeProcess:
         log = tmp_path / f'{module}-{len(started)}.log'
+        # The test's own ROS_HOME: a synthesis node killed by one test leaves a resume file
+        # that no other test's node may resume.
+        env = dict({'ROS_HOME': str(tmp_path / 'ros_home')}, **(env or {}))
         node = NodeProcess(module, dict(params or {}), log, env=env)
         started.append(node)
         return node

@@ -23,6 +23,7 @@ Real nodes over real DDS in this session's domain (``ros_domain`` of conftest.py
 import json
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -293,7 +294,11 @@ def test_killed_node_is_restarted_and_streams_again(ros_domain, probe, tmp_path)
     assert s['nodes']['synthesis']['restarts'] == 1
     assert s['nodes']['synthesis']['exit_codes'][0] == -signal.SIGKILL
     assert all(n['restarts'] == 0 for name, n in s['nodes'].items() if name != 'synthesis')
-    assert 'replayed join c3' in log.read_text()
+    # The restarted node went on from the run's resume file; the join it may lack (one
+    # answered in the clips before the kill) is replayed, one it has is already done.
+    assert 'resumed at clip' in log.read_text()
+    assert re.search(r'replayed join c3 into the restarted synthesis: (ok|already done)',
+                     log.read_text()), log.read_text()[-4000:]
 
 
 @needs_model

@@ -19,7 +19,8 @@ Smoke test of the graph with the ROS command-line tools, as a ROS user drives it
 ``ROS_DOMAIN_ID`` (``$MCIS_TEST_DOMAIN_ID`` where set, else 201-230 from the pid); then
 ``ros2 node list`` shows the four nodes, ``ros2 topic hz`` sees c0's joint states (the rate is
 printed, not asserted: hosts differ), ``ros2 service call`` joins a character and makes it
-leave, and SIGINT to the process group (Ctrl-C in a terminal) ends every process with exit code
+leave, a synthesis node killed with SIGKILL is respawned and resumes c0..c3 from its resume
+file, and SIGINT to the process group (Ctrl-C in a terminal) ends every process with exit code
 0: launch reports "process has finished cleanly" for each node, and nothing prints a traceback.
 
 Needs ``ros2`` (ros2cli, ros2launch) and the package built and sourced (``colcon build``,
@@ -35,6 +36,7 @@ import signal
 import subprocess
 import time
 
+import psutil
 import pytest
 import yaml
 
@@ -144,6 +146,20 @@ class Launch:
         self.log.close()
 
 
+def _node_process(launch: Launch, name: str) -> psutil.Process:
+    """Return the process of node ``name`` under ``ros2 launch`` (waits for it)."""
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while time.monotonic() < deadline:
+        for proc in psutil.Process(launch.proc.pid).children(recursive=True):
+            try:
+                if f'__node:={name}' in proc.cmdline():
+                    return proc
+            except psutil.Error:
+                continue
+        time.sleep(0.2)
+    raise AssertionError(f'no {name} process under ros2 launch' + launch.tail())
+
+
 def _cli(env, *args, timeout_s: float = CLI_TIMEOUT_S) -> str:
     """Run ``ros2 <args>``; return its output (stdout and stderr)."""
     proc = subprocess.run(['ros2', *args], env=env, stdin=subprocess.DEVNULL,
@@ -205,7 +221,7 @@ def test_launch_with_ros_tools(tmp_path):
     if missing:
         pytest.skip(f'ros2 launch smoke test: {missing} (make ros-test runs it)')
     env = dict(os.environ, ROS_DOMAIN_ID=_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+               OMP_NUM_THREADS='1', PYTHONUNBUFFERED='1', ROS_HOME=str(tmp_path / 'ros_home'))
     launch = Launch(['rviz:=false', 'characters:=4', 'use_learned_planner:=false',
                      f'params_file:={_short_params_file(tmp_path)}'],
                     env, tmp_path / 'launch.log')
@@ -230,6 +246,21 @@ def test_launch_with_ros_tools(tmp_path):
         assert 'successful=True' in left, f'remove_character {cid}:\n{left}' + launch.tail()
         print(f'ros2 service call: {cid} joined and left')
 
+        # A synthesis node that dies is respawned and resumes its scene (resume file).
+        synthesis = _node_process(launch, 'synthesis')
+        synthesis.send_signal(signal.SIGKILL)
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while time.monotonic() < deadline and 'resumed at clip' not in launch.output():
+            time.sleep(0.5)
+        assert 'resumed at clip' in launch.output(), 'no resume after SIGKILL' + launch.tail()
+        again = _node_process(launch, 'synthesis')
+        assert again.pid != synthesis.pid
+        tracked = _cli(env, 'topic', 'echo', '--once', f'{NAMESPACE}/characters/tracked',
+                       'std_msgs/msg/String', timeout_s=STARTUP_TIMEOUT_S)
+        assert 'c0 c1 c2 c3' in tracked, f'tracked after the respawn:\n{tracked}' + \
+            launch.tail()
+        print('SIGKILL to the synthesis node: respawned, resumed c0 c1 c2 c3')
+
         assert launch.proc.poll() is None, 'ros2 launch ended early' + launch.tail()
         stopped = launch.interrupt(STOP_TIMEOUT_S)
         assert stopped, 'processes still running after SIGINT' + launch.tail()
@@ -237,7 +268,8 @@ def test_launch_with_ros_tools(tmp_path):
         assert launch.proc.returncode == 0, \
             f'ros2 launch exit code {launch.proc.returncode}' + launch.tail()
         assert 'Traceback' not in out, 'a traceback in the output' + launch.tail()
-        assert 'process has died' not in out, 'a node did not exit 0' + launch.tail()
+        died = re.findall(r'\[ERROR\] \[(\w+)-\d+\]: process has died', out)
+        assert died == ['synthesis'], f'died: {died} (only the killed one may)' + launch.tail()
         clean = set(re.findall(r'\[INFO\] \[(\w+)-\d+\]: process has finished cleanly', out))
         assert clean == set(NODES), \
             f'finished cleanly: {sorted(clean)}, not all of {NODES}' + launch.tail()

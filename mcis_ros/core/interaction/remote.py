@@ -25,17 +25,24 @@ to the stream process over the clip pipe (``mcis_ros/core/processes.py``) when i
 ``reset`` and ``step`` return only the clip's metadata (index, start frame, ids, virtual
 flags, skeletons for the URDFs, counts, timings), so no process relays values it does not use.
 
+Resume files (``resume.py``): the child keeps the scene's state at the end of each of the last
+clips; ``checkpoint`` writes the one the node names (the clip that starts playing) to disk, and
+``restore`` makes a new child go on from such a file instead of a reset.
+
 The pipe carries plain Python values and numpy arrays between this process and the child it
 started itself (multiprocessing pickles them): nothing from outside is ever unpickled.
 """
 
 import dataclasses
 import os
+from pathlib import Path
 import time
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
+from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
+from mcis_ros.core.interaction.resume import ResumeState
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.processes import (
     ClipSender, ClipValues, ignore_interrupts, set_policy, start_child, stop_child)
@@ -43,6 +50,7 @@ import numpy as np
 
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
               'regrouped', 'ignored_decisions', 'undecided_clusters')
+RESUME_RING = 8  # clips whose end state the child keeps for ``checkpoint``
 
 
 class SceneProcessError(RuntimeError):
@@ -117,14 +125,43 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
 
-    _clip_values = _ClipOutput(clips).clip_values
+    output = _ClipOutput(clips)
+    # The scene's state at the end of each recent clip, for checkpoint (the node asks for the
+    # one of the clip that starts playing: a restart goes on from where the streams were).
+    states: Dict[int, Tuple[ResumeState, Dict[str, np.ndarray]]] = {}
+
+    def _clip_values(result):
+        out = output.clip_values(scene, result)
+        states[int(result.clip_index)] = (scene.resume_state(), dict(output.last))
+        for old in [k for k in states if k <= result.clip_index - RESUME_RING]:
+            del states[old]
+        return out
 
     def reset(n):
-        return _clip_values(scene, scene.reset(n))
+        states.clear()
+        return _clip_values(scene.reset(n))
 
     def step(plan, steps_now):
         result = scene.step(plan, steps=steps_now, rebalance=False)
-        return dict(_clip_values(scene, result), steps=result.steps)
+        return dict(_clip_values(result), steps=result.steps)
+
+    def checkpoint(clip, path):
+        if clip not in states:
+            return False
+        state, last = states[clip]
+        arrays = dict(state.arrays, **{f'joints/{c}': v for c, v in last.items()})
+        resume.save(Path(path), ResumeState(state.meta, arrays))
+        return True
+
+    def restore(path, max_age_s):
+        state = resume.load(Path(path), max_age_s)
+        scene.restore(state)
+        states.clear()
+        output.last = {k[len('joints/'):]: np.asarray(v, dtype=np.float64)
+                       for k, v in state.arrays.items()
+                       if k.startswith('joints/') and k[len('joints/'):] in scene.characters}
+        return {'clip': scene.clip_index, 'frame': scene.frame, 'ids': state.ids,
+                'counts': _counts(scene)}
 
     def apply_rebalance(text):
         scene.apply_rebalance(RebalancePlan.from_json(text))
@@ -136,7 +173,7 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         'reset': reset, 'step': step, 'snapshot': lambda: scene.snapshot().to_json(),
         'apply_rebalance': apply_rebalance, 'rebalance': rebalance,
         'add_character': scene.add_character, 'remove_character': scene.remove_character,
-        'counts': lambda: _counts(scene),
+        'counts': lambda: _counts(scene), 'checkpoint': checkpoint, 'restore': restore,
         'set_config': lambda cfg: scene.set_config(from_dict(SceneConfig, cfg)),
     }
     while True:
@@ -227,6 +264,19 @@ class SceneProcess:
     def counts(self) -> Tuple[int, int, int]:
         """Return (real characters, virtual characters, next clip index)."""
         return tuple(self._call('counts'))
+
+    def checkpoint(self, clip: int, path: Path) -> bool:
+        """Write the scene at the end of ``clip`` to the resume file ``path`` (False: gone)."""
+        return bool(self._call('checkpoint', int(clip), str(path)))
+
+    def restore(self, path: Path, max_age_s: float) -> Dict[str, Any]:
+        """
+        Go on from the resume file ``path`` instead of a reset (no clip generated yet).
+
+        Return ``{'clip', 'frame', 'ids': {id: virtual}, 'counts'}``; SceneError naming the
+        problem (and the scene unchanged) if the file is missing, stale or does not fit.
+        """
+        return self._call('restore', str(path), float(max_age_s))
 
     def set_config(self, cfg: SceneConfig) -> None:
         """Use a new scene config from the next call on."""

@@ -57,10 +57,12 @@ from mcis_ros.core.interaction.clustering import (
 from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.interaction.ids import id_problem
 from mcis_ros.core.interaction.recording import ClipRecord, to_sequence
+from mcis_ros.core.interaction.resume import ResumeState
 from mcis_ros.core.interaction.social import (
     batched_guidance, first_clip_guidance, sequential_guidance)
 from mcis_ros.core.motion.representation import (
-    feature_positions, heading_frame, heading_of, rigid_features, transform_features)
+    FEATURE_DIM, feature_positions, heading_frame, heading_of, rigid_features,
+    transform_features)
 from mcis_ros.core.motion.sequence import MotionSequence
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.sampler.clips import pair_bone_lengths, PairClipSampler, rigid_pairs
@@ -551,6 +553,94 @@ class InteractionScene:
             name = f'virtual_{next(self._virtual_names)}'
             if name not in self.characters:
                 return name
+
+    # ------------------------------------------------------------------ resume
+    def resume_state(self) -> ResumeState:
+        """
+        Return the state at the end of the last clip (see ``resume.py``).
+
+        Each character keeps the last ``prefix_frames`` rows of its history (all that the
+        next clip reads), so a scene restored from it generates the same next clip.
+        """
+        def peek(name: str) -> int:
+            n = next(getattr(self, name))
+            setattr(self, name, itertools.count(n))
+            return n
+        chars, arrays = [], {}
+        for cid, ch in self.characters.items():
+            chars.append({'id': cid, 'virtual': ch.virtual, 'rank': ch.rank,
+                          'joined_frame': ch.joined_frame, 'skeleton': ch.skeleton.name})
+            arrays[f'history/{cid}'] = ch.history[-self.k:].astype(np.float32)
+            arrays[f'offsets/{cid}'] = ch.skeleton.offsets_m
+            arrays[f'hinges/{cid}'] = ch.skeleton.hinge_axes
+        arrays['torch_generator'] = self.generator.get_state().numpy()
+        meta = {'clip_index': self.clip_index, 'frame': self.frame, 'characters': chars,
+                'groups': [list(g) for g in self.groups],
+                'clusters': {str(k): list(m) for k, m in self.clusters.items()},
+                'next_cluster_id': self._next_cluster_id,
+                'counters': {name: peek(name)
+                             for name in ('_rank', '_virtual_names', '_real_names')},
+                'rng': self.rng.bit_generator.state,
+                'clip': {'clip_frames': self.w, 'prefix_frames': self.k}}
+        return ResumeState(meta, arrays)
+
+    def restore(self, state: ResumeState) -> None:
+        """
+        Continue from ``state`` (``resume_state`` of a scene of the same model and config).
+
+        Raises SceneError naming the problem, and changes nothing, if it does not fit.
+        """
+        meta, arrays = state.meta, state.arrays
+        try:
+            clip = meta['clip']
+            if (clip['clip_frames'], clip['prefix_frames']) != (self.w, self.k):
+                raise SceneError(f"made with clips of {clip['clip_frames']}+"
+                                 f"{clip['prefix_frames']} frames, this model has "
+                                 f'{self.w}+{self.k}')
+            characters: Dict[str, Character] = {}
+            for c in meta['characters']:
+                cid = c['id']
+                if not isinstance(cid, str) or id_problem(cid) or cid in characters:
+                    raise SceneError(f'character id {cid!r} is not valid or not unique')
+                history = np.asarray(arrays[f'history/{cid}'], dtype=np.float32)
+                if history.ndim != 2 or history.shape[0] < self.k or \
+                        history.shape[1] != FEATURE_DIM or \
+                        not np.all(np.isfinite(history)):
+                    raise SceneError(f'{cid}: history of shape {history.shape} does not fit')
+                skeleton = Skeleton(arrays[f'offsets/{cid}'], name=str(c['skeleton']),
+                                    hinge_axes=arrays[f'hinges/{cid}'])
+                characters[cid] = Character(cid, bool(c['virtual']), int(c['rank']), history,
+                                            skeleton, int(c['joined_frame']))
+            groups = [tuple(str(x) for x in g) for g in meta['groups']]
+            clusters = {int(k): tuple(str(x) for x in m) for k, m in meta['clusters'].items()}
+            listed = sorted(c for g in groups for c in g)
+            if any(len(g) != 2 for g in groups) or listed != sorted(characters):
+                raise SceneError('groups do not hold every character exactly once in pairs')
+            if any(len(m) != 4 for m in clusters.values()) or \
+                    sorted(c for m in clusters.values() for c in m) != listed:
+                raise SceneError('clusters do not cover every character in fours')
+            counters = {k: int(meta['counters'][k])
+                        for k in ('_rank', '_virtual_names', '_real_names')}
+            rng = np.random.default_rng()
+            rng.bit_generator.state = meta['rng']
+            generator = torch.Generator()
+            generator.set_state(torch.from_numpy(np.asarray(arrays['torch_generator'],
+                                                            dtype=np.uint8).copy()))
+            clip_index, frame = int(meta['clip_index']), int(meta['frame'])
+            next_cluster = int(meta['next_cluster_id'])
+        except SceneError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+            raise SceneError(f'resume state does not fit: {type(exc).__name__}: {exc}') from None
+        self.characters = characters
+        self.groups, self.clusters, self._next_cluster_id = groups, clusters, next_cluster
+        self.clip_index, self.frame = clip_index, frame
+        for name, n in counters.items():
+            setattr(self, name, itertools.count(n))
+        self.rng, self.generator = rng, generator
+        self.clips, self._offsets = [], {}
+        if self.record:
+            self._offsets = {c: ch.skeleton.offsets_m for c, ch in characters.items()}
 
     # ------------------------------------------------------------------ export
     def to_sequence(self, meta: Optional[Dict[str, object]] = None) -> MotionSequence:

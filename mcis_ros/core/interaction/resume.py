@@ -1,0 +1,148 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Resume files: everything a live scene needs to go on after its process died.
+
+A :class:`ResumeState` holds the state of an :class:`~mcis_ros.core.interaction.scene.
+InteractionScene` at the end of one clip (``InteractionScene.resume_state``): every character
+(id, virtual flag, rank, skeleton, the last frames of its history that the next clip inpaints),
+the groups and clusters, the clip and frame counters, the id counters and both random
+generators, so that a scene restored from it (``InteractionScene.restore``) generates the same
+next clip as the scene it was taken from, bit for bit. The live stream adds the last joint
+values it sent per character (``joints/<id>``), so that continuous joints stay unwrapped.
+
+On disk it is one safetensors file (the arrays; the rest as JSON in its metadata), written to
+a temporary name and renamed over the old one, so that a reader sees the old file or the new
+one, never half of one. Nothing in it is unpickled; a file that does not parse, or does not
+fit the scene, raises :class:`ResumeError` naming the problem.
+"""
+
+from dataclasses import dataclass, field
+import json
+import os
+from pathlib import Path
+import time
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+FORMAT = 'mcis-resume'
+VERSION = 1
+MAX_FILE_BYTES = 256 * 1024 * 1024
+
+
+class ResumeError(ValueError):
+    """A resume file that is missing, stale, malformed or made for another scene."""
+
+
+@dataclass
+class ResumeState:
+    """A scene's state at the end of one clip: JSON-able ``meta`` and named ``arrays``."""
+
+    meta: Dict[str, Any]
+    arrays: Dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def clip(self) -> int:
+        """Return the index of the next clip the restored scene generates."""
+        return int(self.meta['clip_index'])
+
+    @property
+    def ids(self) -> Dict[str, bool]:
+        """Return ``{id: virtual}`` of every character."""
+        return {c['id']: bool(c['virtual']) for c in self.meta['characters']}
+
+
+def resume_path(resume_file: str, max_age_s: float, namespace: str,
+                node: str) -> Optional[Path]:
+    """
+    Return the resume file of node ``node`` in ``namespace`` (None: resuming is off).
+
+    ``resume_file`` when given, else ``$ROS_HOME/mcis/<namespace>_<node>.resume`` (ROS_HOME
+    defaults to ``~/.ros``, as for ROS logs), the namespace's slashes turned into underscores.
+    """
+    if max_age_s <= 0:
+        return None
+    if resume_file:
+        return Path(resume_file).expanduser()
+    home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros').expanduser()
+    stem = '_'.join([part for part in namespace.split('/') if part] + [node])
+    return home / 'mcis' / f'{stem}.resume'
+
+
+def save(path: Path, state: ResumeState) -> None:
+    """Write ``state`` to ``path`` atomically (a temporary file renamed over it)."""
+    from safetensors.numpy import save_file
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = dict(state.meta, format=FORMAT, version=VERSION, saved_unix=time.time())
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+    arrays = {k: np.ascontiguousarray(v) for k, v in state.arrays.items()}
+    try:
+        save_file(arrays, str(tmp), metadata={'state': json.dumps(meta)})
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def load(path: Path, max_age_s: Optional[float] = None) -> ResumeState:
+    """
+    Read a resume file; ResumeError naming the problem if it cannot be used.
+
+    ``max_age_s``: refuse a file written longer ago than this (a scene from another run).
+    """
+    from safetensors import safe_open
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise ResumeError(f'{path}: cannot read ({exc.strerror or exc})') from None
+    if size > MAX_FILE_BYTES:
+        raise ResumeError(f'{path}: {size} bytes, more than a resume file holds '
+                          f'({MAX_FILE_BYTES})')
+    try:
+        with safe_open(str(path), framework='numpy') as f:
+            header = f.metadata() or {}
+            arrays = {k: f.get_tensor(k) for k in f.keys()}
+    except Exception as exc:  # noqa: B902 - safetensors raises several kinds on bad files
+        raise ResumeError(f'{path}: not a safetensors file ({exc})') from None
+    try:
+        meta = json.loads(header['state'])
+    except (KeyError, TypeError, ValueError):
+        raise ResumeError(f'{path}: no resume state in its metadata') from None
+    if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+        raise ResumeError(f'{path}: not an {FORMAT} file')
+    if meta.get('version') != VERSION:
+        raise ResumeError(f'{path}: version {meta.get("version")!r}, this build reads '
+                          f'{VERSION}')
+    saved = meta.get('saved_unix')
+    if not isinstance(saved, (int, float)):
+        raise ResumeError(f'{path}: saved_unix missing')
+    age = time.time() - float(saved)
+    if max_age_s is not None and age > max_age_s:
+        raise ResumeError(f'{path}: written {age:.0f} s ago, more than resume_max_age_s '
+                          f'= {max_age_s:g} s (a scene of an earlier run)')
+    return ResumeState(meta, arrays)
+
+
+def discard(path: Optional[Path]) -> None:
+    """Remove a resume file (a scene that stopped cleanly is not resumed); never raises."""
+    if not path:
+        return
+    try:
+        Path(path).unlink()
+    except OSError:
+        pass

@@ -1,0 +1,123 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Resume files: a restored scene goes on as the one it was taken from, bad files refused."""
+
+import json
+import time
+
+from mcis_ros.core.config import SceneConfig
+from mcis_ros.core.interaction import resume
+from mcis_ros.core.interaction.scene import InteractionScene, plan_random, SceneError
+from mcis_ros.core.sampler.clips import PairClipSampler
+import numpy as np
+import pytest
+from safetensors.numpy import save_file
+
+STEPS = 2  # cheap; the same code path as the live steps
+
+
+@pytest.fixture(scope='module')
+def sampler(shipped_bundle):
+    return PairClipSampler(shipped_bundle, steps=STEPS)
+
+
+@pytest.fixture(scope='module')
+def running(sampler):
+    """Return a scene a few clips in, with a join, a leave and re-groupings behind it."""
+    scene = InteractionScene(sampler, SceneConfig(), seed=3, record=False)
+    scene.reset(5)
+    rng = np.random.default_rng(1)
+    scene.step(plan_random(scene, rng))
+    scene.add_character('guest', (2.0, 1.0, 0.5))
+    scene.remove_character('c1')
+    scene.step(plan_random(scene, rng))
+    return scene
+
+
+def test_a_restored_scene_generates_the_same_next_clips(sampler, running, tmp_path):
+    path = tmp_path / 'scene.resume'
+    resume.save(path, running.resume_state())
+    other = InteractionScene(sampler, SceneConfig(), seed=99, record=False)
+    other.restore(resume.load(path, max_age_s=60.0))
+    assert list(other.characters) == list(running.characters)
+    assert other.groups == running.groups and other.clusters == running.clusters
+    assert other.clip_index == running.clip_index and other.frame == running.frame
+    for cid, ch in running.characters.items():
+        assert other.characters[cid].virtual == ch.virtual
+        np.testing.assert_array_equal(other.characters[cid].skeleton.offsets_m,
+                                      ch.skeleton.offsets_m)
+    plan = {k: (i % 3) for i, k in enumerate(running.clusters)}
+    for _ in range(2):
+        a, b = running.step(plan), other.step(plan)
+        assert a.clip_index == b.clip_index and a.start_frame == b.start_frame
+        assert a.groups == b.groups
+        for cid in a.positions:
+            np.testing.assert_array_equal(a.positions[cid], b.positions[cid])
+    # The id counters go on too: the next joins get the same fresh ids.
+    assert running.add_character() == other.add_character()
+    assert running._fresh_virtual_id() == other._fresh_virtual_id()
+
+
+def _write(path, meta, arrays=None):
+    save_file(arrays or {'x': np.zeros(1, np.float32)}, str(path),
+              metadata={'state': json.dumps(meta)})
+
+
+def test_bad_files_are_refused_with_the_reason(sampler, running, tmp_path):
+    path = tmp_path / 'scene.resume'
+    with pytest.raises(resume.ResumeError, match='cannot read'):
+        resume.load(path)
+    path.write_bytes(b'not safetensors at all')
+    with pytest.raises(resume.ResumeError, match='not a safetensors file'):
+        resume.load(path)
+    _write(path, {'format': 'other'})
+    with pytest.raises(resume.ResumeError, match='not an mcis-resume file'):
+        resume.load(path)
+    _write(path, {'format': resume.FORMAT, 'version': 99, 'saved_unix': time.time()})
+    with pytest.raises(resume.ResumeError, match='version 99'):
+        resume.load(path)
+    resume.save(path, running.resume_state())
+    state = resume.load(path, max_age_s=60.0)
+    assert state.clip == running.clip_index
+    old = time.time() - 600.0
+    _write(path, dict(state.meta, saved_unix=old), state.arrays)
+    with pytest.raises(resume.ResumeError, match='more than resume_max_age_s'):
+        resume.load(path, max_age_s=60.0)
+
+
+def test_a_state_that_does_not_fit_changes_nothing(sampler, running):
+    state = running.resume_state()
+    scene = InteractionScene(sampler, SceneConfig(), seed=5, record=False)
+    scene.reset(2)
+    before = (list(scene.characters), scene.groups, scene.clip_index)
+
+    def broken(edit):
+        s = resume.ResumeState(json.loads(json.dumps(state.meta)), dict(state.arrays))
+        edit(s)
+        return s
+
+    cases = {
+        'clips of': lambda s: s.meta['clip'].update(clip_frames=7),
+        'not valid or not unique': lambda s: s.meta['characters'][0].update(id='a-b'),
+        'does not fit': lambda s: s.arrays.update(
+            {f'history/{state.meta["characters"][0]["id"]}': np.zeros((1, 262), np.float32)}),
+        'exactly once': lambda s: s.meta['groups'].pop(),
+        'in fours': lambda s: s.meta['clusters'].clear(),
+        'KeyError': lambda s: s.meta.pop('counters'),
+    }
+    for reason, edit in cases.items():
+        with pytest.raises(SceneError, match=reason):
+            scene.restore(broken(edit))
+        assert (list(scene.characters), scene.groups, scene.clip_index) == before

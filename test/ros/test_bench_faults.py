@@ -1,0 +1,74 @@
+# Copyright 2026 The mcis_ros authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``mcis bench faults``: the measures of one kill, on made-up streams with known answers."""
+
+import json
+
+from mcis_ros.bench import BenchError
+from mcis_ros.bench.faults import _analyse, faults_bench
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+NS = 1_000_000_000
+
+
+def _stream(t0: float, t1: float, gap: tuple = None):
+    """Return joint-state times at 30 Hz from t0 to t1 (s) without those inside ``gap``."""
+    t = np.arange(t0, t1, 1 / 30)
+    if gap:
+        t = t[(t < gap[0]) | (t >= gap[1])]
+    return t
+
+
+def test_a_resume_is_measured_from_the_kill_with_the_scene_on_both_sides():
+    t = _stream(0.0, 20.0, gap=(10.02, 12.5))
+    probe_ns = (t * NS).astype(np.int64) + 5 * NS  # the probe's epoch clock: other offset
+    joint = np.stack([t, t * 0.1, np.zeros_like(t), np.zeros_like(t)], axis=1)
+    joint[t >= 12.5, 1] += 0.3  # the resumed stream starts 0.3 m on
+    pairs = [('c0', 'c1'), ('c2', 'c3')]
+    states = [(float(s), c, ['c0', 'c1', 'c2'], pairs) for c, s in enumerate(range(0, 20))
+              if not 10 <= s < 12]
+    kill = {'target': 'synthesis', 'at_s': 10.0, 't': 10.0, 't_ns': 15 * NS}
+    out = _analyse(kill, 2 ** 62, probe_ns, joint, states)
+    assert out['gap_s'] == pytest.approx(12.5 - 10.0, abs=0.04)
+    assert out['back_s'] == pytest.approx(2.5, abs=0.04)
+    assert out['jump_m'] == pytest.approx(0.3 + 0.1 * (12.5 - 10.0), abs=0.01)
+    assert out['clip_before'] == 9 and out['clip_after'] == 12
+    assert out['ids_kept'] and out['partners_kept']
+    json.dumps(out)  # the record is JSON (numpy scalars are not)
+    # Other partners or characters after the kill are seen.
+    moved = [s if s[0] < 10 else (s[0], s[1], ['c0', 'c1'], pairs[::-1][:1]) for s in states]
+    out = _analyse(kill, 2 ** 62, probe_ns, joint, moved)
+    assert not out['ids_kept'] and not out['partners_kept']
+
+
+def test_a_dead_node_beside_the_synthesis_node_is_measured_by_the_stream_gap_only():
+    t = _stream(0.0, 20.0, gap=(10.5, 10.7))
+    probe_ns = (t * NS).astype(np.int64)
+    joint = np.stack([t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)], axis=1)
+    kill = {'target': 'planner', 'at_s': 10.0, 't': 10.0, 't_ns': 10 * NS}
+    out = _analyse(kill, 15 * NS, probe_ns, joint, [])
+    assert out['gap_s'] == pytest.approx(0.2 + 1 / 30, abs=0.035)
+    assert 'back_s' not in out and 'ids_kept' not in out
+    # Nothing after the kill (the window ends first): no measure rather than a wrong one.
+    out = _analyse(kill, 10 * NS, probe_ns, joint, [])
+    assert out['gap_s'] is None
+
+
+def test_a_period_too_short_for_a_restart_is_refused():
+    with pytest.raises(BenchError, match='--period 5: at least 10 s'):
+        faults_bench(15, 4, 1, 5.0, 10.0)
