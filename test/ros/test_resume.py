@@ -123,8 +123,8 @@ def test_a_killed_child_is_restarted_and_the_scene_goes_on(start_node, probe, tm
     assert node.stop() == 0
 
 
-def test_resuming_off_writes_no_file_and_a_stale_file_is_not_resumed(start_node, probe,
-                                                                      tmp_path):
+def test_resuming_off_writes_no_file_and_a_bad_file_is_not_resumed(start_node, probe,
+                                                                   tmp_path):
     path = tmp_path / 'synthesis.resume'
     states = _states(probe)
     node = start_node('synthesis', _params(loop_model(), path, resume_max_age_s=0.0))
