@@ -15,6 +15,8 @@
 """
 The processes of the live graph that run no model never load torch.
 
+Every node but the synthesis node's generation process (its child).
+
 torch costs a process about 680 MB resident: a redesign once made the stream process and
 the planner node import it through a module-level import chain (stream -> the scene process
 proxy -> the scene; the planner -> the scene factory), and the 64-character graph grew from
@@ -26,8 +28,10 @@ import sys
 
 import pytest
 
+# The synthesis node too: only its generation process runs the model, and a node that does
+# not load torch starts (and restarts after a crash) about a second sooner.
 LIGHT = ['mcis_ros.ros.stream', 'mcis_ros.nodes.planner', 'mcis_ros.nodes.clustering',
-         'mcis_ros.nodes.visualizer', 'mcis_ros.ros.child']
+         'mcis_ros.nodes.visualizer', 'mcis_ros.ros.child', 'mcis_ros.nodes.synthesis']
 
 
 @pytest.mark.parametrize('module', LIGHT)

@@ -18,3 +18,7 @@
 
 class UserError(Exception):
     """A user-facing error (bad input, a missing file): one line of text, exit code 2."""
+
+
+class SceneError(ValueError):
+    """A request the interaction scene cannot carry out; the scene is unchanged when raised."""

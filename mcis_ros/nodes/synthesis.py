@@ -37,13 +37,13 @@ from typing import Deque, Dict, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, SceneConfig
+from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import SceneProcessError
-from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
-from mcis_ros.core.sampler.clips import adapt_steps, capacity_refusal
+from mcis_ros.core.sampler.budget import adapt_steps, capacity_refusal
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.children import start_children, startup_notes

@@ -144,3 +144,34 @@ def test_bench_backends_times_both_in_one_run(shipped_bundle):
         assert report['backends'] == ['torch', 'onnxruntime']
         assert row['torch_over_onnxruntime'] == pytest.approx(
             row['torch_ms'] / row['onnxruntime_ms'], rel=0.02)
+
+
+@needs_ort
+def test_the_exported_graph_is_cached_and_a_damaged_cache_is_replaced(monkeypatch, tmp_path):
+    monkeypatch.setenv('MCIS_CACHE_DIR', str(tmp_path))
+    torch.manual_seed(1)
+    cfg = ModelConfig(latent_dim=32, num_layers=2, num_heads=4, ff_dim=64, max_frames=64)
+    model = InterDenoiser(cfg).eval()
+    first = OnnxDenoiser(model, threads=1)
+    assert not first.from_cache and first.cache_path.parent == tmp_path / 'onnx'
+    graph = first.cache_path.read_bytes()
+    second = OnnxDenoiser(model, threads=1)
+    assert second.from_cache and second.cache_path == first.cache_path
+    x = torch.randn(2, 12, 2, cfg.feature_dim)
+    t = torch.tensor([10, 900])
+    assert torch.equal(first(x, t), second(x, t))
+    # Other weights, another key: never the graph of the first model.
+    with torch.no_grad():
+        next(model.parameters()).add_(0.01)
+    other = OnnxDenoiser(model, threads=1)
+    assert other.cache_path != first.cache_path and not other.from_cache
+    # A damaged file is exported again and replaced; it never reaches a session.
+    other.cache_path.write_bytes(b'\x08\x07garbage')
+    again = OnnxDenoiser(model, threads=1)
+    assert not again.from_cache and again.cache_path.read_bytes() != b'\x08\x07garbage'
+    assert OnnxDenoiser(model, threads=1).from_cache
+    # Off: exported every time, nothing written.
+    monkeypatch.setenv('MCIS_ONNX_CACHE', 'off')
+    first.cache_path.unlink()
+    assert OnnxDenoiser(model, threads=1).cache_path is None
+    assert graph and not first.cache_path.exists()

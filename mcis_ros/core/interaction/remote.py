@@ -40,10 +40,10 @@ import time
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
+from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.resume import ResumeState
-from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.processes import (
     ClipSender, ClipValues, ignore_interrupts, set_policy, start_child, stop_child)
 import numpy as np

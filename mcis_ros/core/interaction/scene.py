@@ -50,6 +50,7 @@ import time
 from typing import Dict, FrozenSet, List, Mapping, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import SceneConfig
+from mcis_ros.core.errors import SceneError  # noqa: F401 - raised here, importable from here
 from mcis_ros.core.interaction.balance import (
     CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
 from mcis_ros.core.interaction.clustering import (
@@ -68,10 +69,6 @@ from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.sampler.clips import pair_bone_lengths, PairClipSampler, rigid_pairs
 import numpy as np
 import torch
-
-
-class SceneError(ValueError):
-    """A request the scene cannot carry out; the scene is unchanged when it is raised."""
 
 
 @dataclass

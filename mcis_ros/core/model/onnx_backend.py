@@ -18,15 +18,25 @@ The denoiser on ONNX Runtime, an optional inference backend (``pip install .[onn
 :class:`OnnxDenoiser` is called as the torch :class:`InterDenoiser` is (``model(x_t, t,
 cond, mask)``, tensors in and out) and gives the same x0 within float rounding. The network's
 transformer runs in ONNX Runtime; the timestep and condition modulations (one small matmul,
-cached per timestep) stay in torch. The graph is exported from the loaded weights in memory
-when the backend is built, so nothing but the safetensors file is ever read, and it is
-checked against the torch forward before it is used.
+cached per timestep) stay in torch. The graph is exported from the loaded weights when the
+backend is built and kept in a cache (``$MCIS_CACHE_DIR``, else ``$XDG_CACHE_HOME/mcis_ros``
+or ``~/.cache/mcis_ros``; ``onnx/<key>.onnx``), its key the SHA-256 of the weights, the model
+config and the exporter's versions, so that a restarted generation process starts about a
+second sooner (the export and the ``onnx`` import it needs); ``MCIS_ONNX_CACHE=off`` exports
+every time. Cached or not, the graph is checked against the torch forward before it is used:
+one that differs (a damaged file) is exported again and replaced. An ONNX graph is data
+(protobuf), no code, and it is never unpickled.
 
 Backends: ``'torch'``; ``'onnxruntime'`` (fails with a clear error when the package is not
 installed); ``'auto'``: ONNX Runtime where it is installed, else torch.
 """
 
+import hashlib
+import importlib.util
 import io
+import json
+import os
+from pathlib import Path
 from typing import Optional, Union
 import warnings
 
@@ -47,13 +57,28 @@ class BackendError(RuntimeError):
 
 
 def onnxruntime_available() -> bool:
-    """Return whether ONNX Runtime and the ONNX exporter's package can be imported."""
-    try:
-        import onnx  # noqa: F401
-        import onnxruntime  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Return whether ONNX Runtime and the ONNX exporter's package are installed."""
+    # found, not imported: importing onnx takes half a second that a cached graph never needs
+    return all(importlib.util.find_spec(name) is not None for name in ('onnx', 'onnxruntime'))
+
+
+def cache_dir() -> Path:
+    """Return the folder of mcis_ros's caches (see the module docstring)."""
+    if os.environ.get('MCIS_CACHE_DIR'):
+        return Path(os.environ['MCIS_CACHE_DIR']).expanduser()
+    base = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+    return Path(base).expanduser() / 'mcis_ros'
+
+
+def _cache_key(model: InterDenoiser) -> str:
+    """Return the cache key of ``model``'s exported graph: weights, config, versions."""
+    h = hashlib.sha256()
+    h.update(json.dumps([OPSET, _EXPORT_BATCH, _EXPORT_FRAMES, torch.__version__,
+                         repr(model.cfg)]).encode())
+    for name, tensor in model.state_dict().items():
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:32]
 
 
 def resolve_backend(name: str) -> str:
@@ -91,7 +116,25 @@ class OnnxDenoiser:
         self.model = model.eval()
         self.cfg = model.cfg
         self._masked = model.obs_embed is not None
-        graph = self._export()
+        self.cache_path = None if os.environ.get('MCIS_ONNX_CACHE', '').lower() == 'off' \
+            else cache_dir() / 'onnx' / f'{_cache_key(model)}.onnx'
+        self.from_cache = False
+        try:
+            self._start(ort, threads, cached=True)
+        except Exception:  # noqa: B902 - ONNX Runtime raises its own kinds on a bad graph
+            if not self.from_cache:
+                raise
+            self._start(ort, threads, cached=False)  # a cached graph that does not fit
+
+    def _start(self, ort, threads: Optional[int], cached: bool) -> None:
+        """Build the session from the cached graph (``cached``, if there is one) or anew."""
+        graph = None
+        if cached and self.cache_path is not None and self.cache_path.is_file():
+            graph = self.cache_path.read_bytes()
+            self.from_cache = True
+        else:
+            self.from_cache = False
+            graph = self._export()
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads or torch.get_num_threads())
         opts.inter_op_num_threads = 1
@@ -102,6 +145,8 @@ class OnnxDenoiser:
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         self.session = ort.InferenceSession(graph, opts, providers=['CPUExecutionProvider'])
         self.max_difference = self._check()
+        if not self.from_cache and self.cache_path is not None:
+            _write_atomically(self.cache_path, graph)
 
     def _export(self) -> bytes:
         """Return the transformer's ONNX graph, exported from the loaded weights."""
@@ -159,6 +204,20 @@ class OnnxDenoiser:
                 feeds['mask'] = _array(mask if mask.dim() == 3 else
                                        mask[..., None].expand(b, tf, 2))
         return torch.from_numpy(self.session.run(None, feeds)[0])
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` (a temporary name renamed over it); a failure is ignored."""
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a cache that cannot be written only costs the next start its export
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _array(t: torch.Tensor) -> np.ndarray:

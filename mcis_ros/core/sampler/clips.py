@@ -29,7 +29,7 @@ callback finds the count it runs under in its :class:`ClipContext`.
 """
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional
 
 from mcis_ros.core.metrics.kinematic import bone_lengths
 from mcis_ros.core.model.checkpoint import ModelBundle
@@ -37,6 +37,7 @@ from mcis_ros.core.model.onnx_backend import backend_name, inference_model
 from mcis_ros.core.motion.representation import (
     canonical_frame, CanonicalFrame, feature_positions, heading_frame, rigid_features,
     transform_features)
+from mcis_ros.core.sampler.budget import adapt_steps, capacity_refusal  # noqa: F401
 from mcis_ros.core.sampler.ddim import sample
 from mcis_ros.core.sampler.schedule import NoiseSchedule
 import numpy as np
@@ -230,38 +231,3 @@ def generate_pair_sequences(sampler: PairClipSampler, num_pairs: int, num_clips:
     them (the prefix of each clip the previous one's frames as decoded).
     """
     return chain_pair_clips(sampler, num_pairs, num_clips, seed, rigid).features
-
-
-def capacity_refusal(real: int, capacity: int, steps: int, fewest: int,
-                     recent_ms: Sequence[float], clip_ms: float) -> Optional[str]:
-    """
-    Return why a join is refused at capacity, or None while one more character fits.
-
-    At capacity: ``capacity`` > 0 and ``real`` characters reach it; or (``capacity`` 0) the
-    steps are down to ``fewest`` and each of the last three clips took longer than a clip's
-    duration ``clip_ms``: generation falls behind the stream, and one more would make it worse.
-    """
-    if capacity > 0:
-        return (f'at capacity: {real} characters (capacity_characters {capacity})'
-                if real >= capacity else None)
-    last = list(recent_ms)[-3:]
-    if steps <= fewest and len(last) == 3 and min(last) > clip_ms:
-        return (f'at capacity: {real} characters (the last clips took {min(last):.0f}-'
-                f'{max(last):.0f} ms of their {clip_ms:.0f} ms at {steps} DDIM steps)')
-    return None
-
-
-def adapt_steps(steps: int, last_ms: float, budget_ms: float, fewest: int, most: int) -> int:
-    """
-    Return the DDIM steps of the next clip from the time the last one took.
-
-    One step fewer while the last clip took longer than ``budget_ms``; one step more when
-    the last clip's per-step time says one more step would still take under 60 % of the
-    budget; always within ``[min(fewest, most), most]``.
-    """
-    fewest = min(fewest, most)
-    if last_ms > budget_ms and steps > fewest:
-        steps -= 1
-    elif last_ms * (steps + 1) / max(steps, 1) < 0.6 * budget_ms and steps < most:
-        steps += 1
-    return max(fewest, min(most, steps))
