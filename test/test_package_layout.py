@@ -180,3 +180,12 @@ def test_launch_file_sets_the_same_dds_transport_as_mcis_scene():
               if isinstance(node, ast.Assign) and any(
                   isinstance(t, ast.Name) and t.id == 'TRANSPORT_ENV' for t in node.targets)]
     assert values == [TRANSPORT_ENV]
+
+
+def test_test_modules_have_unique_names():
+    # pytest imports test files by basename (rootdir-relative, no packages): two of a name in
+    # different folders stop the whole collection with "import file mismatch".
+    names = {}
+    for path in sorted((ROOT / 'test').rglob('test_*.py')):
+        names.setdefault(path.name, []).append(str(path.relative_to(ROOT)))
+    assert not {n: p for n, p in names.items() if len(p) > 1}
