@@ -26,6 +26,11 @@ underrun: counted, the schedule waits), the tracked list and each clip's traject
 node only gets each clip's metadata back; it publishes the latched per-character
 ``robot_description``, the scene state and (as a fallback) the clusters, and answers the join
 and leave services, which take effect from the next generated clip.
+
+Faults (docs/ros_interfaces.md, "Faults"): as each clip starts playing, the scene process
+writes the scene at that clip's end to the resume file; a node that starts with a fresh one
+goes on from it (same characters, partners, clip counter) instead of a new scene, and a dead
+child (stream or scene process) is replaced, both children at once, resuming the same way.
 """
 
 from collections import deque

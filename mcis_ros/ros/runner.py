@@ -25,7 +25,7 @@ name:=value`` would lose against the file's ``/**/<node>`` section). The runner:
 
 - checks the parameter file first (a key that no node declares, or a value its config
   rejects, is an error here; ROS would ignore or crash on it);
-- supervises the children: one that dies is restarted after a back-off (0.5 s doubling to
+- supervises the children: one that dies is restarted after a back-off (0.25 s doubling to
   8 s; counted); a restarted synthesis node goes on from the run's resume file (same
   characters, partners and clip counter), and the joins and leaves it lacks are replayed into
   it, asked again while unanswered; exit code 2
@@ -74,7 +74,7 @@ import yaml
 
 CONFIG_ERROR_EXIT = 2                       # a node's exit code for bad parameters
 CLEAN_EXITS = (0, -signal.SIGINT, -signal.SIGTERM)
-BACKOFF_S = (0.5, 8.0)                      # first and longest wait before a restart
+BACKOFF_S = (0.25, 8.0)                     # first and longest wait before a restart
 STABLE_S = 20.0                             # a child up this long resets its back-off
 SERVICE_TIMEOUT_S = 15.0
 REPLAY_ATTEMPT_S = 2.0    # a replayed join or leave is asked again after this long unanswered
