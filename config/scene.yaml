@@ -158,7 +158,7 @@
     # accepts: a string; read-only while the node runs
     resume_file: ''
     # resume only from a resume file written at most this long ago (s; an older one is from an earlier run); 0: never resume and write no file
-    # accepts: a number in [0, 86400]; read-only while the node runs
+    # accepts: a number in [0, 3600]; read-only while the node runs
     resume_max_age_s: 30.0
 
 # the planner node

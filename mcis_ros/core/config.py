@@ -636,7 +636,7 @@ class LiveConfig:
     resume_max_age_s: float = param(30.0, 'resume only from a resume file written at most this '
                                           'long ago (s; an older one is from an earlier run); '
                                           '0: never resume and write no file', ge=0.0,
-                                    le=86400.0, read_only=True)
+                                    le=3600.0, read_only=True)
 
     def __post_init__(self):
         check_fields(self)

@@ -78,6 +78,7 @@ BACKOFF_S = (0.25, 8.0)                     # first and longest wait before a re
 STABLE_S = 20.0                             # a child up this long resets its back-off
 SERVICE_TIMEOUT_S = 15.0
 REPLAY_ATTEMPT_S = 2.0    # a replayed join or leave is asked again after this long unanswered
+TRACKED_WAIT_S = 2.0      # after a restart, wait this long for the new node's tracked list
 RUNNER_TEARDOWN_S = 30.0  # the runner's own middleware teardown, at most
 STOP_TIMEOUT_S = 15.0                       # SIGINT -> SIGTERM -> SIGKILL
 SYNTHESIS_STATUS = 'mcis: synthesis'
@@ -276,6 +277,7 @@ class SceneRunner:
         self.results: List[Dict[str, Any]] = []
         self.accepted: List[Tuple[str, str]] = []    # ('join'|'leave', id) in order
         self.replay_after: Optional[float] = None    # synthesis restarted at (monotonic)
+        self.last_tracked: Optional[Tuple[float, List[str]]] = None  # (monotonic, ids)
         self.last_joint_state = 0.0
         self.on_message = on_message
         self.topic_filter = topic_filter
@@ -321,6 +323,7 @@ class SceneRunner:
                 return  # not the stream's (the nodes count such messages)
             with self.lock:
                 self.tracked.append((round(self.elapsed(), 3), ids))
+                self.last_tracked = (now, list(ids))
         elif topic == '/diagnostics':
             for status in deserialize_message(data, DiagnosticArray).status:
                 values = {kv.key: kv.value for kv in status.values}
@@ -405,15 +408,19 @@ class SceneRunner:
         """Run the joins and leaves at their times; replay them into a restarted synthesis."""
         pending = list(self.events)
         while not self.stop_event.is_set():
-            # A restarted synthesis node starts from the initial characters: once it streams
-            # again, repeat the joins and leaves it had accepted (with the ids they got).
+            # A restarted synthesis node goes on from the run's resume file (or, without one,
+            # from the initial characters): once it streams again, and its tracked list is in,
+            # give it what it lacks of the joins and leaves accepted so far (with their ids).
             restarted = self.replay_after
             if restarted is not None and self.last_joint_state > restarted:
+                tracked = self.last_tracked
+                if (tracked is None or tracked[0] <= restarted) and \
+                        time.monotonic() - self.last_joint_state < TRACKED_WAIT_S:
+                    self.stop_event.wait(0.05)
+                    continue
                 self.replay_after = None
-                for kind, cid in list(self.accepted):
-                    _, said = self._replay(kind, cid)
-                    print(f'mcis scene: replayed {kind} {cid} into the restarted synthesis: '
-                          f'{said}', flush=True)
+                self._give_back(set(tracked[1]) if tracked and tracked[0] > restarted
+                                else None)
             if self.t0 is None or not pending or self.elapsed() < pending[0][0]:
                 self.stop_event.wait(0.05)
                 continue
@@ -427,6 +434,27 @@ class SceneRunner:
                                  'id': new_id, 'accepted': ok, 'reason': reason})
             print(f'mcis scene: {t:6.2f} s {kind} {cid or "(new)"}: '
                   f'{"accepted, " + reason if ok else "REJECTED: " + reason}', flush=True)
+
+    def _give_back(self, present: Optional[set]) -> None:
+        """
+        Replay into a restarted synthesis node what its scene lacks of the accepted events.
+
+        ``present``: the real ids it streams (None: unknown, then every event is replayed in
+        order). Per id the last accepted event counts: a join whose id streams, or a leave
+        whose id does not, is in the scene already.
+        """
+        final: Dict[str, str] = {}
+        for kind, cid in self.accepted:
+            final[cid] = kind
+        events = list(self.accepted) if present is None else list(
+            (kind, cid) for cid, kind in final.items())
+        for kind, cid in events:
+            if present is not None and (kind == 'join') == (cid in present):
+                print(f'mcis scene: {kind} {cid}: in the resumed scene already', flush=True)
+                continue
+            _, said = self._replay(kind, cid)
+            print(f'mcis scene: replayed {kind} {cid} into the restarted synthesis: {said}',
+                  flush=True)
 
     # ------------------------------------------------------------ supervision (main thread)
     def _supervise(self, child: _Child, now: float) -> None:

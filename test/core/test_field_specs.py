@@ -67,7 +67,8 @@ def test_read_only_parameters_are_the_ones_the_nodes_fixed_at_start():
     assert read_only == {
         'LiveConfig': sorted(['characters', 'seed', 'fps', 'model', 'threads',
                               'generation_niceness', 'generation_policy', 'stream_priority',
-                              'sample_spacing', 'model_backend', 'generation_yield_ms']),
+                              'sample_spacing', 'model_backend', 'generation_yield_ms',
+                              'resume_file', 'resume_max_age_s']),
         'SceneConfig': [],
         'PlannerNodeConfig': ['planner', 'policy', 'seed'],
         'VisualizerConfig': ['source'],

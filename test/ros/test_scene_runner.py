@@ -280,9 +280,15 @@ def test_killed_node_is_restarted_and_streams_again(ros_domain, probe, tmp_path)
         children[0].send_signal(signal.SIGKILL)
         probe.spin_for(1.0)
         before = len(states), len(joined)
-        # Picked up again: a new synthesis process streams c0, and the replayed join c3.
+        # Picked up again: a new synthesis process streams c0 and c3.
         assert probe.spin_until(lambda: len(states) > before[0] + 30 and
                                 len(joined) > before[1] + 30, 300.0), log.read_text()[-4000:]
+        # The join is in the resumed scene (its clips played before the kill), or, if it was
+        # answered in the last clips before the kill, replayed.
+        given_back = re.compile(r'join c3: in the resumed scene already|'
+                                r'replayed join c3 into the restarted synthesis: ok')
+        assert probe.spin_until(lambda: given_back.search(log.read_text()), 60.0), \
+            log.read_text()[-4000:]
         restarted = [p for p in psutil.Process(proc.pid).children()
                      if 'synthesis' in p.cmdline()]
         assert [p.pid for p in restarted] != [children[0].pid]
@@ -294,11 +300,8 @@ def test_killed_node_is_restarted_and_streams_again(ros_domain, probe, tmp_path)
     assert s['nodes']['synthesis']['restarts'] == 1
     assert s['nodes']['synthesis']['exit_codes'][0] == -signal.SIGKILL
     assert all(n['restarts'] == 0 for name, n in s['nodes'].items() if name != 'synthesis')
-    # The restarted node went on from the run's resume file; the join it may lack (one
-    # answered in the clips before the kill) is replayed, one it has is already done.
+    # The restarted node went on from the run's resume file.
     assert 'resumed at clip' in log.read_text()
-    assert re.search(r'replayed join c3 into the restarted synthesis: (ok|already done)',
-                     log.read_text()), log.read_text()[-4000:]
 
 
 @needs_model
