@@ -446,8 +446,8 @@ class SceneRunner:
         final: Dict[str, str] = {}
         for kind, cid in self.accepted:
             final[cid] = kind
-        events = list(self.accepted) if present is None else list(
-            (kind, cid) for cid, kind in final.items())
+        events = list(self.accepted) if present is None else [
+            (kind, cid) for cid, kind in final.items()]
         for kind, cid in events:
             if present is not None and (kind == 'join') == (cid in present):
                 print(f'mcis scene: {kind} {cid}: in the resumed scene already', flush=True)
