@@ -154,7 +154,7 @@
     # SCHED_FIFO priority of the stream process (1-99; 0: normal scheduling); needs CAP_SYS_NICE or an rtprio limit (as ros2_control, which asks for 50 too), a refusal is logged once and the stream runs normally
     # accepts: an integer in [0, 99]; read-only while the node runs
     stream_priority: 50
-    # resume file: the scene as its playing clip ends, written as each clip starts playing and read at start, so that a node restarted after a crash (or a restarted child) goes on with the same characters, partners and clip counter (empty: $ROS_HOME/mcis/<namespace>_<node>.resume, ROS_HOME defaulting to ~/.ros; removed when the node stops cleanly; docs/ros_interfaces.md, "Faults")
+    # resume file: the scene as its playing clip ends, written as each clip starts playing and read at start, so that a node restarted after a crash (or a restarted child) goes on with the same characters, partners and clip counter (empty: $ROS_HOME/mcis/domain<ROS_DOMAIN_ID>_<namespace>_<node>.resume, ROS_HOME defaulting to ~/.ros; removed when the node stops cleanly; docs/ros_interfaces.md, "Faults")
     # accepts: a string; read-only while the node runs
     resume_file: ''
     # resume only from a resume file written at most this long ago (s; an older one is from an earlier run); 0: never resume and write no file

@@ -630,8 +630,9 @@ class LiveConfig:
                                  'each clip starts playing and read at start, so that a node '
                                  'restarted after a crash (or a restarted child) goes on with '
                                  'the same characters, partners and clip counter (empty: '
-                                 '$ROS_HOME/mcis/<namespace>_<node>.resume, ROS_HOME defaulting '
-                                 'to ~/.ros; removed when the node stops cleanly; '
+                                 '$ROS_HOME/mcis/domain<ROS_DOMAIN_ID>_<namespace>_<node>'
+                                 '.resume, ROS_HOME defaulting to ~/.ros; removed when the '
+                                 'node stops cleanly; '
                                  'docs/ros_interfaces.md, "Faults")', read_only=True)
     resume_max_age_s: float = param(30.0, 'resume only from a resume file written at most this '
                                           'long ago (s; an older one is from an earlier run); '

@@ -15,6 +15,7 @@
 """Resume files: a restored scene goes on as the one it was taken from, bad files refused."""
 
 import json
+from pathlib import Path
 import time
 
 from mcis_ros.core.config import SceneConfig
@@ -121,3 +122,15 @@ def test_a_state_that_does_not_fit_changes_nothing(sampler, running):
         with pytest.raises(SceneError, match=reason):
             scene.restore(broken(edit))
         assert (list(scene.characters), scene.groups, scene.clip_index) == before
+
+
+def test_the_default_file_is_per_domain_namespace_and_node(monkeypatch, tmp_path):
+    monkeypatch.setenv('ROS_HOME', str(tmp_path))
+    monkeypatch.setenv('ROS_DOMAIN_ID', '17')
+    assert resume.resume_path('', 30.0, '/a/b', 'synthesis') == \
+        tmp_path / 'mcis' / 'domain17_a_b_synthesis.resume'
+    monkeypatch.delenv('ROS_DOMAIN_ID')
+    assert resume.resume_path('', 30.0, '/', 'synthesis').name == 'domain0_synthesis.resume'
+    assert resume.resume_path('~/x.resume', 30.0, '/mcis', 'synthesis') == \
+        Path('~/x.resume').expanduser()
+    assert resume.resume_path('', 0.0, '/mcis', 'synthesis') is None  # resuming off

@@ -70,15 +70,19 @@ def resume_path(resume_file: str, max_age_s: float, namespace: str,
     """
     Return the resume file of node ``node`` in ``namespace`` (None: resuming is off).
 
-    ``resume_file`` when given, else ``$ROS_HOME/mcis/<namespace>_<node>.resume`` (ROS_HOME
-    defaults to ``~/.ros``, as for ROS logs), the namespace's slashes turned into underscores.
+    ``resume_file`` when given, else ``$ROS_HOME/mcis/domain<ROS_DOMAIN_ID>_<namespace>_
+    <node>.resume`` (ROS_HOME defaults to ``~/.ros``, as for ROS logs; the domain 0), the
+    namespace's slashes turned into underscores: two graphs on one host, in other domains or
+    namespaces, never resume each other's scene.
     """
     if max_age_s <= 0:
         return None
     if resume_file:
         return Path(resume_file).expanduser()
     home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros').expanduser()
-    stem = '_'.join([part for part in namespace.split('/') if part] + [node])
+    domain = os.environ.get('ROS_DOMAIN_ID', '').strip() or '0'
+    stem = '_'.join([f'domain{domain}'] + [part for part in namespace.split('/') if part]
+                    + [node])
     return home / 'mcis' / f'{stem}.resume'
 
 
