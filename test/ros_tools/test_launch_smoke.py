@@ -255,7 +255,10 @@ def test_launch_with_ros_tools(tmp_path):
         assert 'resumed at clip' in launch.output(), 'no resume after SIGKILL' + launch.tail()
         again = _node_process(launch, 'synthesis')
         assert again.pid != synthesis.pid
-        tracked = _cli(env, 'topic', 'echo', '--once', f'{NAMESPACE}/characters/tracked',
+        # Latched (transient local): said explicitly, since the killed node's stream may still
+        # be listed as a publisher until its lease ends, and echo then guesses volatile.
+        tracked = _cli(env, 'topic', 'echo', '--once', '--qos-durability', 'transient_local',
+                       '--qos-reliability', 'reliable', f'{NAMESPACE}/characters/tracked',
                        'std_msgs/msg/String', timeout_s=STARTUP_TIMEOUT_S)
         assert 'c0 c1 c2 c3' in tracked, f'tracked after the respawn:\n{tracked}' + \
             launch.tail()
