@@ -29,10 +29,11 @@ c0's joint states and the scene states. Per kill the record has:
   from the kill to the first joint state after that gap;
 - ``jump_m``: how far c0's pelvis moved across that gap (``step_m_p99``: its frame-to-frame
   step outside the faults, for scale);
-- after a dead child or synthesis node, ``ids_kept`` and ``partners_kept``: the real
-  characters and the pairs of the first scene state after the kill against the last scene
-  state of an earlier clip from before it; ``clip_before``, ``clip_after``: the clip counter
-  on both sides.
+- after a dead child or synthesis node, ``ids_kept``: the real characters of the first scene
+  state after the kill against the last one of an earlier clip from before it;
+  ``partners_kept``: its pairs against those of the clip just before it, when that one was
+  seen before the kill (else None: the planner may re-group at any clip);
+  ``clip_before``, ``clip_after``: the clip counter on both sides.
 
 Targets (issue 15): a dead clustering, planner or visualizer node never disturbs the stream
 (``gap_s`` <= 0.1 s); after a dead child or synthesis node the same characters and partners go
@@ -68,6 +69,7 @@ MAX_GAP_S = 0.1      # a dead node beside the synthesis node: the stream's longe
 MAX_BACK_S = 3.0     # a dead child or synthesis node: back with the same scene this soon
 HEALTHY_S = 0.2      # a part is killed only while c0's joint states flow this recently
 SETTLE_S = 15.0      # after the last kill
+LATE_S = 0.5         # scene states this soon after a kill may still be the dead node's
 
 
 def _parent(pid: int) -> Optional[int]:
@@ -195,14 +197,20 @@ def _analyse(kill: Dict[str, object], until_ns: int, probe_ns: np.ndarray, joint
         joint[moved[1], 1:] - joint[moved[0], 1:])), 3)
     if kill['target'] in SYNTHESIS_TARGETS:
         old = {clip: (real, pairs) for at, clip, real, pairs in states if at < t}
-        new = [st for st in states if st[0] >= t]
+        # From LATE_S on: a message the killed node sent just before it died may still arrive
+        # after the kill, and the restart takes longer than that.
+        new = [st for st in states if st[0] >= t + LATE_S]
         if old and new:
             _, clip, real, pairs = new[0]
             earlier = [c for c in old if c < clip]
             ref = old[max(earlier)] if earlier else None
+            # Partners are compared with the clip just before only: the planner may re-group
+            # at any clip, so a first state seen later (a new publisher not yet discovered
+            # when it sent the first ones) says nothing about them.
+            exact = old.get(clip - 1)
             out.update(clip_before=max(old), clip_after=clip,
                        ids_kept=ref is not None and ref[0] == real,
-                       partners_kept=ref is not None and ref[1] == pairs)
+                       partners_kept=None if exact is None else exact[1] == pairs)
         else:
             out.update(ids_kept=False, partners_kept=False)
     return out
@@ -277,13 +285,15 @@ def _record(seed, characters, rounds, period_s, warmup_s, fps, killer: _Killer, 
             'back_s_max': max(backs) if backs else None,
             'jump_m_max': max(jumps) if jumps else None,
             'ids_kept': sum(bool(k.get('ids_kept')) for k in rows),
-            'partners_kept': sum(bool(k.get('partners_kept')) for k in rows)}
+            'partners_kept': sum(k.get('partners_kept') is True for k in rows),
+            'partners_compared': sum(k.get('partners_kept') is not None for k in rows)}
 
     def all_kept(names):
         return all(by_target[n]['ids_kept'] == by_target[n]['kills'] and
-                   by_target[n]['partners_kept'] == by_target[n]['kills'] for n in names)
+                   by_target[n]['partners_kept'] == by_target[n]['partners_compared']
+                   for n in names)
     for n in NODE_TARGETS:  # their death never touches the scene
-        for key in ('back_s_max', 'ids_kept', 'partners_kept'):
+        for key in ('back_s_max', 'ids_kept', 'partners_kept', 'partners_compared'):
             del by_target[n][key]
     node_gap = max((by_target[n]['gap_s_max'] or float('inf') for n in NODE_TARGETS),
                    default=None)

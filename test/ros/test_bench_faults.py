@@ -40,20 +40,29 @@ def test_a_resume_is_measured_from_the_kill_with_the_scene_on_both_sides():
     joint = np.stack([t, t * 0.1, np.zeros_like(t), np.zeros_like(t)], axis=1)
     joint[t >= 12.5, 1] += 0.3  # the resumed stream starts 0.3 m on
     pairs = [('c0', 'c1'), ('c2', 'c3')]
-    states = [(float(s), c, ['c0', 'c1', 'c2'], pairs) for c, s in enumerate(range(0, 20))
-              if not 10 <= s < 12]
+    # Scene states at 1 Hz: clips 0-9 before the kill, 10 on from the resumed node at 12 s.
+    states = [(float(s), s if s < 10 else s - 2, ['c0', 'c1', 'c2'], pairs)
+              for s in range(0, 20) if not 10 <= s < 12]
     kill = {'target': 'synthesis', 'at_s': 10.0, 't': 10.0, 't_ns': 15 * NS}
     out = _analyse(kill, 2 ** 62, probe_ns, joint, states)
     assert out['gap_s'] == pytest.approx(12.5 - 10.0, abs=0.04)
     assert out['back_s'] == pytest.approx(2.5, abs=0.04)
     assert out['jump_m'] == pytest.approx(0.3 + 0.1 * (12.5 - 10.0), abs=0.01)
-    assert out['clip_before'] == 9 and out['clip_after'] == 12
+    assert out['clip_before'] == 9 and out['clip_after'] == 10
     assert out['ids_kept'] and out['partners_kept']
     json.dumps(out)  # the record is JSON (numpy scalars are not)
     # Other partners or characters after the kill are seen.
     moved = [s if s[0] < 10 else (s[0], s[1], ['c0', 'c1'], pairs[::-1][:1]) for s in states]
     out = _analyse(kill, 2 ** 62, probe_ns, joint, moved)
-    assert not out['ids_kept'] and not out['partners_kept']
+    assert out['ids_kept'] is False and out['partners_kept'] is False
+    # A first state seen two clips on: the partners are not compared (a re-grouping may lie
+    # between), the characters are.
+    # A state of the dead node that arrives just after the kill is not the resumed scene's.
+    out = _analyse(kill, 2 ** 62, probe_ns, joint, states + [(10.1, 10, ['c9'], [])])
+    assert out['clip_after'] == 10 and out['ids_kept'] and out['partners_kept']
+    late = [s for s in states if s[1] != 10]
+    out = _analyse(kill, 2 ** 62, probe_ns, joint, late)
+    assert out['clip_after'] == 11 and out['ids_kept'] and out['partners_kept'] is None
 
 
 def test_a_dead_node_beside_the_synthesis_node_is_measured_by_the_stream_gap_only():
