@@ -166,6 +166,33 @@ def register(sub) -> None:
                     help='seconds streamed before the first kill (default 15)')
     fa.add_argument('--json', action='store_true')
     fa.set_defaults(func=_bench_faults)
+    ch = bsub.add_parser(
+        'churn', help='join/leave pairs against the live graph; underruns and leaks',
+        description='Run the real node graph (as mcis scene) with --characters characters '
+                    'and, after --warmup seconds, send --rate join/leave pairs per second '
+                    'for --duration seconds through add_character and remove_character '
+                    '(joins with a spawn pose, with an id only and with no id in turn; each '
+                    'joined id leaves two joins later), then let it settle for --settle '
+                    'seconds (mcis_ros/bench/churn.py). Report the pairs sent, answered and '
+                    "taken, the underruns, c0's longest gap and lowest rate at a subscriber, "
+                    "every process's resident memory (baseline, end of the churn, after the "
+                    'settle, and every 10 s) and the graph (topics, per-node publishers and '
+                    'subscriptions) at the baseline and after the settle; targets_met: 0 '
+                    'underruns, the graph and memory back to the baseline, and in a run of '
+                    '1800 s or more memory growth under 5 % (docs/reliability.md).')
+    ch.add_argument('--seed', type=non_negative_int, default=15, help='seed (default 15)')
+    ch.add_argument('--characters', type=positive_int, default=8,
+                    help='real characters (default 8)')
+    ch.add_argument('--rate', type=positive_float, default=2.0,
+                    help='join/leave pairs per second (default 2)')
+    ch.add_argument('--duration', type=positive_float, default=120.0,
+                    help='seconds of churn (default 120; 1800 for the memory run)')
+    ch.add_argument('--warmup', type=positive_float, default=20.0,
+                    help='seconds streamed before the baseline (default 20)')
+    ch.add_argument('--settle', type=positive_float, default=30.0,
+                    help='seconds after the last leave (default 30)')
+    ch.add_argument('--json', action='store_true')
+    ch.set_defaults(func=_bench_churn)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -317,6 +344,16 @@ def _bench_faults(args) -> int:
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
                               args.warmup), args.json)
+
+
+def _bench_churn(args) -> int:
+    if args.duration > 7200:
+        raise CliError(f'--duration {args.duration:g}: at most 7200 s')
+    if args.rate > 20:
+        raise CliError(f'--rate {args.rate:g}: at most 20 pairs per second')
+    from mcis_ros.bench.churn import churn_bench
+    return _emit(churn_bench(args.seed, args.characters, args.rate, args.duration,
+                             args.warmup, args.settle), args.json)
 
 
 def _bench_messages(args) -> int:
