@@ -70,6 +70,29 @@ def test_a_restored_scene_generates_the_same_next_clips(sampler, running, tmp_pa
     assert running._fresh_virtual_id() == other._fresh_virtual_id()
 
 
+def test_pending_joins_are_resumed_and_spawned_as_before(sampler, tmp_path):
+    """A join with a pose waits for the next step (pending): a resume file keeps it."""
+    scene = InteractionScene(sampler, SceneConfig(), seed=4, record=False)
+    scene.reset(4)
+    scene.step()
+    scene.add_character('guest', (2.0, 1.0, 0.5))
+    scene.add_character('host', (-2.0, 1.0, 0.0))
+    scene.remove_character('host')  # a pending one that left: a pending virtual one now
+    assert 'guest' in scene.pending_ids
+    path = tmp_path / 'scene.resume'
+    resume.save(path, scene.resume_state())
+    other = InteractionScene(sampler, SceneConfig(), seed=99, record=False)
+    other.restore(resume.load(path, max_age_s=60.0))
+    assert other.pending_ids == scene.pending_ids
+    assert other.snapshot().to_json() == scene.snapshot().to_json()
+    plan = {k: (i % 3) for i, k in enumerate(scene.clusters)}
+    a, b = scene.step(plan), other.step(plan)
+    assert a.groups == b.groups and other.pending_ids == scene.pending_ids == []
+    assert 'guest' in a.positions
+    for cid in a.positions:
+        np.testing.assert_array_equal(a.positions[cid], b.positions[cid])
+
+
 def _write(path, meta, arrays=None):
     save_file(arrays or {'x': np.zeros(1, np.float32)}, str(path),
               metadata={'state': json.dumps(meta)})

@@ -145,6 +145,8 @@ def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, seed, yaw):
     scene = _scene(sampler, seed=seed)
     scene.reset(2)
     scene.add_character('guest', pose=(3.0, -2.0, yaw))
+    assert scene.pending_ids == ['guest', scene.partner_of('guest')]
+    assert scene.spawn_pending() == ['guest', scene.partner_of('guest')]  # as step does first
     last = feature_positions(scene.characters['guest'].history[-1])  # what it continues
     np.testing.assert_allclose(last[0, [0, 2]], (3.0, -2.0), atol=1e-6)
     first = scene.step().positions['guest'][0]  # the newcomer's first streamed frame
@@ -154,6 +156,79 @@ def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, seed, yaw):
         scene.characters['guest'].skeleton, first[None]))
     for heading in (float(heading_of(first)), float(track[0])):
         assert abs(np.angle(np.exp(1j * (heading - yaw)))) < 0.1, (heading, yaw)
+
+
+def _count_first_clips(scene, monkeypatch):
+    """Record (pairs, steps) of every first clip the scene's sampler generates."""
+    calls = []
+    first_clip = scene.sampler.first_clip
+
+    def spy(frame, generator, guidance=None, steps=None):
+        calls.append((frame.origin_m.shape[0], steps))
+        return first_clip(frame, generator, guidance, steps)
+    monkeypatch.setattr(scene.sampler, 'first_clip', spy)
+    return calls
+
+
+def test_a_join_generates_nothing_and_the_next_step_spawns_all_at_once(sampler, monkeypatch):
+    """Issue 15: a join with a pose generated its first clip in the service call."""
+    scene = _scene(sampler, seed=2)
+    scene.reset(4)
+    calls = _count_first_clips(scene, monkeypatch)
+    assert scene.add_character('guest', pose=(3.0, -2.0, 1.0)) == 'guest'
+    assert scene.add_character('host', pose=(-3.0, 2.0, 0.0)) == 'host'
+    assert scene.add_character() in scene.real_ids  # takes over a pending virtual one
+    assert calls == []  # nothing generated while joining
+    assert {'guest', 'host'} <= set(scene.pending_ids)
+    assert len(scene.real_ids) == 7
+    _check_invariants(scene)
+    snap = scene.snapshot()  # what clustering and the planner get: the spawn pose
+    assert snap.characters['guest'].pelvis_xz == (3.0, -2.0)
+    assert snap.characters['guest'].heading == 1.0
+    with pytest.raises(SceneError, match="duplicate id: 'guest' already exists"):
+        scene.add_character('guest')
+    with pytest.raises(SceneError, match='no motion until the next clip'):
+        scene.recent_positions('guest', 2)
+    pending = scene.pending_ids
+    result = scene.step(steps=3)
+    # every pending pair in one first clip, at the clip's own step count
+    assert calls == [(len(pending) // 2, 3)] and result.steps == 3
+    assert scene.pending_ids == []
+    assert set(scene.real_ids) <= set(result.positions)
+    assert all(np.isfinite(p).all() for p in result.positions.values())
+    first = result.positions['guest'][0]
+    assert np.linalg.norm(first[0, [0, 2]] - (3.0, -2.0)) < MAX_BOUNDARY_JUMP_M
+    _check_invariants(scene)
+
+
+def test_a_pending_join_can_leave_before_its_first_clip(sampler, monkeypatch):
+    scene = _scene(sampler, seed=5)
+    scene.reset(4)
+    calls = _count_first_clips(scene, monkeypatch)
+    scene.add_character('guest', pose=(2.0, 2.0, 0.0))
+    scene.remove_character('guest')
+    assert 'guest' not in scene.characters and len(scene.real_ids) == 4
+    with pytest.raises(SceneError, match='unknown id'):
+        scene.remove_character('guest')
+    assert scene.add_character('guest', pose=(2.0, 2.0, 0.0)) == 'guest'  # the id is free
+    _check_invariants(scene)
+    result = scene.step()
+    assert len(calls) <= 1 and scene.pending_ids == []
+    assert 'guest' in result.positions
+    _check_invariants(scene)
+
+
+def test_a_plan_that_drops_a_pending_pair_generates_nothing_for_it(sampler, monkeypatch):
+    scene = _scene(sampler, seed=1)
+    scene.reset(4)
+    calls = _count_first_clips(scene, monkeypatch)
+    scene.add_character('guest', pose=(2.0, 2.0, 0.0))
+    scene.remove_character('guest')  # now a pending virtual pair, or dropped already
+    plan = plan_rebalance(scene.snapshot(), scene.cfg)
+    scene.apply_rebalance(plan)
+    scene.step()
+    # the scene is back at 4 real characters in one cluster: no virtual pair kept
+    assert len(scene.characters) == 4 and calls == []
 
 
 def test_bad_requests_raise_and_change_nothing(sampler):

@@ -39,8 +39,10 @@ Virtual characters fill groups and clusters that are short of real ones. They ar
 like everybody else, flagged, never reported as real, and recycled: a character that leaves
 becomes virtual (so its partner's motion stays continuous), and a character that joins without
 a spawn pose takes over a virtual character (and its motion). Surplus virtual characters are
-dropped; see :meth:`InteractionScene.rebalance`. Offline scenes record every clip
-(``recording.py``) for :meth:`InteractionScene.to_sequence`.
+dropped; see :meth:`InteractionScene.rebalance`. New pairs (a join with a spawn pose, or a
+virtual pair that rebalancing adds) are pending until the next step, which generates all of
+their first windows in one batch before the clip (:meth:`InteractionScene.spawn_pending`).
+Offline scenes record every clip (``recording.py``) for :meth:`InteractionScene.to_sequence`.
 """
 
 from dataclasses import dataclass, field
@@ -76,23 +78,38 @@ class SceneError(ValueError):
 
 @dataclass
 class Character:
-    """One character: id, flags, own motion history (world-frame 262-d rows)."""
+    """
+    One character: id, flags, own motion history (world-frame 262-d rows).
+
+    A spawned character is pending until the next step generates its first window: no
+    history and no skeleton yet, only the spawn pose (x_m, z_m, heading_rad) it will have.
+    """
 
     cid: str
     virtual: bool
     rank: int
-    history: np.ndarray          # (H, 262)
+    history: Optional[np.ndarray]  # (H, 262); None while pending
     skeleton: Optional[Skeleton] = None
     joined_frame: int = 0        # scene frame at which it entered the streams
+    spawn_pose: Optional[np.ndarray] = None  # (3,) while pending
+
+    @property
+    def pending(self) -> bool:
+        """Return whether its first window is still to be generated (a spawn, next step)."""
+        return self.history is None
 
     @property
     def pelvis_xz(self) -> np.ndarray:
-        """Return the current pelvis x/z (m)."""
+        """Return the current pelvis x/z (m); a pending character's spawn position."""
+        if self.history is None:
+            return np.asarray(self.spawn_pose[:2], dtype=np.float64)
         return self.history[-1, [0, 2]].astype(np.float64)
 
     @property
     def heading(self) -> float:
-        """Return the current heading angle (rad, 0 = +Z)."""
+        """Return the current heading angle (rad, 0 = +Z); a pending one's spawn heading."""
+        if self.history is None:
+            return float(self.spawn_pose[2])
         return float(heading_of(feature_positions(self.history[-1])))
 
 
@@ -143,6 +160,8 @@ class InteractionScene:
         self.clips: List[ClipRecord] = []
         # id -> skeleton offsets (22, 3) of every id recorded (for to_sequence)
         self._offsets: Dict[str, np.ndarray] = {}
+        # spawned pairs (A, B, A's pose) whose first window the next step generates
+        self._pending: List[Tuple[Character, Character, np.ndarray]] = []
 
     def set_config(self, cfg: SceneConfig) -> None:
         """Use ``cfg`` from the next step on (the guidance is rebuilt from it)."""
@@ -180,9 +199,17 @@ class InteractionScene:
         """Return the pairing index the current groups form in a cluster."""
         return pairing_index(self.clusters[cluster_id], self.groups)
 
+    @property
+    def pending_ids(self) -> List[str]:
+        """Return the ids of the characters whose first window the next step generates."""
+        return [c.cid for c in sorted(self.characters.values(), key=lambda c: c.rank)
+                if c.pending]
+
     def recent_positions(self, cid: str, frames: int) -> np.ndarray:
         """Return the last ``frames`` world positions (frames, 22, 3) of a character."""
         ch = self._get(cid)
+        if ch.pending:
+            raise SceneError(f'{cid!r} joined and has no motion until the next clip')
         return feature_positions(ch.history[-frames:])
 
     # ------------------------------------------------------------------ setup
@@ -201,6 +228,7 @@ class InteractionScene:
             raise SceneError(next(id_problem(c) for c in ids if id_problem(c)))
         self.characters.clear()
         self._offsets.clear()
+        self._pending = []
         self.groups, self.clusters, self.clips = [], {}, []
         self.frame = self.clip_index = 0
         names = list(ids)
@@ -240,19 +268,17 @@ class InteractionScene:
                 headings[2 * c + j] = 0.0 if sign < 0 else math.pi
         return anchors, headings
 
-    def _create(self, cid: str, virtual: bool, rows: np.ndarray,
-                rigid: bool = False) -> Character:
+    def _create(self, cid: str, virtual: bool, rows: np.ndarray) -> Character:
         """
         Add a character from its first generated window ``rows`` (T, 262), made rigid.
 
         Its skeleton, and so its bone lengths for the rest of its life (also under a new id),
         has the median bone lengths of that window as decoded (``Skeleton.from_positions``);
-        the window is projected onto them (``rigid_features``) before it becomes the history,
-        unless ``rigid`` says it already was (a spawned pair, :meth:`_spawn_pairs`).
+        the window is projected onto them (``rigid_features``) before it becomes the history
+        (a spawned pair's window is made rigid as a pair: :meth:`spawn_pending`).
         """
         skeleton = Skeleton.from_positions(feature_positions(rows), name=cid)
-        if not rigid:
-            rows = rigid_features(rows, skeleton.bone_lengths_m)
+        rows = rigid_features(rows, skeleton.bone_lengths_m)
         ch = Character(cid, virtual, next(self._rank), np.asarray(rows, dtype=np.float32),
                        skeleton, self.frame)
         self.characters[cid] = ch
@@ -267,12 +293,17 @@ class InteractionScene:
         Add a real character; return its id. Takes effect from the next clip.
 
         ``pose`` = (x_m, z_m, heading_rad) in the motion frame (Y up; heading 0 faces +Z). With
-        a pose, a new character (and a virtual partner) is generated there. Without one, the
-        newcomer takes over a virtual character (and its motion), or appears
+        a pose, a new character (and a virtual partner) is spawned there. Without one, the
+        newcomer takes over a virtual character (and its motion), or is spawned
         ``spawn_distance_m`` beyond the scene if there is none. Raises SceneError (and
         changes nothing) on an id that breaks the id rule (``ids.py``) or is taken by a real or
-        virtual character, a full scene, or a pose that is malformed or farther than
-        ``spawn_radius_m`` from the origin.
+        virtual character (pending ones included), a full scene, or a pose that is malformed
+        or farther than ``spawn_radius_m`` from the origin.
+
+        Nothing is generated here: a spawned pair is pending (:meth:`spawn_pending`) until
+        the next step generates its first window, so that a join is answered at once and
+        never holds up the clip being generated (issue 15: a join made the next clip wait
+        for a model run of its own).
         """
         if cid is not None and id_problem(cid):
             raise SceneError(id_problem(cid))
@@ -346,7 +377,7 @@ class InteractionScene:
         ch.virtual = virtual
         ch.joined_frame = self.frame
         self.characters[new] = ch
-        if self.record:
+        if self.record and ch.skeleton is not None:  # a pending one's come with its window
             self._offsets[new] = ch.skeleton.offsets_m
         self.groups = [tuple(new if c == old else c for c in g) for g in self.groups]
         self.clusters = {k: tuple(new if c == old else c for c in m)
@@ -354,29 +385,69 @@ class InteractionScene:
 
     def _spawn_pairs(self, pair: Sequence[Tuple[str, bool]], pose: np.ndarray) -> None:
         """
-        Generate a new group (a first clip) that leads person A to ``pose``.
+        Add a new group that the next step leads, person A first, to ``pose`` (pending).
 
-        The newcomers continue from the window's last frame (their history), so the whole
-        window is turned and moved: A's pelvis is at (x, z) on that frame, and A's hips
-        (``heading_of``, as every heading here) face the heading on the frame after it, the
-        first one streamed, as A's last turn per frame carries on (a character spinning
-        turns by a tenth of a radian a frame).
+        Both characters exist from now on (ids, ranks, the group; their spawn pose stands for
+        their position and heading), and :meth:`spawn_pending` generates their first window
+        at the start of the next step.
         """
-        origin = heading_frame(np.zeros((1, 3)), np.zeros(1))
-        feats = self.sampler.first_clip(origin, self.generator)  # (1, T, 2, F)
-        # Rigid first (the lengths _create finds again, and does not project again), so that
-        # the hips turned to the pose are the ones streamed.
-        feats = rigid_pairs(feats, pair_bone_lengths(feats))[0]  # (T, 2, F)
-        pos = feature_positions(feats[-2:, 0])  # A's last two poses (2, 22, 3)
-        h_prev, h_last = heading_of(pos)
-        turn = math.remainder(float(h_last - h_prev), 2.0 * math.pi)
-        last = heading_frame(pos[-1, 0], np.array(h_last + turn))  # to canonical
-        spawn = heading_frame(np.array([pose[0], 0.0, pose[1]]), np.array(pose[2]))
-        rows = np.stack([transform_features(transform_features(feats[:, p], last, False),
-                                            spawn, True) for p in range(2)], axis=1)
+        pose = np.asarray(pose, dtype=np.float64)
+        chars = []
         for p, (cid, virtual) in enumerate(pair):
-            self._create(cid, virtual, rows[:, p], rigid=True)
+            # B's heading: facing A's, as a generated pair mostly stands
+            at = pose if p == 0 else pose + np.array([0.0, 0.0, math.pi])
+            ch = Character(cid, virtual, next(self._rank), None, None, self.frame, at)
+            self.characters[cid] = ch
+            chars.append(ch)
+        self._pending.append((chars[0], chars[1], pose))
         self.groups = self.groups + [(pair[0][0], pair[1][0])]
+
+    def spawn_pending(self, steps: Optional[int] = None) -> List[str]:
+        """
+        Generate the first window of every pending pair (one batched first clip); their ids.
+
+        ``steps``: DDIM steps (None: the sampler's default); :meth:`step` calls it first with
+        the clip's own. Each pair's window is generated at the origin and then turned and
+        moved: the newcomers continue from its last frame (their history), so A's pelvis is
+        at the pose's (x, z) on that frame, and A's hips (``heading_of``, as every heading
+        here) face the pose's heading on the frame after it, the first one streamed, as A's
+        last turn per frame carries on (a character spinning turns by a tenth of a radian a
+        frame). A pair whose characters have all gone (dropped) before is not generated.
+        """
+        pairs = [(a, b, pose) for a, b, pose in self._pending
+                 if any(self.characters.get(c.cid) is c for c in (a, b))]
+        self._pending = []
+        if not pairs:
+            return []
+        n = len(pairs)
+        origin = heading_frame(np.zeros((n, 3)), np.zeros(n))
+        feats = self.sampler.first_clip(origin, self.generator, None, steps)  # (n, T, 2, F)
+        # Rigid first (the lengths _materialize takes, and does not project again), so that
+        # the hips turned to the pose are the ones streamed.
+        feats = rigid_pairs(feats, pair_bone_lengths(feats))
+        made = []
+        for i, (a, b, pose) in enumerate(pairs):
+            pos = feature_positions(feats[i, -2:, 0])  # A's last two poses (2, 22, 3)
+            h_prev, h_last = heading_of(pos)
+            turn = math.remainder(float(h_last - h_prev), 2.0 * math.pi)
+            last = heading_frame(pos[-1, 0], np.array(h_last + turn))  # to canonical
+            spawn = heading_frame(np.array([pose[0], 0.0, pose[1]]), np.array(pose[2]))
+            rows = np.stack([transform_features(transform_features(feats[i, :, p], last,
+                                                                   False), spawn, True)
+                             for p in range(2)], axis=1)  # (T, 2, F)
+            for p, ch in enumerate((a, b)):
+                if self.characters.get(ch.cid) is ch:
+                    self._materialize(ch, rows[:, p])
+                    made.append(ch.cid)
+        return made
+
+    def _materialize(self, ch: Character, rows: np.ndarray) -> None:
+        """Give a pending character its first window ``rows`` (T, 262, rigid) and skeleton."""
+        ch.skeleton = Skeleton.from_positions(feature_positions(rows), name=ch.cid)
+        ch.history = np.asarray(rows, dtype=np.float32)
+        ch.spawn_pose = None
+        if self.record:
+            self._offsets[ch.cid] = ch.skeleton.offsets_m
 
     # ------------------------------------------------------------------ virtual balance
     def snapshot(self) -> SceneSnapshot:
@@ -469,7 +540,10 @@ class InteractionScene:
             steps = self.sampler.steps_for(steps)
         except ValueError as exc:
             raise SceneError(str(exc)) from exc
-        groups, ignored, undecided = self.apply_plan(plan)
+        groups, ignored, undecided = self.apply_plan(plan)  # checks the plan first
+        t0 = time.perf_counter()
+        self.spawn_pending(steps)  # the joins since the last clip: their first windows
+        spawn_s = time.perf_counter() - t0
         before = {c: self.partner_of(c) for c in self.characters}
         hist_a = np.stack([self.characters[a].history[-self.k:] for a, _ in groups])
         hist_b = np.stack([self.characters[b].history[-self.k:] for _, b in groups])
@@ -479,7 +553,7 @@ class InteractionScene:
             feats = self.sampler.next_clip(hist_a, hist_b, self.generator, guide, steps=steps)
         else:
             feats = self._sequential(hist_a, hist_b, steps)
-        model_s = time.perf_counter() - t0
+        model_s = time.perf_counter() - t0 + spawn_s
         # Rigid decoding: every person's new frames onto its own bone lengths, so that the
         # history (the next clip's inpainted prefix) and every output have rigid skeletons.
         lengths = np.stack([[self.characters[c].skeleton.bone_lengths_m for c in g]
@@ -568,16 +642,26 @@ class InteractionScene:
             return n
         chars, arrays = [], {}
         for cid, ch in self.characters.items():
+            if ch.pending:  # a spawn still to be generated: its pose, and its pair below
+                chars.append({'id': cid, 'virtual': ch.virtual, 'rank': ch.rank,
+                              'joined_frame': ch.joined_frame,
+                              'spawn_pose': [float(v) for v in ch.spawn_pose]})
+                continue
             chars.append({'id': cid, 'virtual': ch.virtual, 'rank': ch.rank,
                           'joined_frame': ch.joined_frame, 'skeleton': ch.skeleton.name})
             arrays[f'history/{cid}'] = ch.history[-self.k:].astype(np.float32)
             arrays[f'offsets/{cid}'] = ch.skeleton.offsets_m
             arrays[f'hinges/{cid}'] = ch.skeleton.hinge_axes
+        pending = []
+        for a, b, pose in self._pending:  # a pair all of whose members went is left out
+            ids = [c.cid if self.characters.get(c.cid) is c else None for c in (a, b)]
+            if any(ids):
+                pending.append([ids, [float(v) for v in pose]])
         arrays['torch_generator'] = self.generator.get_state().numpy()
         meta = {'clip_index': self.clip_index, 'frame': self.frame, 'characters': chars,
                 'groups': [list(g) for g in self.groups],
                 'clusters': {str(k): list(m) for k, m in self.clusters.items()},
-                'next_cluster_id': self._next_cluster_id,
+                'next_cluster_id': self._next_cluster_id, 'pending': pending,
                 'counters': {name: peek(name)
                              for name in ('_rank', '_virtual_names', '_real_names')},
                 'rng': self.rng.bit_generator.state,
@@ -602,6 +686,13 @@ class InteractionScene:
                 cid = c['id']
                 if not isinstance(cid, str) or id_problem(cid) or cid in characters:
                     raise SceneError(f'character id {cid!r} is not valid or not unique')
+                if 'spawn_pose' in c:
+                    at = np.asarray(c['spawn_pose'], dtype=np.float64)
+                    if at.shape != (3,) or not np.all(np.isfinite(at)):
+                        raise SceneError(f'{cid}: spawn pose {c["spawn_pose"]!r} does not fit')
+                    characters[cid] = Character(cid, bool(c['virtual']), int(c['rank']), None,
+                                                None, int(c['joined_frame']), at)
+                    continue
                 history = np.asarray(arrays[f'history/{cid}'], dtype=np.float32)
                 if history.ndim != 2 or history.shape[0] < self.k or \
                         history.shape[1] != FEATURE_DIM or \
@@ -628,11 +719,24 @@ class InteractionScene:
                                                             dtype=np.uint8).copy()))
             clip_index, frame = int(meta['clip_index']), int(meta['frame'])
             next_cluster = int(meta['next_cluster_id'])
+            pending = []
+            for ids, pose in meta.get('pending', []):
+                pair = [characters[i] if i is not None else None for i in ids]
+                if len(pair) != 2 or not any(pair) or \
+                        any(ch is not None and not ch.pending for ch in pair):
+                    raise SceneError(f'pending pair {ids!r} does not fit')
+                # a member that had gone stands in as a character of no id (not created)
+                pair = [ch or Character('', True, -1, None) for ch in pair]
+                pending.append((pair[0], pair[1], np.asarray(pose, dtype=np.float64)))
+            if sorted(c.cid for a, b, _ in pending for c in (a, b) if c.cid) != \
+                    sorted(c for c, ch in characters.items() if ch.pending):
+                raise SceneError('pending characters and pending pairs do not match')
         except SceneError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
             raise SceneError(f'resume state does not fit: {type(exc).__name__}: {exc}') from None
         self.characters = characters
+        self._pending = pending
         self.groups, self.clusters, self._next_cluster_id = groups, clusters, next_cluster
         self.clip_index, self.frame = clip_index, frame
         for name, n in counters.items():
@@ -640,7 +744,8 @@ class InteractionScene:
         self.rng, self.generator = rng, generator
         self.clips, self._offsets = [], {}
         if self.record:
-            self._offsets = {c: ch.skeleton.offsets_m for c, ch in characters.items()}
+            self._offsets = {c: ch.skeleton.offsets_m for c, ch in characters.items()
+                             if ch.skeleton is not None}
 
     # ------------------------------------------------------------------ export
     def to_sequence(self, meta: Optional[Dict[str, object]] = None) -> MotionSequence:
