@@ -379,6 +379,7 @@ def _record(seed, characters, rate_hz, duration_s, warmup_s, settle_s, runner, c
         targets['long_rss_growth'] = all(g is not None and g < LONG_GROWTH
                                          for g in growth.values())
     targets['all'] = all(targets.values())
+
     def q(ms, p):
         return round(float(np.percentile(ms, p)), 1) if len(ms) else None
 
