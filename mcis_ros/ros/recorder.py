@@ -340,6 +340,7 @@ class GraphRecorder:
                     self.node.count_publishers(topic) == 0:
                 self.node.destroy_subscription(sub)
                 del self._subs[topic]
+                self.types.pop(topic, None)
 
     def subscriptions(self) -> int:
         """Return how many subscriptions are open (the graph's topics with publishers)."""

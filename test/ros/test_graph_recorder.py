@@ -74,6 +74,7 @@ def test_a_topic_whose_publishers_left_is_unsubscribed_and_comes_back(ros_domain
             assert spin_both_until(lambda: listener.node.count_subscribers(topic) == 0, 20.0), \
                 round_
             assert graph.subscriptions() == 0
+            assert graph.types == {}  # nothing kept per topic gone (churn: one per character)
     finally:
         listener.close()
         talker.close()
