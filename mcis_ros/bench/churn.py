@@ -63,6 +63,7 @@ OUTSTANDING = 2            # a joined id leaves after this many more joins
 ANSWER_TIMEOUT_S = 20.0    # a request unanswered this long counts as unanswered
 RSS_EVERY_S = 10.0         # resident memory samples
 GRAPH_EVERY_S = 1.0        # graph counts during the settle
+GRAPH_WAIT_S = 30.0        # for the whole graph (and steady counts) before the baseline
 SPAWN_RING_M = (4.0, 9.0)  # spawn poses this far from the origin
 LONG_RUN_S = 1800.0        # a run this long has the long-run memory target
 LONG_GROWTH = 0.05         # its growth, last minute against first minute of the churn
@@ -225,13 +226,26 @@ class _Churn:
                        _param('yaw', self.rng.uniform(-np.pi, np.pi))]
         self._send(kind, add, params, joined)
 
+    def _wait_for_graph(self, node) -> None:
+        """Wait until this node sees every node of the graph and the counts stay put."""
+        names = set(scene_runner.NODES) | {'synthesis_stream', 'mcis_scene_runner'}
+        deadline = time.monotonic() + GRAPH_WAIT_S
+        last = None
+        while time.monotonic() < deadline and not self.runner.stop_event.is_set():
+            now = graph_counts(node)
+            if names <= set(now['nodes']) and now == last:
+                return
+            last = now
+            time.sleep(GRAPH_EVERY_S)
+        raise BenchError(f'the graph did not settle before the churn: {last}')
+
     def _session(self, node) -> None:
         add = node.create_client(SetParameters, topics.ADD_CHARACTER)
         remove = node.create_client(SetParameters, topics.REMOVE_CHARACTER)
         for client in (add, remove):
             if not client.wait_for_service(timeout_sec=30.0):
                 raise BenchError(f'service {client.srv_name} not available')
-        time.sleep(2.0)  # the client's own endpoints are known to the graph
+        self._wait_for_graph(node)
         self._mark('baseline', node)
         start = self.runner.elapsed()
         self.window = (start, start)
