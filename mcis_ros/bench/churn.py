@@ -20,9 +20,10 @@ scene`` does (its graph recorder subscribes to every topic of the namespace but 
 states, which the latency probe, :mod:`mcis_ros.ros.probe`, takes for c0). After the warm-up
 a client (a node of its own, in a private context) sends join/leave pairs through
 ``add_character`` and ``remove_character`` at ``--rate`` pairs per second for ``--duration``
-seconds: joins in turn with a spawn pose (``x``, ``y``, ``yaw``), without one and with an id
-only, and the leave of each joined id ``OUTSTANDING`` joins later; at the end the joined ids
-still there leave, then the graph settles for ``--settle`` seconds.
+seconds, one request at a time: joins in turn with an id and a spawn pose (``x``, ``y``,
+``yaw``), with an id only and with neither (the node names it), and the leave of each joined id
+``OUTSTANDING`` joins later; at the end the joined ids still there leave, then the graph
+settles for ``--settle`` seconds.
 
 The record has the pairs sent, answered and taken (and how long the answers took); the
 synthesis node's underruns over the churn and the settle; c0's joint states at the probe:
