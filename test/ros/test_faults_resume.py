@@ -19,7 +19,7 @@ A synthesis node killed with SIGKILL leaves its resume file; the node started in
 goes on with the same characters (also one that joined through the service), partners and
 clip counter. A killed stream or generation child is restarted by the node, which resumes the
 same scene. A node stopped cleanly removes its file. How fast it comes back is measured by
-``mcis bench robustness`` (docs/reliability.md), not here.
+``mcis bench faults`` (docs/reliability.md), not here.
 """
 
 import json
