@@ -51,13 +51,10 @@ from mcis_ros.bench.live import probe_rows, run_probed, start_probes
 from mcis_ros.bench.robustness import MIN_RATE_HZ, rate_windows
 from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros import topics
-from mcis_ros.ros.spin import spin_in_background
+from mcis_ros.ros.spin import background_node
 import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 
 NAMESPACE = 'mcis'
 OUTSTANDING = 2            # a joined id leaves after this many more joins
@@ -165,19 +162,8 @@ class _Churn:
             while self.runner.t0 is None or self.runner.elapsed() < self.warmup_s:
                 if self.runner.stop_event.wait(0.1):
                     return
-            context = rclpy.Context()
-            rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-            node = rclpy.create_node('mcis_churn', namespace=f'/{NAMESPACE}', context=context)
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(node)
-            spinner = spin_in_background(executor, 'mcis-churn-ros')
-            try:
+            with background_node('mcis_churn', f'/{NAMESPACE}') as node:
                 self._session(node)
-            finally:
-                executor.shutdown(timeout_sec=2.0)
-                spinner.join(timeout=5.0)
-                node.destroy_node()
-                context.try_shutdown()
         except Exception as exc:  # noqa: B902 - a bench that cannot go on says why and stops
             self.error = f'{type(exc).__name__}: {exc}'
         finally:

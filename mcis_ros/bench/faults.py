@@ -40,6 +40,7 @@ Targets (issue 15): a dead clustering, planner or visualizer node never disturbs
 on from the resume file within 3 s (``back_s``).
 """
 
+import json
 import os
 from pathlib import Path
 import signal
@@ -52,11 +53,8 @@ from mcis_ros.bench import BenchError
 from mcis_ros.bench.live import probe_rows, run_probed, start_probes
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros import runner as scene_runner
-from mcis_ros.ros.spin import spin_in_background
+from mcis_ros.ros.spin import background_node
 import numpy as np
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -82,22 +80,15 @@ def _parent(pid: int) -> Optional[int]:
 
 
 class _Watch:
-    """c0's joint states (time, pelvis) and the scene states, from a private context."""
+    """c0's joint states (time, pelvis) and the scene states, taken by ``node``."""
 
-    def __init__(self):
+    def __init__(self, node):
         self.lock = threading.Lock()
         self.joint: List[Tuple[float, float, float, float]] = []  # t, pelvis x, y, z
         self.states: List[Tuple[float, int, List[str], List[Tuple[str, ...]]]] = []
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('mcis_faults', namespace=f'/{NAMESPACE}',
-                                      context=self.context)
-        self.node.create_subscription(JointState, topics.character('c0', 'joint_states'),
-                                      self._on_joint, qos.stream(50))
-        self.node.create_subscription(String, topics.SCENE_STATE, self._on_state, qos.events())
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = spin_in_background(self.executor, 'mcis-faults-ros')
+        node.create_subscription(JointState, topics.character('c0', 'joint_states'),
+                                 self._on_joint, qos.stream(50))
+        node.create_subscription(String, topics.SCENE_STATE, self._on_state, qos.events())
 
     def _on_joint(self, msg: JointState) -> None:
         now = time.monotonic()
@@ -106,7 +97,6 @@ class _Watch:
             self.joint.append((now, p[0], p[1], p[2]))
 
     def _on_state(self, msg: String) -> None:
-        import json
         now = time.monotonic()
         try:
             d = json.loads(msg.data)
@@ -121,12 +111,6 @@ class _Watch:
     def healthy(self) -> bool:
         with self.lock:
             return bool(self.joint) and time.monotonic() - self.joint[-1][0] < HEALTHY_S
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=5.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 class _Killer:
@@ -225,35 +209,33 @@ def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
         namespace=NAMESPACE, characters=characters, seed=seed)
     fps = float(resolved['synthesis']['fps'])
     duration_s = warmup_s + rounds * len(TARGETS) * period_s + SETTLE_S
-    watch = _Watch()
-    try:
-        with tempfile.TemporaryDirectory(prefix='mcis_faults_') as tmp:
-            overrides_file = scene_runner.write_overrides(overrides, NAMESPACE, Path(tmp),
-                                                          resolved)
-            holder: Dict[str, scene_runner.SceneRunner] = {}
+    with background_node('mcis_faults', f'/{NAMESPACE}') as node, \
+            tempfile.TemporaryDirectory(prefix='mcis_faults_') as tmp:
+        watch = _Watch(node)
+        overrides_file = scene_runner.write_overrides(overrides, NAMESPACE, Path(tmp),
+                                                      resolved)
+        holder: Dict[str, scene_runner.SceneRunner] = {}
 
-            def accept(topic: str) -> bool:
-                if topic.endswith('/joint_states'):  # until the first: the start of streaming
-                    return topic.split('/')[-2] == 'c0'
-                return topic == topics.DIAGNOSTICS
+        def accept(topic: str) -> bool:
+            if topic.endswith('/joint_states'):  # until the first: the start of streaming
+                return topic.split('/')[-2] == 'c0'
+            return topic == topics.DIAGNOSTICS
 
-            def on_message(topic: str, type_name: str, data: bytes, t_ns: int) -> None:
-                if topic.endswith('/joint_states') and 'runner' in holder:
-                    holder['runner'].drop_topic(topic)  # this bench's subscriber takes them
-            runner = scene_runner.SceneRunner(
-                params_file, overrides_file, NAMESPACE, scene_runner.NODES, duration_s, [],
-                None, 300.0, rounds + 2, fps, on_message=on_message, topic_filter=accept)
-            holder['runner'] = runner
-            killer = _Killer(runner, watch, warmup_s, period_s, rounds)
-            thread = threading.Thread(target=killer.run, name='mcis-faults', daemon=True)
-            # c0's joint states at a subscriber process of its own (mcis_ros/ros/probe.py)
-            probes = start_probes(NAMESPACE, ['c0'], Path(tmp), int(duration_s), 0)
-            thread.start()
-            summary = run_probed(runner, probes)
-            thread.join(timeout=10.0)
-            rows = probe_rows(probes, 'normal', None, (0.0, 0.0))
-    finally:
-        watch.close()
+        def on_message(topic: str, type_name: str, data: bytes, t_ns: int) -> None:
+            if topic.endswith('/joint_states') and 'runner' in holder:
+                holder['runner'].drop_topic(topic)  # this bench's subscriber takes them
+        runner = scene_runner.SceneRunner(
+            params_file, overrides_file, NAMESPACE, scene_runner.NODES, duration_s, [],
+            None, 300.0, rounds + 2, fps, on_message=on_message, topic_filter=accept)
+        holder['runner'] = runner
+        killer = _Killer(runner, watch, warmup_s, period_s, rounds)
+        thread = threading.Thread(target=killer.run, name='mcis-faults', daemon=True)
+        # c0's joint states at a subscriber process of its own (mcis_ros/ros/probe.py)
+        probes = start_probes(NAMESPACE, ['c0'], Path(tmp), int(duration_s), 0)
+        thread.start()
+        summary = run_probed(runner, probes)
+        thread.join(timeout=10.0)
+        rows = probe_rows(probes, 'normal', None, (0.0, 0.0))
     if killer.error:
         raise BenchError(f'the fault injection failed: {killer.error}')
     if runner.t0 is None:
@@ -269,7 +251,7 @@ def _record(seed, characters, rounds, period_s, warmup_s, fps, killer: _Killer, 
     ends = [int(k['t_ns']) for k in killer.kills[1:]] + [2 ** 62]
     kills = [_analyse(k, until, probe_ns, joint, watch.states)
              for k, until in zip(killer.kills, ends)]
-    # c0's frame-to-frame pelvis step away from the faults (2 s after each kill left out)
+    # c0's frame-to-frame pelvis step away from the faults (5 s after each kill left out)
     steps = np.linalg.norm(np.diff(joint[:, 1:], axis=0), axis=-1) if len(joint) > 1 else []
     calm = np.ones(len(steps), bool)
     for k in killer.kills:

@@ -68,14 +68,11 @@ from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros import topics
 from mcis_ros.ros.param_file import node_leaves
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
-from mcis_ros.ros.spin import spin_in_background
+from mcis_ros.ros.spin import background_node
 import numpy as np
 from rcl_interfaces.msg import Parameter
 from rcl_interfaces.srv import DescribeParameters, SetParameters, SetParametersAtomically
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 NAMESPACE = 'mcis'
@@ -181,20 +178,8 @@ class _Fuzzer:
             self.runner.stop('fuzzer failed')
 
     def _session(self) -> None:
-        context = rclpy.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node('mcis_fuzz', namespace=f'/{NAMESPACE}', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-
-        spinner = spin_in_background(executor, 'mcis-fuzz-ros')
-        try:
+        with background_node('mcis_fuzz', f'/{NAMESPACE}') as node:
             self._fuzz(node)
-        finally:
-            executor.shutdown(timeout_sec=2.0)
-            spinner.join(timeout=5.0)
-            node.destroy_node()
-            context.try_shutdown()
 
     def _fuzz(self, node) -> None:
         for topic in TOPICS:

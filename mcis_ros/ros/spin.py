@@ -27,12 +27,13 @@ set a flag (rclpy's handlers, where installed, chain to it and shut the context 
 ignores both once the node is torn down.
 """
 
+import contextlib
 import faulthandler
 import os
 import signal
 import sys
 import threading
-from typing import Callable, List, Optional
+from typing import Callable, Iterator, List, Optional
 
 import rclpy
 from rclpy.executors import (
@@ -85,6 +86,29 @@ def spin(executor: Executor, node, max_invalid: int = 1000,
 
 TEARDOWN_TIMEOUT_S = 8.0
 BACKSTOP_S = 4.0  # after the timeout, for a hang that holds the interpreter lock
+
+
+@contextlib.contextmanager
+def background_node(name: str, namespace: str) -> Iterator[Node]:
+    """
+    Yield a node of a private context, spun in a daemon thread; shut all down on exit.
+
+    For a tool that watches or drives the graph from a thread of its own (the benches'
+    fuzzer, churn client and fault watcher) without touching the process's default context.
+    """
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(name, namespace=namespace, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = spin_in_background(executor, f'{name}-ros')
+    try:
+        yield node
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+        context.try_shutdown()
 
 
 def spin_in_background(executor: Executor, name: str) -> threading.Thread:

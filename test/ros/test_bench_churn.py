@@ -40,7 +40,9 @@ def test_a_short_churn_answers_every_pair_and_leaves_the_graph_as_it_was(ros_dom
     assert out.returncode == 0, out.stderr[-3000:]
     record = json.loads(out.stdout)
     pairs = record['pairs']
-    assert pairs['joins'] >= 10 and pairs['leaves'] == pairs['joins'], pairs
+    # How many pairs fit in the 10 s depends on the host (each join waits for its answer):
+    # at least one of each kind, every one left again.
+    assert pairs['joins'] >= 3 and pairs['leaves'] == pairs['joins'], pairs
     assert pairs['sent'] == pairs['answered'] == pairs['taken'], pairs
     assert all(pairs['by_kind'][k]['taken'] > 0 for k in ('join_pose', 'join_id', 'join_new'))
     graph = record['graph']
