@@ -177,16 +177,23 @@ def test_join_and_leave_show_in_the_tracked_list(scene):
     left = next(t for t, ids in tracked if 'c5' in ids and 'c1' not in ids)
     # Not before the request (a lower bound on the clock: never a slow host's problem) ...
     assert joined >= 3.0 and left >= 5.0, tracked
-    # ... and from the next generated clip on: 1 s clips, two generated ahead, so within
-    # three clips of frames played after the request (counted in frames, which a slow host
-    # plays later but no fewer of; at most 30 per second of the request's time).
+    # ... and from the next generated clip on. Counted in c0's frames from the moment the
+    # request was made (its ``called_s``, on the same clock as the recording: seconds since
+    # the first joint state arrived): the clip playing then, the two generated ahead and the
+    # one being generated may still hold the old scene; four 1 s clips, at most 120 frames.
+    # In frames, not seconds, and from the call, not from the scheduled time: a slow or
+    # loaded host plays later, or calls later, but no more frames in between.
+    events = {(e['kind'], e['at_s']): e for e in scene['summary']['events']}
+    arrived = np.array([(t - t0) / 1e9
+                        for t, _ in scene['messages']['/mcis/characters/c0/joint_states']])
     frames = _stamps(scene, 'c0')
     first_c5 = _stamps(scene, 'c5')[0]
     last_c1 = _stamps(scene, 'c1')[-1]
-    assert np.searchsorted(frames, first_c5) <= 30 * (3 + 3) + 1, tracked
-    assert np.searchsorted(frames, last_c1) <= 30 * (5 + 3) + 1, tracked
+    for (kind, at), frame in ((('join', 3.0), first_c5), (('leave', 5.0), last_c1)):
+        played_at_call = np.searchsorted(arrived, events[(kind, at)]['called_s'])
+        assert np.searchsorted(frames, frame) - played_at_call <= 30 * 4 + 1, \
+            (kind, played_at_call, tracked)
     assert tracked[-1][1] == ['c0', 'c2', 'c3', 'c4', 'c5']
-    events = {(e['kind'], e['at_s']): e for e in scene['summary']['events']}
     assert events[('join', 3.0)]['accepted'] and events[('join', 3.0)]['id'] == 'c5'
     assert events[('leave', 5.0)]['accepted'] and events[('leave', 5.0)]['id'] == 'c1'
 
