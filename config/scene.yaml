@@ -75,6 +75,15 @@
         # partners whose pelvises come closer are pushed apart (m; 0: off; not in the seed)
         # accepts: a number in [0, 10]
         partner_min_m: 0.4
+        # step on the body-collision term of partners per denoising step: each joint of two overlapping bone capsules moves by this times the overlap (0: off; not in the seed; mcis_ros/core/interaction/collision.py)
+        # accepts: a number in [0, 1]
+        collision_scale: 0.3
+        # capsule overlap between partners the collision term leaves alone (m; salsa partners touch: the held-out takes overlap by up to 0.04 m in most contact frames)
+        # accepts: a number in [0, 1]
+        collision_tolerance_m: 0.02
+        # the collision term is computed on every this many generated frames and interpolated between them
+        # accepts: an integer in [1, 1000]
+        collision_stride: 3
         # generated frames over which a jump at the clip boundary is blended away (0: off; not in the seed)
         # accepts: an integer in [0, 1000]
         continuity_frames: 15

@@ -299,6 +299,10 @@ Analytic gradients (no autograd), per denoising step on the x0 estimate:
   person (its mean push, ramped in from the clip boundary), so they cannot shake the body;
 - partner floor (an addition): the same push between the two partners when their pelvises
   come closer than {g['partner_min_m']} m;
+- body collision (an addition): the gradient of the partners' bone-capsule overlap beyond
+  {g['collision_tolerance_m']} m (the capsules of `mcis eval`), step
+  {g['collision_scale']}, computed on one generated frame in {g['collision_stride']} and
+  interpolated between them (`mcis_ros/core/interaction/collision.py`);
 - acceleration term over {g['smooth_window']} frames around the boundary, step
   {g['smooth_scale']}, {g['smooth_iterations']} iterations (explicit steps on the
   4th-difference operator are stable below 1/16);

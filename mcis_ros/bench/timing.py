@@ -275,23 +275,27 @@ def planner_timing(stem, repeats: int) -> Dict[str, object]:
             'act_ms_p99': round(float(np.percentile(times, 99)), 4), 'repeats': len(times)}
 
 
-def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
-                 guidance: bool = True, backend: str = 'torch') -> Dict[str, object]:
-    """Return the median ms per clip (and per character) of scene steps + batched IK."""
+def _scene_clip_ms(n: int, generation: str, clips: int, seed: int, steps=None,
+                   guidance: bool = True, backend: str = 'torch', spacing=None,
+                   scene_cfg=None) -> Tuple[List[float], object]:
+    """Return the ms of ``clips`` scene steps + batched IK (after one untimed) and the scene."""
+    scene = build_scene(steps=steps, spacing=spacing, generation=generation, guidance=guidance,
+                        seed=seed, backend=backend, scene_cfg=scene_cfg)
+    scene.reset(n)
+    scene.step()
     per_clip = []
-    for r in range(repeats):
-        scene = build_scene(steps=steps, generation=generation, guidance=guidance, seed=r,
-                            backend=backend)
-        scene.reset(n)
-        scene.step()
-        for _ in range(clips):
-            t0 = time.perf_counter()
-            result = scene.step()
-            ids = list(result.positions)
-            root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
-                                                 np.stack([result.positions[c] for c in ids]))
-            pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
-            per_clip.append((time.perf_counter() - t0) * 1000.0)
+    for _ in range(clips):
+        t0 = time.perf_counter()
+        result = scene.step()
+        ids = list(result.positions)
+        root, rot = inverse_kinematics_batch([scene.characters[c].skeleton for c in ids],
+                                             np.stack([result.positions[c] for c in ids]))
+        pose_to_joint_positions(scene.characters[ids[0]].skeleton, root, rot)
+        per_clip.append((time.perf_counter() - t0) * 1000.0)
+    return per_clip, scene
+
+
+def _scene_row(n, generation, clips, repeats, per_clip, scene) -> Dict[str, object]:
     ms = statistics.median(per_clip)
     clip_s = scene.sampler.clip.clip_frames / scene.sampler.clip.fps
     return {'characters': n, 'generation': generation, 'steps': scene.sampler.steps,
@@ -299,6 +303,41 @@ def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
             'capacity_realtime_factor': round(clip_s / (ms / 1000.0), 2),
             'groups': len(scene.groups), 'repeats': repeats, 'clips': clips,
             'backend': scene.sampler.backend}
+
+
+def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
+                 guidance: bool = True, backend: str = 'torch', spacing=None,
+                 scene_cfg=None) -> Dict[str, object]:
+    """Return the median ms per clip (and per character) of scene steps + batched IK."""
+    per_clip: List[float] = []
+    for r in range(repeats):
+        ms, scene = _scene_clip_ms(n, generation, clips, r, steps, guidance, backend, spacing,
+                                   scene_cfg)
+        per_clip += ms
+    return _scene_row(n, generation, clips, repeats, per_clip, scene)
+
+
+def scene_timing_versus(n: int, generation: str, clips: int, repeats: int, base_cfg,
+                        other_cfg, steps=None, backend: str = 'torch',
+                        spacing=None) -> Dict[str, object]:
+    """
+    Time scene steps with two scene configurations, interleaved repeat by repeat.
+
+    Returns ``{'base': row, 'versus': row, 'versus_over_base': ratio of the medians}``: one
+    sitting, the host's drift shared by both sides.
+    """
+    times: Dict[str, List[float]] = {'base': [], 'versus': []}
+    scenes = {}
+    for r in range(repeats):
+        for side, cfg in (('base', base_cfg), ('versus', other_cfg)):
+            ms, scenes[side] = _scene_clip_ms(n, generation, clips, r, steps, True, backend,
+                                              spacing, cfg)
+            times[side] += ms
+    rows = {side: _scene_row(n, generation, clips, repeats, times[side], scenes[side])
+            for side in times}
+    rows['versus_over_base'] = round(statistics.median(times['versus']) /
+                                     statistics.median(times['base']), 3)
+    return rows
 
 
 def profile_step(n: int = 64, clips: int = 2) -> str:

@@ -26,7 +26,7 @@ from typing import Dict, Optional
 from mcis_ros.bench import STEPS_TABLE
 from mcis_ros.cli.common import (
     CliError, fifo_priority, non_negative_int, positive_float, positive_int, print_json,
-    unit_fraction)
+    scene_config, scene_setting, unit_fraction)
 from mcis_ros.core.config import MODEL_BACKENDS, PLANNER_POLICIES, SPACINGS
 from mcis_ros.ros.sched_trace import perf_missing
 
@@ -235,6 +235,18 @@ def register(sub) -> None:
     sc.add_argument('--repeats', type=positive_int, default=3)
     sc.add_argument('--sequential-max', type=positive_int, default=64,
                     help='largest N also timed sequentially (default 64)')
+    sc.add_argument('--steps', type=positive_int, default=None,
+                    help="DDIM steps (default: the model's)")
+    sc.add_argument('--spacing', choices=SPACINGS, default=None,
+                    help="DDIM timestep spacing (default: the model's)")
+    sc.add_argument('--set', dest='settings', action='append', default=[],
+                    metavar='KEY=VALUE', type=scene_setting,
+                    help='a scene setting for every run (as mcis generate --set)')
+    sc.add_argument('--versus', action='append', default=[], metavar='KEY=VALUE',
+                    type=scene_setting,
+                    help='time the batched steps also with this setting (on top of --set), '
+                         'interleaved with the runs without it repeat by repeat, and report '
+                         'versus_over_base (repeatable; no sequential rows then)')
     _backend_arg(sc)
     sc.add_argument('--json', action='store_true')
     sc.set_defaults(func=_bench_scene)
@@ -380,13 +392,26 @@ def _bench_scene(args) -> int:
     from mcis_ros.bench import SIZES, timing
     torch.set_num_threads(2)
     backend = timing.concrete_backend(args.backend)
+    cfg = scene_config(args.settings)
     rows = []
+    if args.versus:
+        other = scene_config(list(args.settings) + list(args.versus))
+        for n in args.characters or SIZES:
+            rows.append(timing.scene_timing_versus(n, 'batched', args.clips, args.repeats, cfg,
+                                                   other, args.steps, backend, args.spacing))
+            rows[-1]['versus'].update(settings=dict(args.versus))
+            print(json.dumps(rows[-1]), flush=True)
+        if args.json:
+            print_json({'rows': rows, 'settings': dict(args.settings),
+                        'machine': timing.machine()})
+        return 0
     for n in args.characters or SIZES:
         for generation in ('batched', 'sequential'):
             if generation == 'sequential' and n > args.sequential_max:
                 continue
             rows.append(timing.scene_timing(n, generation, args.clips, args.repeats,
-                                            backend=backend))
+                                            steps=args.steps, backend=backend,
+                                            spacing=args.spacing, scene_cfg=cfg))
             print(json.dumps(rows[-1]), flush=True)
     if args.json:
         print_json({'rows': rows, 'machine': timing.machine()})

@@ -18,9 +18,11 @@ import argparse
 import json
 from pathlib import Path
 import sys
-from typing import Any
+from typing import Any, Sequence, Tuple
 
+from mcis_ros.core.config import coerce, ConfigError, from_dict, leaves, SceneConfig, to_dict
 from mcis_ros.core.errors import UserError
+import yaml
 
 
 class CliError(UserError):
@@ -89,3 +91,37 @@ def print_json(obj: Any) -> None:
     """Print one JSON document on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)
     sys.stdout.write('\n')
+
+
+def scene_setting(text: str) -> Tuple[str, Any]:
+    """Parse KEY=VALUE of --set: a known SceneConfig leaf and a value of its kind."""
+    key, sep, value = text.partition('=')
+    known = leaves(SceneConfig)
+    if not sep or key not in known:
+        near = ', '.join(k for k in known if k.split('.')[-1] == key.split('.')[-1]) or \
+            'see config/scene.yaml, synthesis: scene.*'
+        raise argparse.ArgumentTypeError(f'{text!r}: expected KEY=VALUE with a scene setting '
+                                         f'as KEY ({near})')
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise argparse.ArgumentTypeError(f'{text!r}: not a YAML value ({exc})') from exc
+    try:
+        return key, coerce(known[key].kind, key, parsed)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
+def scene_config(settings: Sequence[Tuple[str, Any]]) -> SceneConfig:
+    """Return SceneConfig() with dotted ``settings`` applied (checked); CliError if bad."""
+    values = to_dict(SceneConfig())
+    for key, value in settings:
+        *path, leaf = key.split('.')
+        node = values
+        for part in path:
+            node = node[part]
+        node[leaf] = list(value) if isinstance(value, tuple) else value
+    try:
+        return from_dict(SceneConfig, values)
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise CliError(f'--set: {exc}') from exc

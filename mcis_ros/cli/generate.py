@@ -16,7 +16,8 @@
 
 from pathlib import Path
 
-from mcis_ros.cli.common import CliError, non_negative_int, positive_int, unit_float
+from mcis_ros.cli.common import (
+    CliError, non_negative_int, positive_int, scene_config, scene_setting, unit_float)
 from mcis_ros.core.config import PLANNER_POLICIES, SPACINGS
 
 MODES = ('space', 'intergen')
@@ -51,6 +52,11 @@ def register(sub) -> None:
     p.add_argument('--model', type=Path, default=None, help='model stem (default: shipped)')
     p.add_argument('--planner', type=Path, default=None,
                    help='planner weights for --policy learned (default: shipped)')
+    p.add_argument('--set', dest='settings', action='append', default=[], metavar='KEY=VALUE',
+                   type=scene_setting,
+                   help='a scene setting (SceneConfig, dotted: guidance.collision_scale=0, '
+                        'cluster_spacing_m=5; a YAML value; repeatable; the scene.* '
+                        'parameters of the synthesis node, config/scene.yaml)')
     p.add_argument('--out', type=Path, required=True, help='output sequence .npz')
     p.set_defaults(func=_generate)
 
@@ -65,9 +71,10 @@ def _generate(args) -> int:
         raise CliError(f'--regroup-rate is for --policy random, not {args.policy}')
     if args.out.suffix != '.npz':
         raise CliError(f'{args.out}: the output must be a .npz sequence file')
+    cfg = scene_config(args.settings)
     scene = build_scene(args.model, steps=args.steps, spacing=args.spacing,
                         generation=args.generation, guidance=not args.no_guidance,
-                        mode=args.mode, seed=args.seed)
+                        mode=args.mode, seed=args.seed, scene_cfg=cfg)
     plan_fn = make_policy(args.policy, args.seed, args.planner, args.regroup_rate)
     seconds = run_scene(scene, args.characters, args.clips, plan_fn)
     meta = {'generator': 'mcis generate', 'characters': args.characters, 'clips': args.clips,
@@ -75,6 +82,7 @@ def _generate(args) -> int:
             'mode': args.mode, 'seed': args.seed,
             'generation': scene.cfg.generation, 'guidance': scene.cfg.guidance.enabled,
             'steps': scene.sampler.steps, 'spacing': scene.sampler.spacing,
+            'settings': dict(args.settings),
             'wall_seconds': round(seconds, 2),
             'name': f'{args.mode} {args.policy} N={args.characters} seed={args.seed}'}
     seq = scene.to_sequence(meta)

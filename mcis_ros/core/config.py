@@ -443,6 +443,17 @@ class GuidanceConfig:
                               ge=0.0, le=10.0)
     partner_min_m: float = param(0.4, 'partners whose pelvises come closer are pushed apart '
                                       '(m; 0: off; not in the seed)', ge=0.0, le=10.0)
+    collision_scale: float = param(
+        0.3, 'step on the body-collision term of partners per denoising step: each joint of '
+             'two overlapping bone capsules moves by this times the overlap (0: off; not in '
+             'the seed; mcis_ros/core/interaction/collision.py)', ge=0.0, le=1.0)
+    collision_tolerance_m: float = param(
+        0.02, 'capsule overlap between partners the collision term leaves alone (m; salsa '
+              'partners touch: the held-out takes overlap by up to 0.04 m in most contact '
+              'frames)', ge=0.0, le=1.0)
+    collision_stride: int = param(
+        3, 'the collision term is computed on every this many generated frames and '
+           'interpolated between them', ge=1, le=1000)
     continuity_frames: int = param(15, 'generated frames over which a jump at the clip boundary '
                                        'is blended away (0: off; not in the seed)', ge=0, le=1000)
     calibration_steps: int = param(

@@ -81,30 +81,34 @@ def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, ob
         'characters': int(real.sum()),
         'frames': frames,
     }
-    out.update(scene_contact_metrics(pos, groups, active, deep_threshold_m))
+    out.update(scene_contact_metrics(pos, groups, active, deep_threshold_m,
+                                     settled_frames=int(round(seq.fps))))
     return out
 
 
-def _distance_summary(dist_m) -> Dict[str, Optional[float]]:
+def _distance_summary(dist_m, prefix: str = 'partner_') -> Dict[str, Optional[float]]:
     d = np.asarray(dist_m, dtype=np.float64).ravel()
     if d.size == 0:
-        return {'partner_distance_mean_m': None, 'partner_distance_p5_m': None}
-    return {'partner_distance_mean_m': float(d.mean()),
-            'partner_distance_p5_m': float(np.percentile(d, 5))}
+        return {f'{prefix}distance_mean_m': None, f'{prefix}distance_p5_m': None}
+    return {f'{prefix}distance_mean_m': float(d.mean()),
+            f'{prefix}distance_p5_m': float(np.percentile(d, 5))}
 
 
-def scene_contact_metrics(positions, groups, active,
-                          deep_threshold_m: Optional[float] = None) -> Dict[str, object]:
+def scene_contact_metrics(positions, groups, active, deep_threshold_m: Optional[float] = None,
+                          settled_frames: int = 30) -> Dict[str, object]:
     """
     Return the capsule-depth and partner-distance keys of ``mcis eval scene``.
 
     From positions (C, T, 22, 3), per-frame ``groups`` and ``active`` (C, T): partners are
     (frame, pair) entries of one group, non-partners the other entries with both members
-    active (:func:`metrics.scene_contact`).
+    active (:func:`metrics.scene_contact`). ``settled_partner_distance_*``: partners that
+    have been together for more than ``settled_frames`` frames (1 s at the scene's rate in
+    :func:`scene_metrics`), past a re-grouping's approach.
     """
-    con = metrics.scene_contact(positions, groups, active)
+    con = metrics.scene_contact(positions, groups, active, settled_frames=settled_frames)
     out = metrics.depth_summary(con['partner_depth_m'], deep_threshold_m, 'partner_')
     out.update(_distance_summary(con['partner_distance_m']))
+    out.update(_distance_summary(con['settled_partner_distance_m'], 'settled_partner_'))
     out.update(metrics.depth_summary(con['nonpartner_depth_m'], deep_threshold_m,
                                      'nonpartner_'))
     return {k: finite(v) for k, v in out.items()}

@@ -179,6 +179,30 @@ def test_scene_contact_partners_non_partners_and_culling():
     assert reach.shape == (3, t) and np.all(reach > 0.9) and np.all(reach < 1.3)
 
 
+def test_settled_partners_are_those_together_long_enough():
+    part = np.array([[True, True, True, False, True, True],
+                     [False, True, True, True, True, False]])
+    np.testing.assert_array_equal(contact.partner_runs(part),
+                                  [[1, 2, 3, 0, 1, 2], [0, 1, 2, 3, 4, 0]])
+    t = 6
+    pos = np.zeros((3, t, NUM_JOINTS, 3))
+    pos += _planar_rest_pose()
+    pos[1] += np.array([0.5, 0.0, 0.0])
+    pos[2] += np.array([0.0, 0.0, 0.9])
+    pos[2, :, :, 0] += np.arange(t)[:, None] * 0.01  # a partner whose distance grows
+    # 0 and 2 partners in frames 0-2, then 0 and 1 from frame 3 on (1 and 2 apart)
+    groups = np.array([[0, 0, 0, 1, 1, 1], [3, 3, 3, 1, 1, 1], [0, 0, 0, 4, 4, 4]])
+    out = contact.scene_contact(pos, groups, settled_frames=1)
+    assert out['partner_distance_m'].shape == (6,)
+    # pair order (0, 1), (0, 2), (1, 2): (0, 1) settled at frames 4, 5; (0, 2) at 1, 2
+    np.testing.assert_allclose(out['settled_partner_distance_m'],
+                               [0.5, 0.5, np.hypot(0.01, 0.9), np.hypot(0.02, 0.9)],
+                               atol=1e-12)
+    all_of_them = contact.scene_contact(pos, groups)
+    np.testing.assert_allclose(np.sort(all_of_them['settled_partner_distance_m']),
+                               np.sort(all_of_them['partner_distance_m']))
+
+
 def test_depth_summary():
     d = np.array([0.0] * 90 + [0.01] * 5 + [0.1] * 5)
     s = contact.depth_summary(d, deep_threshold_m=0.05, prefix='partner_')

@@ -55,3 +55,30 @@ def test_bad_regroup_rates_are_refused_with_the_reason(tmp_path, capsys):
     assert _generate(tmp_path, '--policy', 'keep', '--regroup-rate', '0.5') == 2
     assert '--regroup-rate is for --policy random, not keep' in capsys.readouterr().err
     assert not (tmp_path / 'scene.npz').exists()
+
+
+def test_scene_settings_reach_the_scene_and_bad_ones_are_refused(tmp_path, capsys):
+    from mcis_ros.core.motion.sequence import MotionSequence
+    positions = {}
+    for scale in ('0', '0.3'):
+        assert _generate(tmp_path, '--set', f'guidance.collision_scale={scale}',
+                         '--set', 'cluster_spacing_m=5') == 0
+        seq = MotionSequence.load(tmp_path / 'scene.npz')
+        assert seq.meta['settings'] == {'guidance.collision_scale': float(scale),
+                                        'cluster_spacing_m': 5.0}
+        positions[scale] = seq.positions
+    assert positions['0'].shape == positions['0.3'].shape
+    assert not (positions['0'] == positions['0.3']).all()  # the setting changed the motion
+    capsys.readouterr()
+    for bad, said in (('guidance.colision_scale=1', 'expected KEY=VALUE'),
+                      ('collision_scale=1', 'guidance.collision_scale'),
+                      ('guidance.collision_scale=abc', 'expected float'),
+                      ('guidance.collision_stride=1.5', 'expected int')):
+        with pytest.raises(SystemExit) as exc:
+            _generate(tmp_path, '--set', bad)
+        assert exc.value.code == 2
+        assert said in capsys.readouterr().err, bad
+    (tmp_path / 'scene.npz').unlink()
+    assert _generate(tmp_path, '--set', 'guidance.collision_scale=5') == 2
+    assert 'collision_scale' in capsys.readouterr().err
+    assert not (tmp_path / 'scene.npz').exists()

@@ -139,7 +139,10 @@ def test_join_and_leave_keep_ids_consistent(sampler):
 
 
 # Seeds whose spawned characters turn fast as they join (up to 0.14 rad a frame at the join;
-# before the fix their first frames faced 2.2 to 2.6 rad away from the requested yaw).
+# before the fix their first frames faced 2.2 to 2.6 rad away from the requested yaw). The
+# spawned window's own last frame is up to 0.22 rad off (seed 4), and the guidance of the
+# next clip (smoothing across the boundary, the partners' collision term) moves the first
+# streamed frame by a few hundredths more: 0.25 rad, a tenth of the bug.
 @pytest.mark.parametrize('seed, yaw', [(0, 1.571), (4, -2.6), (7, 0.5)])
 def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, seed, yaw):
     scene = _scene(sampler, seed=seed)
@@ -155,7 +158,7 @@ def test_a_spawn_pose_places_and_turns_the_newcomer(sampler, seed, yaw):
     _, track = pelvis_track(positions_to_joint_positions(
         scene.characters['guest'].skeleton, first[None]))
     for heading in (float(heading_of(first)), float(track[0])):
-        assert abs(np.angle(np.exp(1j * (heading - yaw)))) < 0.1, (heading, yaw)
+        assert abs(np.angle(np.exp(1j * (heading - yaw)))) < 0.25, (heading, yaw)
 
 
 def _count_first_clips(scene, monkeypatch):

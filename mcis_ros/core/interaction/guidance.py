@@ -45,6 +45,12 @@ For a group (i, j) being generated, per denoising step (Algorithm 1, "x0 <- x0 +
 * partner floor (an addition to the seed, ``partner_min_m``): the same kind of push between
   the two partners of a group when their pelvises come closer than ``partner_min_m``; the
   small model sometimes lets a close-hold pair drift into each other.
+* body collision (an addition to the seed, ``collision_scale``): the gradient of the
+  partners' bone-capsule overlap beyond ``collision_tolerance_m``
+  (:mod:`mcis_ros.core.interaction.collision`, the capsules of ``mcis eval``) moves the
+  joints of overlapping limbs and trunks apart; computed on every ``collision_stride``-th
+  generated frame and interpolated linearly between them (the pushes change smoothly from
+  frame to frame, and the cost falls by the stride).
 
 All act on the position channels of the normalised x0 and keep the velocity channels
 consistent (v_f = p_{f+1} - p_f). Gradients are analytic: no autograd, no backward pass.
@@ -54,6 +60,7 @@ import math
 from typing import Optional
 
 from mcis_ros.core.config import GuidanceConfig
+from mcis_ros.core.interaction.collision import collision_push
 from mcis_ros.core.motion.representation import Normalizer, POS_SLICE, VEL_SLICE
 import numpy as np
 import torch
@@ -136,7 +143,7 @@ def smooth_gradient(pos: torch.Tensor, boundary: int, window: int) -> torch.Tens
 
 
 def _capped(push: torch.Tensor, max_step_m: float) -> torch.Tensor:
-    """Return horizontal pushes (..., 2) scaled down to at most ``max_step_m`` each."""
+    """Return pushes (..., D) scaled down to at most ``max_step_m`` each."""
     norm = push.norm(dim=-1, keepdim=True)
     return push * torch.clamp(max_step_m / norm.clamp_min(1e-9), max=1.0)
 
@@ -171,6 +178,27 @@ def continuity_shift(pos: torch.Tensor, prefix: int, frames: int) -> torch.Tenso
     return weight[None, :, None, None, None] * jump[:, None]
 
 
+def interpolation_weights(frames: int, first: int, stride: int):
+    """
+    Return the sample frames (K,) and (frames, K) weights that interpolate them linearly.
+
+    Samples: ``first``, ``first + stride``, ... and the last frame; frames before ``first``
+    get 0 (the observed prefix), frames between two samples a linear blend of them.
+    """
+    idx = list(range(first, frames, stride))
+    if idx and idx[-1] != frames - 1:
+        idx.append(frames - 1)
+    w = torch.zeros(frames, len(idx))
+    for k, f in enumerate(idx):
+        w[f, k] = 1.0
+        if k + 1 < len(idx):
+            g = idx[k + 1]
+            span = torch.arange(1, g - f, dtype=torch.float32) / (g - f)
+            w[f + 1:g, k] = 1.0 - span
+            w[f + 1:g, k + 1] = span
+    return torch.tensor(idx, dtype=torch.long), w
+
+
 class InteractionGuidance:
     """The guidance callback of one generation call (both terms, one batch of groups)."""
 
@@ -178,13 +206,33 @@ class InteractionGuidance:
         self.cfg = cfg
         self.channels = PositionChannels(normalizer)
         self.prefix = prefix_frames
+        self._samples = {}  # frames -> collision sample frames and interpolation weights
+
+    def calibrated(self, scale: float, steps: int = 0) -> float:
+        """Return a per-step ``scale`` for a run of ``steps`` (x sqrt(calibration / steps))."""
+        cal = self.cfg.calibration_steps
+        if cal and 0 < steps < cal:
+            return scale * math.sqrt(cal / steps)
+        return scale
 
     def social_step(self, steps: int = 0) -> float:
         """Return the social step of one denoising step of an ``steps``-step run."""
-        cal = self.cfg.calibration_steps
-        if cal and 0 < steps < cal:
-            return self.cfg.social_scale * math.sqrt(cal / steps)
-        return self.cfg.social_scale
+        return self.calibrated(self.cfg.social_scale, steps)
+
+    def collision_delta(self, pos: torch.Tensor, steps: int = 0) -> torch.Tensor:
+        """Return the body-collision shifts (B, T, 2, 22, 3) of the pairs' positions (m)."""
+        cfg = self.cfg
+        t = pos.shape[1]
+        if t not in self._samples:
+            self._samples[t] = interpolation_weights(t, min(self.prefix, t - 1),
+                                                     cfg.collision_stride)
+        frames, w = self._samples[t]
+        sub = pos[:, frames]  # (B, K, 2, 22, 3)
+        push = self.calibrated(cfg.collision_scale, steps) * collision_push(
+            sub.reshape(-1, 2, 22, 3), cfg.collision_tolerance_m)
+        if cfg.max_step_m > 0:
+            push = _capped(push, cfg.max_step_m)
+        return torch.einsum('tk,bkpjc->btpjc', w.to(pos.dtype), push.view(sub.shape))
 
     def apply(self, x0: torch.Tensor, others_xz: Optional[torch.Tensor],
               others_valid: Optional[torch.Tensor], free: torch.Tensor,
@@ -213,6 +261,8 @@ class InteractionGuidance:
             push = _capped(social * 2.0 * diff * inside, cfg.max_step_m)
             both = ramped(torch.stack([push, -push], dim=2), free)  # (B, T, 2, 2)
             delta[..., _XZ] += both[:, :, :, None, :]
+        if cfg.collision_scale > 0:
+            delta = delta + self.collision_delta(pos + delta, steps)
         if cfg.continuity_frames > 0 and self.prefix >= 2:
             delta += continuity_shift(pos + delta, self.prefix, cfg.continuity_frames) * \
                 free[..., None, None]

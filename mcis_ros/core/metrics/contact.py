@@ -205,8 +205,25 @@ def body_reach(positions: np.ndarray, radii=None) -> np.ndarray:
     return np.max(far + r, axis=-1)
 
 
+def partner_runs(partner: np.ndarray) -> np.ndarray:
+    """
+    Return (P, T) how many frames in a row each pair has been partners up to each frame.
+
+    ``partner`` (P, T) bool; 0 where a pair is not partners, 1 on the first frame of a
+    partnership, and so on.
+    """
+    part = np.asarray(partner, dtype=bool)
+    run = np.zeros(part.shape, np.int64)
+    if part.size:
+        run[:, 0] = part[:, 0]
+        for f in range(1, part.shape[1]):
+            run[:, f] = np.where(part[:, f], run[:, f - 1] + 1, 0)
+    return run
+
+
 def scene_contact(positions: np.ndarray, groups: np.ndarray,
-                  active: Optional[np.ndarray] = None, radii=None) -> Dict[str, np.ndarray]:
+                  active: Optional[np.ndarray] = None, radii=None,
+                  settled_frames: int = 0) -> Dict[str, np.ndarray]:
     """
     Return capsule depths and partner distances of every (frame, pair) of a scene.
 
@@ -217,7 +234,10 @@ def scene_contact(positions: np.ndarray, groups: np.ndarray,
     partner entries and ``nonpartner_depth_m`` of the others, each 1-D over (pair, frame).
     Only pairs whose bounding spheres about the pelvis (:func:`body_reach`) overlap are given
     the capsule test; the others are exactly 0 deep, so the cost follows the number of close
-    pairs (about N K for K neighbours each), not N^2.
+    pairs (about N K for K neighbours each), not N^2. ``settled_partner_distance_m``: the
+    partner distances of the entries whose pair has been partners for more than
+    ``settled_frames`` frames in a row (partners that stay together, past the approach that
+    follows a re-grouping; all partner entries for 0).
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 4 or pos.shape[2:] != (NUM_JOINTS, 3):
@@ -239,8 +259,11 @@ def scene_contact(positions: np.ndarray, groups: np.ndarray,
     pi, ti = np.nonzero(near)
     if pi.size:
         depth[pi, ti] = capsule_depth(pos[i[pi], ti], pos[j[pi], ti], radii)
+    dist = np.hypot(gap[..., 0], gap[..., 2])
+    settled = partner & (partner_runs(partner) > settled_frames)
     return {'partner_depth_m': depth[partner],
-            'partner_distance_m': np.hypot(gap[..., 0], gap[..., 2])[partner],
+            'partner_distance_m': dist[partner],
+            'settled_partner_distance_m': dist[settled],
             'nonpartner_depth_m': depth[both & ~partner]}
 
 
