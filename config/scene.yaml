@@ -81,6 +81,9 @@
         # capsule overlap between partners the collision term leaves alone (m; salsa partners touch: the held-out takes overlap by up to 0.04 m in most contact frames)
         # accepts: a number in [0, 1]
         collision_tolerance_m: 0.02
+        # the collision term acts on the denoising steps from this share of the run on (0: every step; the first x0 estimates are coarse, and the term costs a few % of a step)
+        # accepts: a number in [0, 1)
+        collision_start: 0.5
         # the collision term is computed on every this many generated frames and interpolated between them
         # accepts: an integer in [1, 1000]
         collision_stride: 3

@@ -451,6 +451,10 @@ class GuidanceConfig:
         0.02, 'capsule overlap between partners the collision term leaves alone (m; salsa '
               'partners touch: the held-out takes overlap by up to 0.04 m in most contact '
               'frames)', ge=0.0, le=1.0)
+    collision_start: float = param(
+        0.5, 'the collision term acts on the denoising steps from this share of the run on '
+             '(0: every step; the first x0 estimates are coarse, and the term costs a few % '
+             'of a step)', ge=0.0, lt=1.0)
     collision_stride: int = param(
         3, 'the collision term is computed on every this many generated frames and '
            'interpolated between them', ge=1, le=1000)

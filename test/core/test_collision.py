@@ -19,7 +19,8 @@ import dataclasses
 from mcis_ros.core.config import GuidanceConfig, SceneConfig
 from mcis_ros.core.evaluation import scene_metrics
 from mcis_ros.core.interaction.collision import collision_energy, collision_push
-from mcis_ros.core.interaction.guidance import InteractionGuidance, interpolation_weights
+from mcis_ros.core.interaction.guidance import (
+    InteractionGuidance, interpolation_weights, neighbour_push, NEIGHBOUR_REACH_M)
 from mcis_ros.core.interaction.scene import InteractionScene, plan_keep
 from mcis_ros.core.metrics.contact import capsule_depth
 from mcis_ros.core.motion.representation import Normalizer, POS_SLICE
@@ -154,3 +155,62 @@ def test_scenes_with_the_collision_term_overlap_less(shipped_bundle):
         deep[scale] = float(np.mean(shares))
     assert deep[0.0] > 0.02, deep  # the model alone does overlap here
     assert deep[0.3] < 0.75 * deep[0.0], deep
+
+
+def test_neighbour_pushes_move_only_the_group_away_from_those_it_overlaps():
+    rng = np.random.default_rng(4)
+    k = 3
+    own = torch.tensor(np.stack([np.stack([_pose(rng), _pose(rng) + [0.8, 0, 0]])] * k),
+                       dtype=torch.float64)[None]  # (1, K, 2, 22, 3), partners 0.8 m apart
+    other = own[:, :, 0].clone()  # (1, K, 22, 3): a copy of person 0 0.1 m away
+    other[..., 2] += 0.1
+    far = own[:, :, 0].clone()
+    far[..., 0] += 3.0  # 3 m away: beyond NEIGHBOUR_REACH_M
+    others = torch.stack([other, far, other], dim=1)  # (1, M=3, K, 22, 3)
+    valid = torch.tensor([[True, True, False]])  # the third is padding
+    push = neighbour_push(own, others, valid)
+    assert push.shape == own.shape
+    # person 0 moves away from the overlapping copy (-z), person 1 (0.8 m off) is not pushed
+    assert float(push[0, :, 0, :, 2].sum()) < -0.1
+    alone = neighbour_push(own, others[:, :1], valid[:, :1])
+    np.testing.assert_allclose(push.numpy(), alone.numpy(), atol=1e-12)  # far, pad: nothing
+    expect = collision_push(torch.stack([own[0, :, 0], other[0]], dim=1))[:, 0]
+    np.testing.assert_allclose(push[0, :, 0].numpy(), expect.numpy(), atol=1e-12)
+    assert NEIGHBOUR_REACH_M < 3.0
+
+
+def test_joints_in_group_frames_agree_with_the_hips_of_the_social_term():
+    from mcis_ros.core.interaction.social import (
+        hips_world, joints_in_frames, joints_world, others_in_frames)
+    from mcis_ros.core.motion.representation import CanonicalFrame
+    rng = np.random.default_rng(5)
+    g, t = 3, 6
+    unit = Normalizer(np.zeros(262), np.ones(262))
+    guidance = InteractionGuidance(GuidanceConfig(), unit, 2)
+    x0 = torch.tensor(rng.normal(size=(g, t, 2, 262)), dtype=torch.float32)
+    yaw = rng.uniform(-3, 3, size=g)
+    rot = np.stack([[[np.cos(a), 0, -np.sin(a)], [0, 1, 0], [np.sin(a), 0, np.cos(a)]]
+                    for a in yaw])
+    frame = CanonicalFrame(rotation=rot, origin_m=rng.normal(size=(g, 3)) * [1, 0, 1])
+    world = joints_world(guidance, x0, frame)
+    np.testing.assert_allclose(world[..., 0, :][..., [0, 2]].numpy(),
+                               hips_world(guidance, x0, frame).numpy(), atol=1e-5)
+    cand = torch.tensor([[2, 3], [0, -1], [1, 2]])
+    joints = joints_in_frames(world, frame, cand)
+    hips, valid = others_in_frames(hips_world(guidance, x0, frame), frame, cand)
+    np.testing.assert_allclose(joints[..., 0, :][..., [0, 2]].numpy(), hips.numpy(), atol=1e-5)
+    # character 0 seen from group 0's own frame is where group 0's x0 has it
+    own = joints_in_frames(world, frame, torch.tensor([[0, 1], [0, 1], [0, 1]]))
+    np.testing.assert_allclose(own[0, 0].numpy(), guidance.channels.positions(x0)[0, :, 0]
+                               .numpy(), atol=1e-4)
+
+
+def test_the_term_acts_from_its_share_of_the_denoising_steps_on():
+    unit = Normalizer(np.zeros(262), np.ones(262))
+    g = InteractionGuidance(dataclasses.replace(GuidanceConfig(), collision_start=0.5), unit, 4)
+    assert [g.collision_acts(i, 4) for i in range(4)] == [False, False, True, True]
+    assert [g.collision_acts(i, 8) for i in range(8)] == [False] * 4 + [True] * 4
+    assert g.collision_acts(0, 1) and g.collision_acts(None, 4) and g.collision_acts(0, 0)
+    every = InteractionGuidance(dataclasses.replace(GuidanceConfig(), collision_start=0.0),
+                                unit, 4)
+    assert all(every.collision_acts(i, 4) for i in range(4))

@@ -332,9 +332,9 @@ def _spy_guidance_steps(scene):
     calls = []
     real = scene.guidance.apply
 
-    def apply(x0, others, valid, free, steps=0):
+    def apply(x0, others, valid, free, steps=0, *args, **kwargs):
         calls.append(steps)
-        return real(x0, others, valid, free, steps)
+        return real(x0, others, valid, free, steps, *args, **kwargs)
 
     scene.guidance.apply = apply
     return calls

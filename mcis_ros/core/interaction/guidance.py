@@ -61,6 +61,7 @@ from typing import Optional
 
 from mcis_ros.core.config import GuidanceConfig
 from mcis_ros.core.interaction.collision import collision_push
+from mcis_ros.core.metrics.contact import BONE_RADII_M
 from mcis_ros.core.motion.representation import Normalizer, POS_SLICE, VEL_SLICE
 import numpy as np
 import torch
@@ -199,6 +200,44 @@ def interpolation_weights(frames: int, first: int, stride: int):
     return torch.tensor(idx, dtype=torch.long), w
 
 
+# Pelvises farther apart than this are never tested (two bodies' reach about the pelvis is at
+# most about 1.1 m each in the data: contact.body_reach); closer ones by their own reach.
+NEIGHBOUR_REACH_M = 2.4
+MAX_RADIUS_M = max(BONE_RADII_M)
+
+
+def neighbour_push(own: torch.Tensor, others: torch.Tensor,
+                   valid: torch.Tensor) -> torch.Tensor:
+    """
+    Return the collision pushes (B, K, 2, 22, 3) of each person against other characters.
+
+    ``own`` (B, K, 2, 22, 3): the group's two persons at K frames; ``others`` (B, M, K, 22,
+    3) the other characters at the same frames in the same canonical frame, ``valid``
+    (B, M). Only (person, other, frame) entries whose pelvises are closer than the two
+    bodies' reach (at most :data:`NEIGHBOUR_REACH_M`) are tested; only the group's person is
+    pushed.
+    """
+    out = torch.zeros_like(own)
+    if others.shape[1] == 0:
+        return out
+    gap = own[:, None, :, :, 0, :] - others[:, :, :, None, 0, :]  # (B, M, K, 2, 3)
+    # each body's reach about its pelvis, plus the thickest capsule on both sides
+    own_reach = (own - own[..., :1, :]).norm(dim=-1).amax(-1)  # (B, K, 2)
+    other_reach = (others - others[..., :1, :]).norm(dim=-1).amax(-1)  # (B, M, K)
+    reach = (own_reach[:, None] + other_reach[..., None] + 2.0 * MAX_RADIUS_M).clamp(
+        max=NEIGHBOUR_REACH_M)
+    near = (gap.norm(dim=-1) < reach) & valid[:, :, None, None]
+    bi, mi, ki, pi = torch.nonzero(near, as_tuple=True)
+    if bi.numel() == 0:
+        return out
+    pairs = torch.stack([own[bi, ki, pi], others[bi, mi, ki]], dim=1)  # (R, 2, 22, 3)
+    push = collision_push(pairs, 0.0)[:, 0]
+    flat = out.view(-1, 22, 3)
+    k = own.shape[1]
+    flat.index_add_(0, (bi * k + ki) * 2 + pi, push)
+    return out
+
+
 class InteractionGuidance:
     """The guidance callback of one generation call (both terms, one batch of groups)."""
 
@@ -219,29 +258,69 @@ class InteractionGuidance:
         """Return the social step of one denoising step of an ``steps``-step run."""
         return self.calibrated(self.cfg.social_scale, steps)
 
-    def collision_delta(self, pos: torch.Tensor, steps: int = 0) -> torch.Tensor:
-        """Return the body-collision shifts (B, T, 2, 22, 3) of the pairs' positions (m)."""
+    def _collision_samples(self, frames: int):
+        if frames not in self._samples:
+            self._samples[frames] = interpolation_weights(
+                frames, min(self.prefix, frames - 1), self.cfg.collision_stride)
+        return self._samples[frames]
+
+    def collision_acts(self, step: Optional[int], steps: int) -> bool:
+        """Return whether the collision term acts on denoising step ``step`` of ``steps``."""
+        if step is None or steps <= 0:
+            return True
+        return step >= int(self.cfg.collision_start * steps)
+
+    def collision_frames(self, frames: int) -> torch.Tensor:
+        """Return the frames (K,) of a ``frames``-long window the collision term samples."""
+        return self._collision_samples(frames)[0]
+
+    def collision_delta(self, pos: torch.Tensor, free: torch.Tensor, steps: int = 0,
+                        others_joints: Optional[torch.Tensor] = None,
+                        others_valid: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """
+        Return the body-collision shifts (B, T, 2, 22, 3) of the pairs' positions (m).
+
+        Between the partners beyond ``collision_tolerance_m``, joint by joint; with
+        ``others_joints`` (B, M, K, 22, 3), the other characters at the K frames the term
+        samples (:meth:`collision_frames`), also each person against those near it (any
+        overlap: people of different groups should not touch; their own rows move them in
+        turn). Against others the net push on a person moves the whole body on the
+        floor, projected onto one smooth drift over the clip like the social term
+        (:func:`ramped`): neighbours come and go at re-groupings, and pushes joint by joint
+        from them would shake limbs at the clip boundary.
+        """
         cfg = self.cfg
-        t = pos.shape[1]
-        if t not in self._samples:
-            self._samples[t] = interpolation_weights(t, min(self.prefix, t - 1),
-                                                     cfg.collision_stride)
-        frames, w = self._samples[t]
+        frames, w = self._collision_samples(pos.shape[1])
+        w = w.to(pos.dtype)
         sub = pos[:, frames]  # (B, K, 2, 22, 3)
-        push = self.calibrated(cfg.collision_scale, steps) * collision_push(
-            sub.reshape(-1, 2, 22, 3), cfg.collision_tolerance_m)
+        scale = self.calibrated(cfg.collision_scale, steps)
+        push = scale * collision_push(sub.reshape(-1, 2, 22, 3),
+                                      cfg.collision_tolerance_m).view(sub.shape)
         if cfg.max_step_m > 0:
             push = _capped(push, cfg.max_step_m)
-        return torch.einsum('tk,bkpjc->btpjc', w.to(pos.dtype), push.view(sub.shape))
+        delta = torch.einsum('tk,bkpjc->btpjc', w, push)
+        if others_joints is not None and others_valid is not None:
+            body = scale * neighbour_push(sub, others_joints,
+                                          others_valid).sum(dim=-2)[..., _XZ]  # (B, K, 2, 2)
+            if cfg.max_step_m > 0:
+                body = _capped(body, cfg.max_step_m)
+            drift = ramped(torch.einsum('tk,bkpc->btpc', w, body), free)  # (B, T, 2, 2)
+            delta[..., _XZ] += drift[:, :, :, None, :]
+        return delta
 
     def apply(self, x0: torch.Tensor, others_xz: Optional[torch.Tensor],
               others_valid: Optional[torch.Tensor], free: torch.Tensor,
-              steps: int = 0) -> torch.Tensor:
+              steps: int = 0, others_joints: Optional[torch.Tensor] = None,
+              step: Optional[int] = None) -> torch.Tensor:
         """
         Return the guided x0 (one denoising step of a run of ``steps``; 0: unknown).
 
         ``others_xz`` (B, M, T, 2) other characters' hips in each row's canonical frame (None:
         no social term); ``free`` (B, T, 2) float, 1 for generated (not observed) frames.
+        ``others_joints`` (B, M, K, 22, 3): the same characters' joints in the row's frame at
+        the frames of :meth:`collision_frames` (valid where ``others_valid``), for the
+        collision term against neighbours (None: only between the partners). ``step``: the
+        index of this denoising step in the run (None: unknown, every term acts).
         """
         cfg = self.cfg
         if not cfg.enabled:
@@ -261,8 +340,9 @@ class InteractionGuidance:
             push = _capped(social * 2.0 * diff * inside, cfg.max_step_m)
             both = ramped(torch.stack([push, -push], dim=2), free)  # (B, T, 2, 2)
             delta[..., _XZ] += both[:, :, :, None, :]
-        if cfg.collision_scale > 0:
-            delta = delta + self.collision_delta(pos + delta, steps)
+        if cfg.collision_scale > 0 and self.collision_acts(step, steps):
+            delta = delta + self.collision_delta(pos + delta, free, steps, others_joints,
+                                                 others_valid)
         if cfg.continuity_frames > 0 and self.prefix >= 2:
             delta += continuity_shift(pos + delta, self.prefix, cfg.continuity_frames) * \
                 free[..., None, None]

@@ -592,13 +592,15 @@ class InteractionScene:
         """Algorithm 1: groups one after another, each guided by those generated before."""
         outs = []
         done_hips: List[np.ndarray] = []  # (window, 2, 2) world hips of generated groups
+        done_joints: List[np.ndarray] = []  # (window, 2, 22, 3) their world joints
         for g in range(hist_a.shape[0]):
-            feats = self.sampler.next_clip(hist_a[g:g + 1], hist_b[g:g + 1], self.generator,
-                                           sequential_guidance(self.guidance, done_hips),
-                                           steps=steps)
+            feats = self.sampler.next_clip(
+                hist_a[g:g + 1], hist_b[g:g + 1], self.generator,
+                sequential_guidance(self.guidance, done_hips, done_joints), steps=steps)
             outs.append(feats[0])
             window = np.concatenate([np.stack([hist_a[g], hist_b[g]], axis=1), feats[0]])
             done_hips.append(window[:, :, [0, 2]])
+            done_joints.append(feature_positions(window))
         return np.stack(outs)
 
     # ------------------------------------------------------------------ helpers

@@ -57,7 +57,7 @@ def first_clip_guidance(guidance: InteractionGuidance,
             return x0
         others, valid = others_in_frames(prev, ctx.frame)
         free = torch.ones(x0.shape[:3])
-        return guidance.apply(x0, others, valid, free, ctx.steps)
+        return guidance.apply(x0, others, valid, free, ctx.steps, step=step)
 
     return guide
 
@@ -81,37 +81,56 @@ def batched_guidance(guidance: InteractionGuidance, hist_a: np.ndarray, hist_b: 
     gcfg = guidance.cfg
     near = neighbours(hips[:, -1], 2.0 * math.sqrt(gcfg.tau_m2) + gcfg.neighbour_margin_m)
 
+    collide = gcfg.collision_scale > 0
+    state['joints'] = None  # world joints of the previous step's estimates (collision)
+
     def guide(x0, step, t, ctx: ClipContext):
         others, valid = others_in_frames(state['prev'], ctx.frame, near)
+        joints = None if state['joints'] is None else \
+            joints_in_frames(state['joints'], ctx.frame, near)
         free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
-        out = guidance.apply(x0, others, valid, free, ctx.steps)
+        out = guidance.apply(x0, others, valid, free, ctx.steps, joints, step=step)
         state['prev'] = hips_world(guidance, out, ctx.frame)
+        if collide:  # the other groups' joints at the frames the collision term samples
+            frames = guidance.collision_frames(out.shape[1])
+            state['joints'] = joints_world(guidance, out[:, frames], ctx.frame)
         return out
 
     return guide
 
 
-def sequential_guidance(guidance: InteractionGuidance,
-                        done_hips: List[np.ndarray]) -> Optional[ClipGuidance]:
+def sequential_guidance(guidance: InteractionGuidance, done_hips: List[np.ndarray],
+                        done_joints: Optional[List[np.ndarray]] = None
+                        ) -> Optional[ClipGuidance]:
     """
     Return the guidance of one group against the groups M' generated before it (Algorithm 1).
 
-    ``done_hips``: per group generated before, its world pelvis x/z (window, 2, 2).
+    ``done_hips``: per group generated before, its world pelvis x/z (window, 2, 2);
+    ``done_joints`` (optional, for the collision term): its world joints (window, 2, 22, 3),
+    of which the term takes the frames it samples.
     """
     if not guidance.cfg.enabled:
         return None
     others_w = None
+    joints_w = None
     if done_hips:
         done = torch.from_numpy(np.stack(done_hips).astype(np.float32))  # (n, T, 2, 2)
         others_w = done.permute(0, 2, 1, 3).reshape(1, -1, done.shape[1], 2)
+    if done_joints and guidance.cfg.collision_scale > 0:
+        frames = guidance.collision_frames(done_joints[0].shape[0]).numpy()
+        joints = torch.from_numpy(np.stack([d[frames] for d in done_joints]).astype(
+            np.float32))  # (n, K, 2, 22, 3)
+        joints_w = joints.permute(0, 2, 1, 3, 4).reshape((1, -1) + joints.shape[1:2] +
+                                                         joints.shape[3:])
 
     def guide(x0, step, t, ctx: ClipContext):
         free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
         if others_w is None:
-            return guidance.apply(x0, None, None, free, ctx.steps)
+            return guidance.apply(x0, None, None, free, ctx.steps, step=step)
         others = to_frame(others_w, ctx.frame)
         valid = torch.ones(others.shape[:2], dtype=torch.bool)
-        return guidance.apply(x0, others, valid, free, ctx.steps)
+        joints = None if joints_w is None else points_to_frame(joints_w, ctx.frame)
+        return guidance.apply(x0, others, valid, free, ctx.steps, joints, step=step)
 
     return guide
 
@@ -124,6 +143,30 @@ def hips_world(guidance: InteractionGuidance, x0: torch.Tensor,
     origin = torch.from_numpy(frame.origin_m.astype(np.float32))
     world = torch.einsum('btpi,bij->btpj', pos, rot) + origin[:, None, None, :]
     return world[..., [0, 2]]
+
+
+def joints_world(guidance: InteractionGuidance, x0: torch.Tensor,
+                 frame: CanonicalFrame) -> torch.Tensor:
+    """Return world joints (B, T, 2, 22, 3) of normalised canonical x0 (B, T, 2, F)."""
+    pos = guidance.channels.positions(x0)  # (B, T, 2, 22, 3)
+    rot = torch.from_numpy(frame.rotation.astype(np.float32))  # (B, 3, 3)
+    origin = torch.from_numpy(frame.origin_m.astype(np.float32))
+    return torch.einsum('btpji,bik->btpjk', pos, rot) + origin[:, None, None, None, :]
+
+
+def points_to_frame(points_w: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
+    """Map world 3-d points (B, M, T, J, 3) into each row's canonical frame."""
+    rot = torch.from_numpy(frame.rotation.astype(np.float32))  # (B, 3, 3)
+    origin = torch.from_numpy(frame.origin_m.astype(np.float32))
+    return torch.einsum('bmtji,bki->bmtjk', points_w - origin[:, None, None, None, :], rot)
+
+
+def joints_in_frames(joints_w: torch.Tensor, frame: CanonicalFrame,
+                     candidates: torch.Tensor) -> torch.Tensor:
+    """Return the ``candidates``' (G, K) joints (G, K, T, 22, 3) in each group's frame."""
+    g, t = joints_w.shape[:2]
+    flat = joints_w.permute(0, 2, 1, 3, 4).reshape((2 * g, t) + joints_w.shape[3:])
+    return points_to_frame(flat[candidates.clamp_min(0)], frame)
 
 
 def to_frame(points_w: torch.Tensor, frame: CanonicalFrame) -> torch.Tensor:
