@@ -300,9 +300,11 @@ Analytic gradients (no autograd), per denoising step on the x0 estimate:
 - partner floor (an addition): the same push between the two partners when their pelvises
   come closer than {g['partner_min_m']} m;
 - body collision (an addition): the gradient of the partners' bone-capsule overlap beyond
-  {g['collision_tolerance_m']} m (the capsules of `mcis eval`), step
-  {g['collision_scale']}, computed on one generated frame in {g['collision_stride']} and
-  interpolated between them (`mcis_ros/core/interaction/collision.py`);
+  {g['collision_tolerance_m']} m (the capsules of `mcis eval`) moves their joints apart, and
+  each person's overlap with other characters near it moves its whole body on one smooth
+  drift; step {g['collision_scale']}, on the denoising steps from {g['collision_start']} of
+  the run on, computed on one generated frame in {g['collision_stride']} and interpolated
+  between them (`mcis_ros/core/interaction/collision.py`);
 - acceleration term over {g['smooth_window']} frames around the boundary, step
   {g['smooth_scale']}, {g['smooth_iterations']} iterations (explicit steps on the
   4th-difference operator are stable below 1/16);

@@ -218,9 +218,12 @@ body part: mcis_ros.core.metrics.contact.BODY_PART_RADII_M):
   partner_contact_share   fraction with any overlap (depth > 0)
   partner_deep_share      fraction deeper than the data's partner 95th percentile
   partner_distance_mean_m, partner_distance_p5_m   horizontal pelvis distance of partners
-  settled_partner_distance_mean_m, settled_partner_distance_p5_m   the same over the frames
-                of pairs that have been partners for more than 1 s in a row (partners
-                that stay together, past the approach after a re-grouping)
+  partner_close_share     fraction of partner entries with pelvises < 0.3 m (what
+                penetration_rate counts for non-partners and mcis eval model for pairs)
+  settled_partner_distance_mean_m, settled_partner_distance_p5_m, settled_partner_close_share
+                the same over the frames of pairs that have been partners for more than
+                1 s in a row (partners that stay together, past the approach after a
+                re-grouping)
   nonpartner_capsule_depth_mean_m, nonpartner_capsule_depth_p95_m, nonpartner_contact_share,
   nonpartner_deep_share   the same for non-partners (the data has none: ideally 0)
 data: the same partner keys on every frame of the held-out test takes of --data/--split

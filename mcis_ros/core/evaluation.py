@@ -89,9 +89,12 @@ def scene_metrics(seq, deep_threshold_m: Optional[float] = None) -> Dict[str, ob
 def _distance_summary(dist_m, prefix: str = 'partner_') -> Dict[str, Optional[float]]:
     d = np.asarray(dist_m, dtype=np.float64).ravel()
     if d.size == 0:
-        return {f'{prefix}distance_mean_m': None, f'{prefix}distance_p5_m': None}
+        return {f'{prefix}distance_mean_m': None, f'{prefix}distance_p5_m': None,
+                f'{prefix}close_share': None}
     return {f'{prefix}distance_mean_m': float(d.mean()),
-            f'{prefix}distance_p5_m': float(np.percentile(d, 5))}
+            f'{prefix}distance_p5_m': float(np.percentile(d, 5)),
+            # the pelvis-point measure of mcis eval model's penetration_rate, for partners
+            f'{prefix}close_share': float(np.mean(d < metrics.PENETRATION_THRESHOLD_M))}
 
 
 def scene_contact_metrics(positions, groups, active, deep_threshold_m: Optional[float] = None,

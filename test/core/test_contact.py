@@ -198,6 +198,16 @@ def test_settled_partners_are_those_together_long_enough():
     np.testing.assert_allclose(out['settled_partner_distance_m'],
                                [0.5, 0.5, np.hypot(0.01, 0.9), np.hypot(0.02, 0.9)],
                                atol=1e-12)
+    from mcis_ros.core.evaluation import scene_contact_metrics
+    keys = scene_contact_metrics(pos, groups, np.ones((3, t), bool), 0.05, settled_frames=1)
+    # partner entries: (0, 2) at 0.90-0.92 m in frames 0-2, (0, 1) at 0.5 m in frames 3-5
+    assert keys['partner_close_share'] == 0.0
+    assert keys['settled_partner_distance_mean_m'] == pytest.approx(
+        np.mean([0.5, 0.5, np.hypot(0.01, 0.9), np.hypot(0.02, 0.9)]))
+    pos[1, 3:] -= np.array([0.25, 0.0, 0.0])  # partners (0, 1) now 0.25 m apart
+    keys = scene_contact_metrics(pos, groups, np.ones((3, t), bool), 0.05, settled_frames=1)
+    assert keys['partner_close_share'] == pytest.approx(0.5)
+    assert keys['settled_partner_close_share'] == pytest.approx(0.5)
     all_of_them = contact.scene_contact(pos, groups)
     np.testing.assert_allclose(np.sort(all_of_them['settled_partner_distance_m']),
                                np.sort(all_of_them['partner_distance_m']))
