@@ -140,3 +140,22 @@ def test_planner_files_round_trip_and_are_checked(tmp_path):
         load_planner(stem)
     with pytest.raises(PlannerLoadError, match='cannot read'):
         load_planner(tmp_path / 'missing')
+
+
+def test_a_cluster_with_a_character_that_just_joined_keeps_its_pairing(shipped_bundle):
+    # The character has no motion before the next step generates its first window: the
+    # learned plan leaves its cluster out (it keeps its pairing, as the planner node does)
+    # instead of failing on its missing motion (mcis eval paper's adding-characters row).
+    from mcis_ros.core.interaction.factory import build_scene, make_policy
+    scene = build_scene(steps=2, seed=0)
+    plan = make_policy('learned', 0)
+    scene.reset(4)
+    scene.step(plan(scene))
+    joined = scene.add_character()
+    assert scene.pending_ids
+    decided = plan(scene)
+    waiting = {k for k, members in scene.clusters.items() if joined in members}
+    assert waiting and not waiting & set(decided)
+    assert set(decided) == set(scene.clusters) - waiting
+    scene.step(decided)
+    assert not scene.pending_ids and set(plan(scene)) == set(scene.clusters)

@@ -85,11 +85,19 @@ class LearnedPlanner:
         return action
 
     def plan(self, scene) -> Dict[int, int]:
-        """Return ``{cluster_id: pairing}`` for every cluster of an InteractionScene."""
+        """
+        Return ``{cluster_id: pairing}`` for the clusters of an InteractionScene.
+
+        A cluster with a member that joined since the last step (no motion until the next
+        step generates its first window) is left out: it keeps its pairing for that clip, as
+        the planner node leaves a cluster it has no recent clips of.
+        """
         from mcis_ros.core.planner.env import scene_cluster_arrays
         w = scene.sampler.clip.clip_frames
         out = {}
         for cid, members in scene.clusters.items():
+            if any(scene.characters[m].pending for m in members):
+                continue
             xz, hd = scene_cluster_arrays(scene, cid, w)
             out[cid] = self.decide(frozenset(members), xz, hd, scene.sampler.clip.fps,
                                    scene.current_pairing(cid))
