@@ -201,12 +201,17 @@ def _analyse(kill: Dict[str, object], until_ns: int, probe_ns: np.ndarray, joint
 
 
 def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
-                 warmup_s: float) -> Dict[str, object]:
-    """Run the graph, kill its parts in turn (see the module docstring), return the record."""
+                 warmup_s: float, policy: str = 'keep') -> Dict[str, object]:
+    """
+    Run the graph, kill its parts in turn (see the module docstring), return the record.
+
+    ``policy``: the planner node's; with 'keep' (default) the planner never re-groups, so
+    ``partners_kept`` measures the restart alone.
+    """
     if period_s < 10.0:
         raise BenchError(f'--period {period_s:g}: at least 10 s (a restart must settle)')
     params_file, overrides, resolved = scene_runner.configure(
-        namespace=NAMESPACE, characters=characters, seed=seed)
+        namespace=NAMESPACE, characters=characters, seed=seed, policy=policy)
     fps = float(resolved['synthesis']['fps'])
     duration_s = warmup_s + rounds * len(TARGETS) * period_s + SETTLE_S
     with background_node('mcis_faults', f'/{NAMESPACE}') as node, \
@@ -241,8 +246,10 @@ def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
     if runner.t0 is None:
         raise BenchError(f'the graph did not stream: {summary.get("error")}')
     probe_ns = np.sort(rows[:, 2]) if rows is not None and len(rows) else np.zeros(0, np.int64)
-    return _record(seed, characters, rounds, period_s, warmup_s, fps, killer, watch, summary,
-                   probe_ns)
+    record = _record(seed, characters, rounds, period_s, warmup_s, fps, killer, watch, summary,
+                     probe_ns)
+    record['policy'] = policy
+    return record
 
 
 def _record(seed, characters, rounds, period_s, warmup_s, fps, killer: _Killer, watch: _Watch,

@@ -164,6 +164,10 @@ def register(sub) -> None:
                     help='seconds between two kills (default 15, at least 10)')
     fa.add_argument('--warmup', type=positive_float, default=15.0,
                     help='seconds streamed before the first kill (default 15)')
+    fa.add_argument('--policy', choices=PLANNER_POLICIES, default='keep',
+                    help="the planner node's policy (default keep: then a partner change "
+                         'across a restart is the restart\'s, not a re-grouping the planner '
+                         'decided; learned: the live default)')
     fa.add_argument('--json', action='store_true')
     fa.set_defaults(func=_bench_faults)
     ch = bsub.add_parser(
@@ -355,7 +359,7 @@ def _bench_faults(args) -> int:
         raise CliError(f'--rounds {args.rounds}: at most 20')
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
-                              args.warmup), args.json)
+                              args.warmup, args.policy), args.json)
 
 
 def _bench_churn(args) -> int:

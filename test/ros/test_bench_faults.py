@@ -81,3 +81,11 @@ def test_a_dead_node_beside_the_synthesis_node_is_measured_by_the_stream_gap_onl
 def test_a_period_too_short_for_a_restart_is_refused():
     with pytest.raises(BenchError, match='--period 5: at least 10 s'):
         faults_bench(15, 4, 1, 5.0, 10.0)
+
+
+def test_the_planner_policy_is_a_choice_of_the_command(capsys):
+    from mcis_ros.cli.main import main
+    with pytest.raises(SystemExit) as exc:
+        main(['bench', 'faults', '--policy', 'sometimes'])
+    assert exc.value.code == 2
+    assert "invalid choice: 'sometimes'" in capsys.readouterr().err
