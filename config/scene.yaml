@@ -74,7 +74,7 @@
         max_step_m: 0.25
         # partners whose pelvises come closer are pushed apart (m; 0: off; not in the seed)
         # accepts: a number in [0, 10]
-        partner_min_m: 0.4
+        partner_min_m: 0.5
         # step on the body-collision term of partners per denoising step: each joint of two overlapping bone capsules moves by this times the overlap (0: off; not in the seed; mcis_ros/core/interaction/collision.py)
         # accepts: a number in [0, 1]
         collision_scale: 0.3

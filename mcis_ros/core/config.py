@@ -441,7 +441,7 @@ class GuidanceConfig:
                                       'step', ge=1, le=100)
     max_step_m: float = param(0.25, 'cap of one social push per frame and denoising step (m)',
                               ge=0.0, le=10.0)
-    partner_min_m: float = param(0.4, 'partners whose pelvises come closer are pushed apart '
+    partner_min_m: float = param(0.5, 'partners whose pelvises come closer are pushed apart '
                                       '(m; 0: off; not in the seed)', ge=0.0, le=10.0)
     collision_scale: float = param(
         0.3, 'step on the body-collision term of partners per denoising step: each joint of '
