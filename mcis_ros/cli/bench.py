@@ -166,7 +166,7 @@ def register(sub) -> None:
                     help='seconds streamed before the first kill (default 15)')
     fa.add_argument('--policy', choices=PLANNER_POLICIES, default='keep',
                     help="the planner node's policy (default keep: then a partner change "
-                         'across a restart is the restart\'s, not a re-grouping the planner '
+                         "across a restart is the restart's, not a re-grouping the planner "
                          'decided; learned: the live default)')
     fa.add_argument('--json', action='store_true')
     fa.set_defaults(func=_bench_faults)
