@@ -27,7 +27,7 @@ import json
 import math
 from pathlib import Path
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from mcis_ros.core.config import (
     ClipConfig, DiffusionConfig, LossConfig, ModelConfig, to_dict, TrainConfig)
@@ -75,6 +75,49 @@ def observation_mask(batch: int, window: int, prefix: int, prob: float,
     return torch.from_numpy(mask)
 
 
+def optimizer_state(opt: torch.optim.Optimizer
+                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
+    """
+    Return an optimiser's state as safetensors tensors (``opt.<param>.<name>``) and JSON.
+
+    The JSON half holds the scalar entries (AdamW's step) and the param groups' settings.
+    """
+    opt_state = opt.state_dict()
+    tensors: Dict[str, torch.Tensor] = {}
+    scalars: Dict[str, Dict[str, float]] = {}
+    for idx, st in opt_state['state'].items():
+        for name, val in st.items():
+            if torch.is_tensor(val) and val.dim() > 0:
+                tensors[f'opt.{idx}.{name}'] = val
+            else:
+                scalars.setdefault(str(idx), {})[name] = float(val)
+    groups = [{k: v for k, v in g.items() if k != 'params'} for g in opt_state['param_groups']]
+    return tensors, {'opt_scalars': scalars, 'param_groups': groups}
+
+
+def restore_optimizer(opt: torch.optim.Optimizer, tensors: Dict[str, torch.Tensor],
+                      meta: Dict[str, Any]) -> None:
+    """Load what :func:`optimizer_state` returned (``meta`` may hold other keys too)."""
+    state: Dict[int, Dict[str, torch.Tensor]] = {}
+    for k, v in tensors.items():
+        if k.startswith('opt.'):
+            _, idx, name = k.split('.', 2)
+            state.setdefault(int(idx), {})[name] = v
+    for idx, sc in meta['opt_scalars'].items():
+        for name, val in sc.items():
+            state.setdefault(int(idx), {})[name] = torch.tensor(val)
+    groups = [dict(g, params=cur['params']) for g, cur in
+              zip(meta['param_groups'], opt.state_dict()['param_groups'])]
+    opt.load_state_dict({'state': state, 'param_groups': groups})
+
+
+def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """Move the EMA weights towards the model's: ema <- decay ema + (1 - decay) model."""
+    with torch.no_grad():
+        for pe, pm in zip(ema.parameters(), model.parameters()):
+            pe.mul_(decay).add_(pm.detach(), alpha=1.0 - decay)
+
+
 class Trainer:
     """One training run; call :meth:`run`."""
 
@@ -117,21 +160,12 @@ class Trainer:
         tensors = {f'model.{k}': v for k, v in self.model.state_dict().items()}
         if self.ema is not None:
             tensors.update({f'ema.{k}': v for k, v in self.ema.state_dict().items()})
-        opt_state = self.opt.state_dict()
-        scalars: Dict[str, Dict[str, float]] = {}
-        for idx, st in opt_state['state'].items():
-            for name, val in st.items():
-                if torch.is_tensor(val) and val.dim() > 0:
-                    tensors[f'opt.{idx}.{name}'] = val
-                else:
-                    scalars.setdefault(str(idx), {})[name] = float(val)
+        opt_tensors, opt_meta = optimizer_state(self.opt)
+        tensors.update(opt_tensors)
         tensors['rng.torch'] = torch.get_rng_state()
         save_file({k: v.contiguous() for k, v in tensors.items()},
                   str(self.out_dir / 'state.safetensors'))
-        meta = {'iteration': self.iteration, 'elapsed_s': self.elapsed_s,
-                'opt_scalars': scalars,
-                'param_groups': [{k: v for k, v in g.items() if k != 'params'}
-                                 for g in opt_state['param_groups']],
+        meta = {'iteration': self.iteration, 'elapsed_s': self.elapsed_s, **opt_meta,
                 'rng_numpy': self.rng.bit_generator.state,
                 'sampler_rng': self.sampler.rng.bit_generator.state,
                 'normalizer': {'mean': self.normalizer.mean.tolist(),
@@ -156,17 +190,7 @@ class Trainer:
         if self.ema is not None:
             self.ema.load_state_dict({k[4:]: v for k, v in tensors.items()
                                       if k.startswith('ema.')}, strict=True)
-        state: Dict[int, Dict[str, torch.Tensor]] = {}
-        for k, v in tensors.items():
-            if k.startswith('opt.'):
-                _, idx, name = k.split('.', 2)
-                state.setdefault(int(idx), {})[name] = v
-        for idx, sc in meta['opt_scalars'].items():
-            for name, val in sc.items():
-                state.setdefault(int(idx), {})[name] = torch.tensor(val)
-        groups = [dict(g, params=cur['params']) for g, cur in
-                  zip(meta['param_groups'], self.opt.state_dict()['param_groups'])]
-        self.opt.load_state_dict({'state': state, 'param_groups': groups})
+        restore_optimizer(self.opt, tensors, meta)
         torch.set_rng_state(tensors['rng.torch'])
         self.rng.bit_generator.state = meta['rng_numpy']
         self.sampler.rng.bit_generator.state = meta['sampler_rng']
@@ -203,10 +227,7 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), s.train.grad_clip)
         self.opt.step()
         if self.ema is not None:
-            with torch.no_grad():
-                d = s.train.ema_decay
-                for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
-                    pe.mul_(d).add_(pm.detach(), alpha=1.0 - d)
+            ema_update(self.ema, self.model, s.train.ema_decay)
         self.iteration += 1
         terms.update(loss=float(loss.detach()), lr=lr)
         return terms
