@@ -416,6 +416,54 @@ class TrainConfig:
         _check(self.warmup_iterations >= 0, 'warmup_iterations', 'must be >= 0')
 
 
+DISTILL_LOSSES = ('simple', 'intergen')
+STUDENT_STEPS = (1, 2)
+
+
+def _distill_train() -> 'TrainConfig':
+    """Return the optimiser settings of a distillation run (a fine-tune of the teacher)."""
+    return TrainConfig(lr=3e-4, iterations=5000, warmup_iterations=100, log_every=25,
+                       val_every=250, checkpoint_every=250)
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """
+    Distillation of the teacher's DDIM sampler into a few-step student (mcis train distill).
+
+    Targets are the teacher's ``teacher_steps`` deterministic DDIM runs (``spacing``, eta 0,
+    unguided, prefix inpainted) from noise; the student learns to reach them in
+    ``student_steps`` steps of the same spacing. Targets come in chunks of ``chunk_size``; a
+    pool keeps the last ``pool_chunks`` chunks and the oldest is replaced every
+    ``refresh_every`` iterations, so that each target is seen a few times and the student
+    keeps meeting fresh noise. ``loss`` 'simple' is the MSE on the generated frames;
+    'intergen' adds LossConfig's geometric and interaction terms against the target.
+    """
+
+    student_steps: int = 1
+    teacher_steps: int = 8
+    spacing: str = 'quadratic'
+    loss: str = 'intergen'       # docs/distill.md: smoother and stiller than 'simple'
+    chunk_size: int = 256
+    pool_chunks: int = 4
+    refresh_every: int = 50
+    teacher_batch: int = 256     # teacher DDIM runs per forward batch
+    val_windows: int = 128       # fixed held-out (val takes) noise, masks and targets
+    train: TrainConfig = field(default_factory=_distill_train)
+
+    def __post_init__(self):
+        _check(self.student_steps in STUDENT_STEPS, 'student_steps',
+               f'must be one of {", ".join(map(str, STUDENT_STEPS))}')
+        _check(isinstance(self.teacher_steps, int) and self.teacher_steps > self.student_steps,
+               'teacher_steps', f'must be an integer > student_steps ({self.student_steps})')
+        _check(self.spacing in SPACINGS, 'spacing', f'must be one of {", ".join(SPACINGS)}')
+        _check(self.loss in DISTILL_LOSSES, 'loss', f'must be one of {", ".join(DISTILL_LOSSES)}')
+        for name in ('chunk_size', 'pool_chunks', 'refresh_every', 'teacher_batch',
+                     'val_windows'):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= 1, name, 'must be an integer >= 1')
+
+
 @dataclass(frozen=True)
 class GuidanceConfig:
     """

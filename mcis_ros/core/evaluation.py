@@ -296,7 +296,7 @@ def model_report(bundle, data, split, pairs: int = DEFAULT_PAIRS,
         'clip_frames': clip.clip_frames,
         'prefix_frames': clip.prefix_frames,
         'clip_boundaries': boundaries,
-        'steps': int(sampler.steps), 'spacing': sampler.spacing,
+        'steps': int(sampler.steps), 'spacing': sampler.spacing_for(sampler.steps),
         'rigid_decoding': 'each person projected onto the median bone lengths of its first '
                           'window as decoded, clip by clip before it is the next prefix '
                           '(bone_length_cv_raw: the clips as decoded)',

@@ -17,9 +17,10 @@ Self-describing model checkpoints: ``<stem>.safetensors`` + ``<stem>.json``.
 
 The JSON holds everything needed to rebuild and use the network: ``format``/``format_version``,
 the architecture (``model``), the diffusion and clip settings, the normaliser statistics,
-``data_version`` and free-form ``train`` metadata. Loading is strict: every tensor of the
-architecture must be in the file with the same shape and nothing else may be; weights are read
-with safetensors only (no pickle anywhere).
+``data_version``, free-form ``train`` metadata and, for a distilled few-step student
+(``mcis_ros.core.model.distill``), a ``distilled`` block (its teacher and timesteps). Loading
+is strict: every tensor of the architecture must be in the file with the same shape and nothing
+else may be; weights are read with safetensors only (no pickle anywhere).
 """
 
 from dataclasses import dataclass, field
@@ -54,6 +55,8 @@ class ModelBundle:
     normalizer: Normalizer
     data_version: str = 'unknown'
     train_info: Dict[str, Any] = field(default_factory=dict)
+    # A distilled student's teacher and timesteps (empty for a model trained on data).
+    distilled: Dict[str, Any] = field(default_factory=dict)
 
 
 def _stem(path: Union[str, Path]) -> Path:
@@ -80,6 +83,8 @@ def save_bundle(bundle: ModelBundle, path: Union[str, Path]) -> Path:
         'train': bundle.train_info,
         'num_parameters': bundle.model.num_parameters(),
     }
+    if bundle.distilled:
+        meta['distilled'] = bundle.distilled
     stem.with_suffix('.json').write_text(json.dumps(meta, indent=1))
     return stem
 
@@ -119,6 +124,7 @@ def load_bundle(path: Union[str, Path], diffusion_overrides: Optional[Dict[str, 
         clip_cfg = from_dict(ClipConfig, meta.get('clip', {}))
         normalizer = Normalizer(np.asarray(meta['normalizer']['mean']),
                                 np.asarray(meta['normalizer']['std']))
+        distilled = dict(meta.get('distilled') or {})
     except (KeyError, ConfigError, ValueError) as exc:
         raise CheckpointError(f'{stem}.json: invalid config: {exc}') from exc
     wpath = stem.with_suffix('.safetensors')
@@ -130,7 +136,7 @@ def load_bundle(path: Union[str, Path], diffusion_overrides: Optional[Dict[str, 
     load_state_strict(model, tensors, source=str(wpath))
     model.eval()
     return ModelBundle(model, model_cfg, diffusion_cfg, clip_cfg, normalizer,
-                       meta.get('data_version', 'unknown'), meta.get('train', {}))
+                       meta.get('data_version', 'unknown'), meta.get('train', {}), distilled)
 
 
 def load_state_strict(model: torch.nn.Module, tensors: Dict[str, torch.Tensor],

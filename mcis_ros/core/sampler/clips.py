@@ -25,7 +25,9 @@ given world frame. Both are batched over pairs.
 
 The DDIM step count is an argument of every call (``steps``; None: the sampler's default,
 :attr:`PairClipSampler.steps`), never state that a caller changes between calls; the guidance
-callback finds the count it runs under in its :class:`ClipContext`.
+callback finds the count it runs under in its :class:`ClipContext`. A distilled student
+(``bundle.distilled``, mcis_ros.core.model.distill) runs its own step count at the timesteps
+it was trained at, whatever spacing is asked (:meth:`PairClipSampler.spacing_for`).
 """
 
 from dataclasses import dataclass
@@ -92,6 +94,19 @@ class PairClipSampler:
         """Return the default DDIM steps of a clip (a call's ``steps=None``)."""
         return self._steps
 
+    def spacing_for(self, steps: int) -> str:
+        """
+        Return the timestep spacing of a run of ``steps`` DDIM steps.
+
+        :attr:`spacing`, except for a distilled student at its student step count: its
+        weights were trained at the timesteps of its distillation spacing (for one step, t =
+        999 with quadratic or trailing, where leading would give t = 0), so that spacing.
+        """
+        distilled = self.bundle.distilled
+        if distilled and int(steps) == int(distilled.get('student_steps', -1)):
+            return str(distilled.get('spacing', self.spacing))
+        return self.spacing
+
     def steps_for(self, steps: Optional[int]) -> int:
         """Return the DDIM steps a call with ``steps`` runs (None: the default)."""
         return self._steps if steps is None else self._checked(int(steps))
@@ -118,7 +133,7 @@ class PairClipSampler:
                           self.clip.prefix_frames, self.bundle, steps)
         gfn = None if guidance is None else (lambda x0, i, t: guidance(x0, i, t, ctx))
         with torch.inference_mode():
-            x0 = sample(self.model, self.schedule, shape, steps, self.spacing,
+            x0 = sample(self.model, self.schedule, shape, steps, self.spacing_for(steps),
                         self.eta, None, obs_t, mask_t, gfn, generator)
         feats_c = nz.denormalize(x0).double().numpy()  # (B, T, 2, F) canonical
         # Back to world: persons share their pair's frame.

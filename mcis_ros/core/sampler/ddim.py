@@ -34,8 +34,8 @@ def expand_mask(mask: Optional[torch.Tensor], like: torch.Tensor) -> Optional[to
     if mask is None:
         return None
     m = mask.bool()
-    if m.dim() == 2:
-        m = m[:, :, None]
+    if m.dim() == 2:  # (B, T): both persons
+        m = m[:, :, None].expand(-1, -1, like.shape[2])
     if m.shape != like.shape[:3]:
         raise ValueError(f'mask shape {tuple(mask.shape)} does not match x {tuple(like.shape)}')
     return m[..., None].expand_as(like)
