@@ -138,9 +138,10 @@ def model_timing(bundle, steps, clips, warmup, spacing=None,
     times = time_pair_clips(bundle, steps, clips, warmup, spacing=spacing, backend=backend)
     clip = bundle.clip_cfg
     ms = statistics.median(times)
+    steps = int(steps or bundle.diffusion_cfg.sample_steps)
+    spacing = PairClipSampler(bundle, steps=steps, spacing=spacing).spacing_for(steps)
     return {'clip_frames': clip.clip_frames, 'prefix_frames': clip.prefix_frames,
-            'steps': int(steps or bundle.diffusion_cfg.sample_steps),
-            'spacing': spacing or bundle.diffusion_cfg.sample_spacing,
+            'steps': steps, 'spacing': spacing,
             'ms_per_pair_clip': round(ms, 3),
             'ms_per_pair_clip_p90': round(float(np.percentile(times, 90)), 3),
             'realtime_factor_pair': round((clip.clip_frames / clip.fps) / (ms / 1000.0), 2),
@@ -277,10 +278,10 @@ def planner_timing(stem, repeats: int) -> Dict[str, object]:
 
 def _scene_clip_ms(n: int, generation: str, clips: int, seed: int, steps=None,
                    guidance: bool = True, backend: str = 'torch', spacing=None,
-                   scene_cfg=None) -> Tuple[List[float], object]:
+                   scene_cfg=None, model=None) -> Tuple[List[float], object]:
     """Return the ms of ``clips`` scene steps + batched IK (after one untimed) and the scene."""
-    scene = build_scene(steps=steps, spacing=spacing, generation=generation, guidance=guidance,
-                        seed=seed, backend=backend, scene_cfg=scene_cfg)
+    scene = build_scene(model, steps=steps, spacing=spacing, generation=generation,
+                        guidance=guidance, seed=seed, backend=backend, scene_cfg=scene_cfg)
     scene.reset(n)
     scene.step()
     per_clip = []
@@ -297,9 +298,11 @@ def _scene_clip_ms(n: int, generation: str, clips: int, seed: int, steps=None,
 
 def _scene_row(n, generation, clips, repeats, per_clip, scene) -> Dict[str, object]:
     ms = statistics.median(per_clip)
-    clip_s = scene.sampler.clip.clip_frames / scene.sampler.clip.fps
-    return {'characters': n, 'generation': generation, 'steps': scene.sampler.steps,
-            'ms_per_clip': round(ms, 1), 'ms_per_character_clip': round(ms / n, 3),
+    sampler = scene.sampler
+    clip_s = sampler.clip.clip_frames / sampler.clip.fps
+    return {'characters': n, 'generation': generation, 'steps': sampler.steps,
+            'spacing': sampler.spacing_for(sampler.steps), 'ms_per_clip': round(ms, 1),
+            'ms_per_character_clip': round(ms / n, 3),
             'capacity_realtime_factor': round(clip_s / (ms / 1000.0), 2),
             'groups': len(scene.groups), 'repeats': repeats, 'clips': clips,
             'backend': scene.sampler.backend}
@@ -307,19 +310,19 @@ def _scene_row(n, generation, clips, repeats, per_clip, scene) -> Dict[str, obje
 
 def scene_timing(n: int, generation: str, clips: int, repeats: int, steps=None,
                  guidance: bool = True, backend: str = 'torch', spacing=None,
-                 scene_cfg=None) -> Dict[str, object]:
+                 scene_cfg=None, model=None) -> Dict[str, object]:
     """Return the median ms per clip (and per character) of scene steps + batched IK."""
     per_clip: List[float] = []
     for r in range(repeats):
         ms, scene = _scene_clip_ms(n, generation, clips, r, steps, guidance, backend, spacing,
-                                   scene_cfg)
+                                   scene_cfg, model)
         per_clip += ms
     return _scene_row(n, generation, clips, repeats, per_clip, scene)
 
 
 def scene_timing_versus(n: int, generation: str, clips: int, repeats: int, base_cfg,
                         other_cfg, steps=None, backend: str = 'torch',
-                        spacing=None) -> Dict[str, object]:
+                        spacing=None, model=None) -> Dict[str, object]:
     """
     Time scene steps with two scene configurations, interleaved repeat by repeat.
 
@@ -331,7 +334,7 @@ def scene_timing_versus(n: int, generation: str, clips: int, repeats: int, base_
     for r in range(repeats):
         for side, cfg in (('base', base_cfg), ('versus', other_cfg)):
             ms, scenes[side] = _scene_clip_ms(n, generation, clips, r, steps, True, backend,
-                                              spacing, cfg)
+                                              spacing, cfg, model)
             times[side] += ms
     rows = {side: _scene_row(n, generation, clips, repeats, times[side], scenes[side])
             for side in times}

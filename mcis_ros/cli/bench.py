@@ -27,6 +27,7 @@ from mcis_ros.bench import STEPS_TABLE
 from mcis_ros.cli.common import (
     CliError, fifo_priority, non_negative_int, positive_float, positive_int, print_json,
     scene_config, scene_setting, unit_fraction)
+from mcis_ros.core import paths
 from mcis_ros.core.config import MODEL_BACKENDS, PLANNER_POLICIES, SPACINGS
 from mcis_ros.ros.sched_trace import perf_missing
 
@@ -235,6 +236,9 @@ def register(sub) -> None:
     sc.add_argument('--repeats', type=positive_int, default=3)
     sc.add_argument('--sequential-max', type=positive_int, default=64,
                     help='largest N also timed sequentially (default 64)')
+    sc.add_argument('--model', type=Path, default=None, metavar='STEM',
+                    help='model stem (default: shipped; e.g. the distilled '
+                         'mcis_ros/assets/weights/model_fast)')
     sc.add_argument('--steps', type=positive_int, default=None,
                     help="DDIM steps (default: the model's)")
     sc.add_argument('--spacing', choices=SPACINGS, default=None,
@@ -398,7 +402,8 @@ def _bench_scene(args) -> int:
         other = scene_config(list(args.settings) + list(args.versus))
         for n in args.characters or SIZES:
             rows.append(timing.scene_timing_versus(n, 'batched', args.clips, args.repeats, cfg,
-                                                   other, args.steps, backend, args.spacing))
+                                                   other, args.steps, backend, args.spacing,
+                                                   args.model))
             rows[-1]['versus'].update(settings=dict(args.versus))
             print(json.dumps(rows[-1]), flush=True)
         if args.json:
@@ -411,10 +416,12 @@ def _bench_scene(args) -> int:
                 continue
             rows.append(timing.scene_timing(n, generation, args.clips, args.repeats,
                                             steps=args.steps, backend=backend,
-                                            spacing=args.spacing, scene_cfg=cfg))
+                                            spacing=args.spacing, scene_cfg=cfg,
+                                            model=args.model))
             print(json.dumps(rows[-1]), flush=True)
     if args.json:
-        print_json({'rows': rows, 'machine': timing.machine()})
+        print_json({'rows': rows, 'model': str(args.model or paths.find(paths.DEFAULT_MODEL)),
+                    'machine': timing.machine()})
     return 0
 
 

@@ -45,3 +45,25 @@ def test_bad_settings_are_refused_before_anything_runs(capsys):
             main(['bench', 'scene', '--characters', '4', '--versus', bad])
         assert exc.value.code == 2
         assert said in capsys.readouterr().err, bad
+
+
+def test_model_option_times_that_model_at_its_own_steps(tmp_path, capsys):
+    from mcis_ros.core import paths
+    from mcis_ros.core.config import DiffusionConfig, ModelConfig
+    from mcis_ros.core.model.checkpoint import load_bundle, ModelBundle, save_bundle
+    from mcis_ros.core.model.denoiser import InterDenoiser
+    shipped = load_bundle(paths.find(paths.DEFAULT_MODEL))
+    cfg = ModelConfig(latent_dim=16, num_layers=1, num_heads=2, ff_dim=32)
+    stem = save_bundle(ModelBundle(InterDenoiser(cfg), cfg, DiffusionConfig(sample_steps=3),
+                                   shipped.clip_cfg, shipped.normalizer), tmp_path / 'tiny')
+    argv = ['bench', 'scene', '--characters', '4', '--clips', '1', '--repeats', '1',
+            '--sequential-max', '1', '--json']
+    assert main(argv + ['--model', str(stem)]) == 0
+    out = capsys.readouterr().out
+    doc = json.loads(out[out.index('{\n'):])
+    assert doc['model'] == str(stem)
+    (row,) = doc['rows']
+    assert (row['steps'], row['spacing']) == (3, 'trailing')  # the tiny model's own
+    assert main(argv + ['--model', str(tmp_path / 'missing')]) == 2
+    err = capsys.readouterr().err
+    assert 'missing.json: cannot read model config' in err and err.count('\n') == 1
