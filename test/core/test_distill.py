@@ -267,3 +267,15 @@ def test_a_batch_wide_mask_covers_both_persons():
     full = expand_mask(mask, like)
     assert full.shape == like.shape
     assert full[0, :2].all() and not full[0, 2:].any() and not full[1].any()
+
+
+def test_shipped_fast_model_is_a_one_step_student_of_the_shipped_model():
+    try:
+        stem = paths.find(paths.DEFAULT_FAST_MODEL)
+    except FileNotFoundError:
+        pytest.skip('no shipped model_fast')
+    bundle = load_bundle(stem)
+    assert bundle.diffusion_cfg.sample_steps == 1 and bundle.distilled['timesteps'] == [999]
+    teacher = paths.find(paths.DEFAULT_MODEL).with_suffix('.safetensors')
+    assert bundle.distilled['teacher_sha256'] == file_sha256(teacher)
+    assert stem.with_suffix('.safetensors').stat().st_size <= 25e6
