@@ -97,7 +97,7 @@ def time_pair_clips(bundle, steps: Optional[int], clips: int, warmup: int,
 
     def guidance(x0, i, t, ctx):
         free = torch.from_numpy((~ctx.observed_mask).astype(np.float32))
-        return guide.apply(x0, None, None, free)
+        return guide.apply(x0, None, None, free, ctx.steps, step=i)  # as the scene calls it
 
     gen = torch.Generator().manual_seed(seed)
     feats = sampler.first_clip(heading_frame(np.zeros((1, 3)), np.zeros(1)), gen)
