@@ -121,6 +121,9 @@
     # fewest DDIM steps adaptive_steps may use (capped at sample_steps)
     # accepts: an integer in [1, 1000]
     min_sample_steps: 4
+    # distilled few-step student that generates the clips while they run over step_budget at min_sample_steps (docs/distill.md): a checkpoint stem; '' the shipped student, used only with the model it was distilled from; 'none': no fast model
+    # accepts: a string; read-only while the node runs
+    fast_model: ''
     # fraction of a clip duration that generating it may take
     # accepts: a number in (0, 1]
     step_budget: 0.7

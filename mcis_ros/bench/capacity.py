@@ -55,7 +55,10 @@ def find_capacity(measure: Callable[[int], Record], lowest: int = 4, highest: in
     def ok(n: int) -> bool:
         record = measure(n)
         runs.append({'characters': n, 'realtime_factor': record['realtime_factor'],
-                     'underruns': record['underruns'], 'holds': holds(record)})
+                     'underruns': record['underruns'], 'holds': holds(record),
+                     # how the node kept up: its DDIM steps and the fast model's clips
+                     **{k: record[k] for k in ('steps_median', 'fast_clips', 'clips')
+                        if k in record}})
         return runs[-1]['holds']
 
     good, bad, n = 0, None, lowest

@@ -304,6 +304,10 @@ def _measures(watch: _Watch, summary: Dict[str, object], resolved, fps: float,
         'adaptive_steps': resolved['synthesis']['adaptive_steps'],
         'steps_min': min(watch.steps_seen) if watch.steps_seen else None,
         'steps_median': (float(np.median(watch.steps_seen)) if watch.steps_seen else None),
+        # clips the fast model (synthesis:fast_model, a distilled student) generated in the
+        # window, and its DDIM steps (0: none loaded)
+        'fast_clips': delta('fast_clips'), 'clips': delta('clips'),
+        'fast_model_steps': int(end.get('fast_model_steps', 0) or 0),
     }
 
 

@@ -629,6 +629,11 @@ class LiveConfig:
                                        'take longer than step_budget of their duration')
     min_sample_steps: int = param(4, 'fewest DDIM steps adaptive_steps may use (capped at '
                                      'sample_steps)', ge=1, le=1000)
+    fast_model: str = param('', 'distilled few-step student that generates the clips while '
+                                'they run over step_budget at min_sample_steps (docs/'
+                                "distill.md): a checkpoint stem; '' the shipped student, used "
+                                "only with the model it was distilled from; 'none': no fast "
+                                'model', read_only=True)
     step_budget: float = param(0.7, 'fraction of a clip duration that generating it may take',
                                gt=0.0, le=1.0)
     capacity_characters: int = param(
@@ -710,6 +715,18 @@ class LiveConfig:
         """Return the fewest DDIM steps a clip may get (min_sample_steps while adaptive)."""
         return min(self.min_sample_steps, self.sample_steps) if self.adaptive_steps \
             else self.sample_steps
+
+    def fast(self, shipped_stem: str) -> Optional[Tuple[str, bool]]:
+        """
+        Return the fast model as ``(stem, own_only)`` for the scene process, or None.
+
+        None with ``fast_model`` 'none'; the shipped student (``shipped_stem``) for '' with
+        ``own_only`` (used only with its own teacher). Loaded whatever adaptive_steps says
+        (a dynamic parameter); only adaptive clips use it.
+        """
+        if self.fast_model == 'none':
+            return None
+        return (self.fast_model, False) if self.fast_model else (shipped_stem, True)
 
 
 # The planner's re-grouping policies (the planner node, mcis generate/scene/bench --policy).

@@ -48,7 +48,8 @@ from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import SceneProcessError
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
-from mcis_ros.core.sampler.budget import adapt_steps, capacity_refusal
+from mcis_ros.core.sampler.budget import (
+    adapt_rung, capacity_refusal, ladder, Rung, rung_index)
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.children import start_children, startup_notes
@@ -109,12 +110,12 @@ class SynthesisNode(Node):
         self.descriptions = CharacterRegistry(  # the worker's only
             lambda cid, virtual: _Description(self, cid, virtual))
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
-                      'bad_messages': 0, 'child_restarts': 0}
+                      'bad_messages': 0, 'child_restarts': 0, 'fast_clips': 0}
         self.resumed_clip = -1    # the clip the scene last resumed at (-1: never)
         self.fatal = False        # the worker stopped on an error
         self.intake = Intake(self, self.stats)  # the parsers of the messages it takes
         self.clip_ms: Deque[float] = deque(maxlen=200)
-        self.steps_now = self.params.config.sample_steps  # DDIM steps of the latest clip
+        self.rung = Rung(self.params.config.sample_steps)  # steps and model of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
         self.plan_event = threading.Event()
@@ -193,8 +194,9 @@ class SynthesisNode(Node):
                 result = self.scene.reset(live.characters)
             else:
                 # The first clip of a resumed scene keeps every group (no planning round yet)
-                # and has the fewest steps: the streams wait for it.
-                result = self.scene.step({}, live.fewest_steps)
+                # and is the cheapest the ladder has: the streams wait for it.
+                floor = self._ladder(live)[-1]
+                result = self.scene.step({}, floor.steps, floor.fast)
                 self.resumed_clip = int(resumed['clip'])
                 real = sorted(c for c, v in resumed['ids'].items() if not v)
                 self.get_logger().info(
@@ -223,27 +225,37 @@ class SynthesisNode(Node):
         if not self.running:
             return
         live = self.params.config
-        steps = self._steps(live)
+        rung = self._rung(live)
         with self.lock:
             plan = self.decisions.pop(self.counts[2], {})
             t0 = time.perf_counter()
-            result = self.scene.step(plan, steps)
+            result = self.scene.step(plan, rung.steps, rung.fast)
             self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
             self.counts = tuple(result['counts'])
-        self.steps_now = int(result['steps'])  # the count the clip was made with
+        self.rung = Rung(int(result['steps']), bool(result['fast']))  # what it was made with
+        self.stats['fast_clips'] += int(self.rung.fast)
         self.stats['undecided'] += result['undecided_clusters']
         self.stats['ignored'] += result['ignored_decisions']
         self._queue_clip(result)
 
-    def _steps(self, live: LiveConfig) -> int:
-        """Return the DDIM steps of the next clip (fewer while clips run over the budget)."""
+    def _ladder(self, live: LiveConfig) -> Tuple[Rung, ...]:
+        """Return the clip settings the node may use, the most work first (budget.ladder)."""
+        if not live.adaptive_steps:
+            return (Rung(live.sample_steps),)
+        return ladder(live.sample_steps, live.min_sample_steps, self.scene.fast_steps)
+
+    def _rung(self, live: LiveConfig) -> Rung:
+        """
+        Return the DDIM steps and model of the next clip.
+
+        Fewer steps while clips run over the budget, then the fast model; back up when there
+        is room (budget.adapt_rung).
+        """
+        rungs = self._ladder(live)
         if not live.adaptive_steps or not self.clip_ms:
-            self.steps_now = live.sample_steps
-        else:
-            self.steps_now = adapt_steps(self.steps_now, self.clip_ms[-1],
-                                         live.step_budget * 1000.0 * self.w / live.fps,
-                                         live.min_sample_steps, live.sample_steps)
-        return self.steps_now
+            return rungs[0]
+        return adapt_rung(rungs, self.rung, self.clip_ms[-1],
+                          live.step_budget * 1000.0 * self.w / live.fps)
 
     def _planning_round(self) -> Tuple[int, float]:
         """
@@ -358,8 +370,10 @@ class SynthesisNode(Node):
     def _capacity(self) -> Optional[str]:
         """Return why joins are refused now (capacity_refusal), or None."""
         live = self.params.config
-        return capacity_refusal(self.counts[0], live.capacity_characters, self.steps_now,
-                                live.fewest_steps, self.clip_ms, 1000.0 * self.w / live.fps)
+        rungs = self._ladder(live)
+        floor = rungs[-1] if rung_index(rungs, self.rung) == len(rungs) - 1 else None
+        return capacity_refusal(self.counts[0], live.capacity_characters, floor, self.clip_ms,
+                                1000.0 * self.w / live.fps)
 
     def _on_add(self, request, response):
         refused = self._capacity()
@@ -400,7 +414,9 @@ class SynthesisNode(Node):
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
-                      sample_steps=self.steps_now, model_backend=self.scene.backend,
+                      sample_steps=self.rung.steps, fast_model_active=self.rung.fast,
+                      fast_model_steps=self.scene.fast_steps or 0,
+                      model_backend=self.scene.backend,
                       resumed_clip=self.resumed_clip,
                       # the node's child processes, for whoever pins, renices or profiles them
                       generation_pid=self.scene.pid, stream_pid=self.stream.pid)

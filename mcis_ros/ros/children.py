@@ -21,8 +21,9 @@ needs: the stream stays a small process (about 90 MB resident).
 """
 
 import threading
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
+from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
 from mcis_ros.core.processes import clip_pipe
@@ -56,7 +57,8 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
         scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
                              niceness=live.generation_niceness, policy=live.generation_policy,
                              backend=live.model_backend,
-                             spacing=sampler_spacing(live.sample_spacing), clips=sender)
+                             spacing=sampler_spacing(live.sample_spacing), clips=sender,
+                             fast=_fast_model(live))
     except SceneProcessError as exc:
         thread.join()
         if 'stream' in started:
@@ -79,10 +81,21 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
     return scene, stream
 
 
+def _fast_model(live: LiveConfig) -> Optional[Tuple[str, bool]]:
+    """Return the scene process's fast model (LiveConfig.fast), None if there is none."""
+    try:
+        shipped = str(paths.find(paths.DEFAULT_FAST_MODEL))
+    except FileNotFoundError:
+        shipped = ''
+    return live.fast(shipped) if shipped or live.fast_model else None
+
+
 def startup_notes(scene: SceneProcess, stream: StreamProcess,
                   live: LiveConfig) -> List[Tuple[str, str]]:
     """Return what the node logs once its children run: ``(level, text)`` pairs."""
     notes = [('info', f'denoiser on {scene.backend} (model_backend {live.model_backend})')]
+    if scene.fast_note:
+        notes.append(scene.fast_note)
     if scene.policy_refused:
         notes.append(('warn', f'generation_policy {scene.policy_refused}; the generation '
                               'process runs with normal scheduling'))

@@ -21,10 +21,12 @@ import time
 
 from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError, LiveConfig, SceneConfig
+from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction.remote import SceneProcess
 from mcis_ros.core.processes import clip_pipe, ClipReceiver
 import numpy as np
 import pytest
+import torch
 
 
 def _receive(receiver: ClipReceiver, timeout_s: float = 60.0):
@@ -123,3 +125,75 @@ def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):
 def test_unknown_generation_policy_is_refused_by_name():
     with pytest.raises(ConfigError, match='generation_policy'):
         LiveConfig(generation_policy='fifo')
+
+
+def test_the_fast_model_generates_a_clip_when_asked_and_only_then(shipped_bundle):
+    fast = str(paths.find(paths.DEFAULT_FAST_MODEL))
+    scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
+                         threads=1, fast=(fast, True))
+    try:
+        assert scene.fast_steps == 1  # the shipped student's own steps
+        level, text = scene.fast_note
+        assert level == 'info' and 'takes over below min_sample_steps' in text
+        scene.reset(4)
+        scene.apply_rebalance(scene.rebalance())
+        fast_clip = scene.step({}, 4, fast=True)
+        own_clip = scene.step({}, 4)
+        assert (fast_clip['steps'], fast_clip['fast']) == (1, True)
+        assert (own_clip['steps'], own_clip['fast']) == (4, False)
+        assert own_clip['clip_index'] == fast_clip['clip_index'] + 1
+    finally:
+        scene.close()
+
+
+def test_a_fast_model_that_cannot_stand_in_is_left_out_with_the_reason(shipped_bundle):
+    model = str(paths.find(paths.DEFAULT_MODEL))
+    # the teacher itself is no distilled student: warned, none used, the scene runs
+    scene = SceneProcess(model, SceneConfig(), seed=0, steps=4, threads=1,
+                         fast=(model, False))
+    try:
+        assert scene.fast_steps is None
+        level, text = scene.fast_note
+        assert level == 'warn' and 'not a distilled student' in text
+        scene.reset(2)
+        with pytest.raises(SceneError, match='no fast model'):
+            scene.step({}, 4, fast=True)
+        assert scene.step({}, 4)['steps'] == 4  # still serving
+    finally:
+        scene.close()
+    scene = SceneProcess(model, SceneConfig(), seed=0, steps=4, threads=1,
+                         fast=('/nonexistent/student', False))
+    try:
+        assert scene.fast_steps is None
+        assert scene.fast_note[0] == 'warn' and '/nonexistent/student' in scene.fast_note[1]
+    finally:
+        scene.close()
+
+
+def test_the_shipped_student_is_not_taken_for_another_model(shipped_bundle, tmp_path):
+    from mcis_ros.core.model.checkpoint import load_bundle, save_bundle
+    bundle = load_bundle(paths.find(paths.DEFAULT_MODEL))
+    with torch.no_grad():  # another model of the same kind (another SHA-256)
+        next(bundle.model.parameters()).add_(1e-3)
+    other = save_bundle(bundle, tmp_path / 'retrained')
+    fast = str(paths.find(paths.DEFAULT_FAST_MODEL))
+    scene = SceneProcess(str(other), SceneConfig(), seed=0, steps=4, threads=1,
+                         fast=(fast, True))
+    try:
+        assert scene.fast_steps is None and 'distilled from another model' in scene.fast_note[1]
+    finally:
+        scene.close()
+    # named explicitly it is used, with a warning
+    scene = SceneProcess(str(other), SceneConfig(), seed=0, steps=4, threads=1,
+                         fast=(fast, False))
+    try:
+        assert scene.fast_steps == 1 and scene.fast_note[0] == 'warn'
+    finally:
+        scene.close()
+
+
+def test_live_fast_model_parameter_names_the_student_or_none():
+    assert LiveConfig().fast('shipped') == ('shipped', True)
+    assert LiveConfig(fast_model='runs/distill/model').fast('shipped') == \
+        ('runs/distill/model', False)
+    assert LiveConfig(fast_model='none').fast('shipped') is None

@@ -241,3 +241,31 @@ def test_joins_are_refused_at_capacity_and_diagnostics_say_so(start_node, probe)
     assert ok, reason
     ok, reason = add()
     assert not ok and reason.startswith('at capacity: 5 characters'), reason
+
+
+def test_clips_over_the_budget_at_the_fewest_steps_go_to_the_fast_model(start_node, probe):
+    """A budget no clip meets: down the steps to the distilled student, back without it."""
+    diags = probe.watch_diagnostics()
+    start_node('synthesis', {'model': loop_model(), 'characters': 4, 'threads': 1,
+                             'sample_steps': 5, 'min_sample_steps': 4, 'step_budget': 0.001})
+
+    def values():
+        return diags.get('mcis: synthesis', {})
+    assert probe.spin_until(lambda: 'fast_model_steps' in values(), 90.0), diags
+    if values()['fast_model_steps'] == '0':
+        pytest.skip('the model under test has no distilled student (MCIS_TEST_MODEL)')
+    # 1 ms per clip: every clip is over, one rung down per clip, then the student's 1 step
+    assert probe.spin_until(lambda: values().get('fast_model_active') == 'True'
+                            and int(values().get('fast_clips', 0)) >= 2, 60.0), values()
+    assert values()['sample_steps'] == values()['fast_model_steps']
+    assert not values()['at_capacity'].startswith('at capacity') or \
+        'of the fast model' in values()['at_capacity']
+    # without adaptive steps every clip is the model's own at sample_steps again
+    params = Client(probe, '/mcis/synthesis/set_parameters')
+    assert params(adaptive_steps=False) == (True, '')
+    assert probe.spin_until(lambda: values().get('fast_model_active') == 'False'
+                            and values().get('sample_steps') == '5', 30.0), values()
+    fast = int(values()['fast_clips'])
+    clips = int(values()['clips'])
+    assert probe.spin_until(lambda: int(values().get('clips', 0)) >= clips + 2, 30.0)
+    assert int(values()['fast_clips']) == fast

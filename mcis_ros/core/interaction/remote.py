@@ -99,9 +99,50 @@ def _counts(scene) -> Tuple[int, int, int]:
     return len(scene.real_ids), len(scene.virtual_ids), scene.clip_index
 
 
+def _fast_sampler(fast: Optional[Tuple[str, bool]], main, model: str,
+                  spacing: Optional[str], backend: str):
+    """
+    Return the fast model's sampler (or None) and a ``(level, text)`` note for the node's log.
+
+    ``fast``: ``(stem, own_only)``; with ``own_only`` (the shipped student, taken by default)
+    it is used only if it was distilled from the scene's model file ``model`` (a stem; empty:
+    the shipped model), else with a warning if it was not. Never fatal: a fast model that
+    does not load or fit leaves the graph running on the scene's model at its fewest steps,
+    and the note says why.
+    """
+    if fast is None:
+        return None, None
+    from mcis_ros.core import paths
+    from mcis_ros.core.model.checkpoint import (
+        CheckpointError, load_bundle, student_mismatch, student_of, weights_file)
+    from mcis_ros.core.model.onnx_backend import BackendError
+    from mcis_ros.core.sampler.clips import PairClipSampler
+    stem, own_only = fast
+    try:
+        bundle = load_bundle(stem)
+        why = student_mismatch(main.bundle, bundle)
+        if why is None:
+            sampler = PairClipSampler(bundle, steps=int(bundle.distilled['student_steps']),
+                                      spacing=spacing, backend=backend)
+    except (CheckpointError, OSError, BackendError, ValueError, KeyError) as exc:
+        why = f'{type(exc).__name__}: {exc}'
+    if why is not None:
+        return None, ('warn', f'fast_model {stem}: not used ({why})')
+    ours = student_of(bundle, weights_file(model or paths.find(paths.DEFAULT_MODEL)))
+    if own_only and not ours:
+        return None, ('info', f'fast_model: the shipped student {stem} was distilled from '
+                              'another model than this one; none is used (set fast_model to '
+                              'a student of this model: mcis train distill --teacher)')
+    return sampler, ('info' if ours else 'warn',
+                     f'fast model {stem} ({sampler.steps} DDIM steps) takes over below '
+                     'min_sample_steps while clips run over the budget'
+                     + ('' if ours else '; it was distilled from another model than this one'))
+
+
 def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
            threads: int, niceness: int = 0, spacing: Optional[str] = None,
-           policy: str = 'other', backend: str = 'torch', clips=None) -> None:
+           policy: str = 'other', backend: str = 'torch', clips=None,
+           fast: Optional[Tuple[str, bool]] = None) -> None:
     """Child main loop: build the scene, then answer (method, args) requests."""
     ignore_interrupts()  # the parent decides when we stop (Ctrl-C reaches us too)
     if niceness > 0:
@@ -119,8 +160,11 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
                             backend=backend, scene_cfg=from_dict(SceneConfig, scene_cfg),
                             record=False)
         sampler = scene.sampler
+        fast_sampler, fast_note = _fast_sampler(fast, sampler, model, spacing, backend)
         conn.send(('ok', {'clip': to_dict(sampler.bundle.clip_cfg), 'pid': os.getpid(),
-                          'policy_refused': refused, 'backend': sampler.backend}))
+                          'policy_refused': refused, 'backend': sampler.backend,
+                          'fast_steps': fast_sampler.steps if fast_sampler else None,
+                          'fast_note': fast_note}))
     except Exception as exc:  # noqa: B902 - report any start-up failure to the parent
         conn.send(('error', f'{type(exc).__name__}: {exc}'))
         return
@@ -141,9 +185,12 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         states.clear()
         return _clip_values(scene.reset(n))
 
-    def step(plan, steps_now):
-        result = scene.step(plan, steps=steps_now, rebalance=False)
-        return dict(_clip_values(result), steps=result.steps)
+    def step(plan, steps_now, use_fast=False):
+        if use_fast and fast_sampler is None:
+            raise SceneError('this scene has no fast model')
+        result = scene.step(plan, steps=fast_sampler.steps if use_fast else steps_now,
+                            rebalance=False, sampler=fast_sampler if use_fast else None)
+        return dict(_clip_values(result), steps=result.steps, fast=bool(use_fast))
 
     def checkpoint(clip, path):
         if clip not in states:
@@ -198,17 +245,20 @@ class SceneProcess:
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
                  spacing: Optional[str] = None, policy: str = 'other', backend: str = 'torch',
-                 clips=None):
+                 clips=None, fast: Optional[Tuple[str, bool]] = None):
         """
         Start the child; ``clips``: the sending end of a clip pipe (core/processes.py).
 
         The child takes that end over (this process's copy is closed once it runs); without
         one the clips' values go nowhere (``reset`` and ``step`` return metadata only).
+        ``fast``: ``(stem, own_only)`` of a distilled student that ``step(..., fast=True)``
+        generates with (see ``_fast_sampler``); :attr:`fast_steps` is None where there is
+        none, and :attr:`fast_note` says what became of it.
         """
         try:
             self.proc, self.conn, value = start_child(
                 _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing,
-                         policy, backend, clips),
+                         policy, backend, clips, fast),
                 'scene', start_timeout_s, SceneProcessError)
         finally:
             if clips is not None:
@@ -218,6 +268,8 @@ class SceneProcess:
         self.pid = value['pid']
         self.policy_refused: Optional[str] = value['policy_refused']
         self.backend: str = value['backend']  # the denoiser's, 'torch' or 'onnxruntime'
+        self.fast_steps: Optional[int] = value['fast_steps']  # the fast model's DDIM steps
+        self.fast_note: Optional[Tuple[str, str]] = value['fast_note']
 
     def _call(self, method: str, *args) -> Any:
         if not self.proc.is_alive():
@@ -237,9 +289,13 @@ class SceneProcess:
         """Start the scene; return the first clip's metadata (see ``_ClipOutput``)."""
         return self._call('reset', int(n))
 
-    def step(self, plan: Dict[int, int], steps: int) -> Dict[str, Any]:
-        """Generate the next clip (no rebalance) with ``steps`` DDIM steps; its metadata."""
-        return self._call('step', dict(plan), int(steps))
+    def step(self, plan: Dict[int, int], steps: int, fast: bool = False) -> Dict[str, Any]:
+        """
+        Generate the next clip (no rebalance) with ``steps`` DDIM steps; its metadata.
+
+        ``fast``: with the fast model (at its own steps; SceneError where there is none).
+        """
+        return self._call('step', dict(plan), int(steps), bool(fast))
 
     def snapshot(self) -> SceneSnapshot:
         """Return the scene snapshot."""

@@ -522,15 +522,24 @@ class InteractionScene:
         return groups, ignored, undecided
 
     def step(self, plan: Optional[Mapping[int, int]] = None, steps: Optional[int] = None,
-             rebalance: bool = True) -> StepResult:
+             rebalance: bool = True, sampler: Optional[PairClipSampler] = None) -> StepResult:
         """
         Generate the next clip for every character under ``plan`` (see apply_plan).
 
         ``steps``: DDIM steps of this clip (None: the sampler's default); the result says
         which were used. With ``rebalance`` (offline use) the scene then restores its
         invariants itself; the live node passes False and applies the clustering node's plan
-        (``apply_rebalance``).
+        (``apply_rebalance``). ``sampler``: generate this clip with another sampler whose
+        model has the scene model's clip layout and normaliser (the live graph's distilled
+        student under load; ``checkpoint.student_mismatch``); the scene's own stays the
+        default of every other clip.
         """
+        if sampler is not None and sampler is not self.sampler:
+            own, self.sampler = self.sampler, sampler
+            try:
+                return self.step(plan, steps, rebalance)
+            finally:
+                self.sampler = own
         if not self.characters:
             raise SceneError('the scene has not been reset yet')
         try:

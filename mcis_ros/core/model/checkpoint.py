@@ -24,6 +24,7 @@ else may be; weights are read with safetensors only (no pickle anywhere).
 """
 
 from dataclasses import dataclass, field
+import hashlib
 import json
 from pathlib import Path
 from typing import Any, Dict, Optional, Union
@@ -59,9 +60,49 @@ class ModelBundle:
     distilled: Dict[str, Any] = field(default_factory=dict)
 
 
+def file_sha256(path: Union[str, Path]) -> str:
+    """Return the hex SHA-256 of a file."""
+    digest = hashlib.sha256()
+    with open(path, 'rb') as fh:
+        for block in iter(lambda: fh.read(1 << 20), b''):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def student_mismatch(teacher: ModelBundle, student: ModelBundle) -> Optional[str]:
+    """
+    Return why ``student`` cannot stand in for ``teacher`` clip by clip, or None if it can.
+
+    It can when it is a distilled few-step student (a ``distilled`` block) with the teacher's
+    clip layout, frame rate and normaliser: the same features in and out, so that a scene
+    may generate any clip with either (the live graph's fast model under load). Whether it
+    was distilled from this very teacher is :func:`student_of`.
+    """
+    if not student.distilled:
+        return 'it is not a distilled student (no "distilled" block in its JSON)'
+    if to_dict(student.clip_cfg) != to_dict(teacher.clip_cfg):
+        return (f"its clip layout {to_dict(student.clip_cfg)} differs from the model's "
+                f'{to_dict(teacher.clip_cfg)}')
+    ours, theirs = teacher.normalizer, student.normalizer
+    if ours.mean.shape != theirs.mean.shape or not (
+            np.allclose(ours.mean, theirs.mean) and np.allclose(ours.std, theirs.std)):
+        return "its feature normaliser differs from the model's (another data set)"
+    return None
+
+
+def student_of(student: ModelBundle, teacher_file: Union[str, Path]) -> bool:
+    """Return whether ``student`` was distilled from the weights file ``teacher_file``."""
+    return student.distilled.get('teacher_sha256') == file_sha256(teacher_file)
+
+
 def _stem(path: Union[str, Path]) -> Path:
     p = Path(path)
     return p.with_suffix('') if p.suffix in ('.json', '.safetensors') else p
+
+
+def weights_file(path: Union[str, Path]) -> Path:
+    """Return the ``.safetensors`` file of a checkpoint stem (or of either of its files)."""
+    return Path(f'{_stem(path)}.safetensors')
 
 
 def save_bundle(bundle: ModelBundle, path: Union[str, Path]) -> Path:

@@ -35,14 +35,13 @@ of ``spacing`` and whose ``distilled`` block names the teacher (file SHA-256) an
 import copy
 import csv
 import dataclasses
-import hashlib
 import json
 from pathlib import Path
 import time
 from typing import Callable, Dict, List, NamedTuple, Optional
 
 from mcis_ros.core.config import DistillConfig, LossConfig, to_dict
-from mcis_ros.core.model.checkpoint import ModelBundle, save_bundle
+from mcis_ros.core.model.checkpoint import file_sha256, ModelBundle, save_bundle
 from mcis_ros.core.model.losses import training_loss
 from mcis_ros.core.model.train import (
     ema_update, lr_at, observation_mask, optimizer_state, restore_optimizer)
@@ -65,15 +64,6 @@ class Targets(NamedTuple):
     noise: torch.Tensor   # (N, T, 2, F) x_T
     mask: torch.Tensor    # (N, T) bool, observed prefix frames
     target: torch.Tensor  # (N, T, 2, F) the teacher's output; observed frames: the data's
-
-
-def file_sha256(path) -> str:
-    """Return the hex SHA-256 of a file."""
-    digest = hashlib.sha256()
-    with open(path, 'rb') as fh:
-        for block in iter(lambda: fh.read(1 << 20), b''):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def generated_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

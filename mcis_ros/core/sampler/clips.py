@@ -39,7 +39,6 @@ from mcis_ros.core.model.onnx_backend import backend_name, inference_model
 from mcis_ros.core.motion.representation import (
     canonical_frame, CanonicalFrame, feature_positions, heading_frame, rigid_features,
     transform_features)
-from mcis_ros.core.sampler.budget import adapt_steps, capacity_refusal  # noqa: F401
 from mcis_ros.core.sampler.ddim import sample
 from mcis_ros.core.sampler.schedule import NoiseSchedule
 import numpy as np
