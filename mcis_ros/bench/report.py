@@ -151,7 +151,7 @@ def write_performance(out: Path, live_seconds: int, long_seconds: int, repeats: 
                           round(q[0]['ms_per_clip'] / b[0]['ms_per_clip'], 2)})
 
     def rel(a, b):
-        return f'{(a - b) / b * 100:+.1f} %' if b else 'n/a'
+        return f'{(a - b) / b * 100:+.1f} %' if a is not None and b else 'n/a'
 
     spacing = (long_row or live_rows[-1])['sample_spacing']
     fifo = 'as configured (50)' if stream_priority is None else stream_priority

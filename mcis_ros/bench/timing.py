@@ -37,7 +37,7 @@ from mcis_ros.bench import BACKEND_PAIRS, BenchError, STEPS_TABLE
 from mcis_ros.core import paths
 from mcis_ros.core.config import (
     ClipConfig, DiffusionConfig, GuidanceConfig, LossConfig, ModelConfig, TrainConfig)
-from mcis_ros.core.evaluation import model_report, scene_metrics
+from mcis_ros.core.evaluation import data_contact_reference, model_report, scene_metrics
 from mcis_ros.core.interaction.factory import build_scene, make_policy, run_scene
 from mcis_ros.core.interaction.guidance import InteractionGuidance
 from mcis_ros.core.model.checkpoint import CheckpointError, load_bundle, ModelBundle
@@ -366,16 +366,41 @@ def profile_step(n: int = 64, clips: int = 2) -> str:
     return '\n'.join(keep)
 
 
+# The quality of a scene configuration (the quality table of docs/performance.md, mcis bench
+# quality): the seed's TS, HD and pelvis-point penetration, and the bodies and partners of
+# mcis eval scene (capsule overlaps deeper than the data's partner p95, partners' distance).
+QUALITY_KEYS = ('ts', 'hd', 'penetration_rate', 'partner_deep_share', 'nonpartner_deep_share',
+                'partner_close_share', 'settled_partner_distance_mean_m')
+
+
+def contact_threshold_m() -> float:
+    """Return the data's partner capsule-depth p95 (m), the threshold of the deep shares."""
+    reference = data_contact_reference(load_motion_set(paths.find(paths.DEFAULT_DATA)),
+                                       load_split(paths.find(paths.DEFAULT_SPLIT)))
+    return float(reference['partner_capsule_depth_p95_m'])
+
+
 def quality_at(n: int, clips: int, seeds: int, generation: str, steps,
-               spacing: Optional[str] = None) -> Dict[str, float]:
-    """Return mean (and std) TS, HD and penetration over seeds of an n-character scene."""
-    vals = {'ts': [], 'hd': [], 'penetration_rate': []}
+               spacing: Optional[str] = None, model: Optional[Path] = None,
+               deep_threshold_m: Optional[float] = None,
+               policy: str = 'random') -> Dict[str, Optional[float]]:
+    """
+    Return the mean (and std) over seeds of the QUALITY_KEYS of an n-character scene.
+
+    ``model``: a model stem (None: the shipped one); ``deep_threshold_m``: the deep shares'
+    threshold (None: :func:`contact_threshold_m`). A key no seed has a value for is None.
+    """
+    deep_m = contact_threshold_m() if deep_threshold_m is None else deep_threshold_m
+    vals: Dict[str, List[float]] = {k: [] for k in QUALITY_KEYS}
     for seed in range(seeds):
-        scene = build_scene(steps=steps, generation=generation, seed=seed, spacing=spacing)
-        run_scene(scene, n, clips, make_policy('random', seed))
-        m = scene_metrics(scene.to_sequence())
+        scene = build_scene(model, steps=steps, generation=generation, seed=seed,
+                            spacing=spacing)
+        run_scene(scene, n, clips, make_policy(policy, seed))
+        m = scene_metrics(scene.to_sequence(), deep_threshold_m=deep_m)
         for k in vals:
-            vals[k].append(m[k])
-    out = {k: float(np.mean(v)) for k, v in vals.items()}
-    out.update({f'{k}_std': float(np.std(v)) for k, v in vals.items()})
+            if m.get(k) is not None:
+                vals[k].append(float(m[k]))
+    out: Dict[str, Optional[float]] = {k: float(np.mean(v)) if v else None
+                                       for k, v in vals.items()}
+    out.update({f'{k}_std': float(np.std(v)) if v else None for k, v in vals.items()})
     return out

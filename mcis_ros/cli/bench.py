@@ -21,6 +21,7 @@ modules load torch or rclpy, so each command imports the one it runs.
 
 import json
 from pathlib import Path
+import time
 from typing import Dict, Optional
 
 from mcis_ros.bench import STEPS_TABLE
@@ -258,6 +259,31 @@ def register(sub) -> None:
     _backend_arg(sc)
     sc.add_argument('--json', action='store_true')
     sc.set_defaults(func=_bench_scene)
+    qu = bsub.add_parser(
+        'quality', help='scene quality of a model and step setting against the reference',
+        description='Generate --seeds scenes of --characters characters (--clips clips, '
+                    "random re-grouping, as docs/performance.md's quality table) with the "
+                    'given model, steps and generation, and report the mean and std over '
+                    'seeds of TS, HD, pelvis penetration, capsule overlaps deeper than the '
+                    "data's partner p95 (partners, non-partners), partner pelvises < 0.3 m "
+                    'and the distance of settled partners; with --reference also the '
+                    'sequential 50-step reference of the shipped model and each difference. '
+                    "Deterministic for a seed; the timing is only the run's length.")
+    qu.add_argument('--characters', type=positive_int, default=64)
+    qu.add_argument('--clips', type=positive_int, default=6)
+    qu.add_argument('--seeds', type=positive_int, default=3)
+    qu.add_argument('--model', type=Path, default=None, metavar='STEM',
+                    help='model stem (default: shipped)')
+    qu.add_argument('--steps', type=positive_int, default=4,
+                    help='DDIM steps (default 4, the live floor)')
+    qu.add_argument('--spacing', choices=SPACINGS, default='quadratic',
+                    help='DDIM timestep spacing (default quadratic, the live one)')
+    qu.add_argument('--generation', choices=('batched', 'sequential'), default='batched')
+    qu.add_argument('--reference', action='store_true',
+                    help='also run the sequential 50-step reference (slow: about 12x)')
+    qu.add_argument('--threads', type=positive_int, default=2)
+    qu.add_argument('--json', action='store_true')
+    qu.set_defaults(func=_bench_quality)
     al = bsub.add_parser(
         'all', help='model, scene and live benchmarks -> docs/performance.md (make bench)',
         description='Run the model, scene and live benchmarks for N in 4..256, a 600 s live run '
@@ -427,6 +453,33 @@ def _bench_scene(args) -> int:
         print_json({'rows': rows, 'model': str(args.model or paths.find(paths.DEFAULT_MODEL)),
                     'machine': timing.machine()})
     return 0
+
+
+def _bench_quality(args) -> int:
+    import torch
+    from mcis_ros.bench import timing
+    torch.set_num_threads(args.threads)
+    t0 = time.monotonic()
+    deep_m = timing.contact_threshold_m()
+    from mcis_ros.core.interaction.factory import FactoryError
+    try:
+        setting = timing.quality_at(args.characters, args.clips, args.seeds, args.generation,
+                                    args.steps, args.spacing, args.model, deep_m)
+    except FactoryError as exc:
+        raise CliError(str(exc)) from exc
+    out = {'characters': args.characters, 'clips': args.clips, 'seeds': args.seeds,
+           'model': str(args.model or paths.find(paths.DEFAULT_MODEL)), 'steps': args.steps,
+           'spacing': args.spacing, 'generation': args.generation, 'deep_threshold_m': deep_m,
+           'quality': setting}
+    if args.reference:
+        ref = timing.quality_at(args.characters, args.clips, args.seeds, 'sequential', 50,
+                                None, None, deep_m)
+        out['reference'] = ref
+        out['difference'] = {k: (None if setting[k] is None or not ref[k]
+                                 else round((setting[k] - ref[k]) / ref[k], 4))
+                             for k in timing.QUALITY_KEYS}
+    out['seconds'] = round(time.monotonic() - t0, 1)
+    return _emit(out, args.json)
 
 
 def _bench_all(args) -> int:

@@ -67,3 +67,37 @@ def test_model_option_times_that_model_at_its_own_steps(tmp_path, capsys):
     assert main(argv + ['--model', str(tmp_path / 'missing')]) == 2
     err = capsys.readouterr().err
     assert 'missing.json: cannot read model config' in err and err.count('\n') == 1
+
+
+def _quality(capsys, *extra):
+    argv = ['bench', 'quality', '--characters', '4', '--clips', '2', '--seeds', '1',
+            '--threads', '1', '--json', *extra]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    return json.loads(out[out.index('{\n'):])
+
+
+def test_quality_of_the_fast_model_against_the_full_step_reference(capsys):
+    from mcis_ros.core import paths
+    fast = str(paths.find(paths.DEFAULT_FAST_MODEL))
+    doc = _quality(capsys, '--model', fast, '--steps', '1', '--reference')
+    assert (doc['model'], doc['steps'], doc['generation']) == (fast, 1, 'batched')
+    assert 0.0 < doc['deep_threshold_m'] < 0.2  # the data's partner p95 capsule depth
+    q, ref = doc['quality'], doc['reference']
+    for key in ('ts', 'hd', 'penetration_rate', 'partner_deep_share', 'nonpartner_deep_share',
+                'partner_close_share'):
+        assert q[key] is not None and ref[key] is not None, key
+        if ref[key]:
+            assert doc['difference'][key] == pytest.approx((q[key] - ref[key]) / ref[key],
+                                                           abs=1e-4), key
+    assert q['hd'] > 0 and q['ts'] > 0 and q['ts_std'] == 0.0  # one seed
+    # the student and the reference make different clips; the same seed the same clips
+    assert q['ts'] != ref['ts']
+    again = _quality(capsys, '--model', fast, '--steps', '1')
+    assert again['quality'] == q and 'reference' not in again
+
+
+def test_quality_names_a_model_that_does_not_load(capsys, tmp_path):
+    assert main(['bench', 'quality', '--characters', '4', '--model',
+                 str(tmp_path / 'missing')]) == 2
+    assert 'missing' in capsys.readouterr().err
