@@ -36,7 +36,8 @@ from typing import Dict, List, Optional, Tuple
 from mcis_ros.bench import BACKEND_PAIRS, BenchError, STEPS_TABLE
 from mcis_ros.core import paths
 from mcis_ros.core.config import (
-    ClipConfig, DiffusionConfig, GuidanceConfig, LossConfig, ModelConfig, TrainConfig)
+    ClipConfig, DiffusionConfig, GuidanceConfig, LossConfig, ModelConfig, SceneConfig,
+    TrainConfig)
 from mcis_ros.core.evaluation import data_contact_reference, model_report, scene_metrics
 from mcis_ros.core.interaction.factory import build_scene, make_policy, run_scene
 from mcis_ros.core.interaction.guidance import InteractionGuidance
@@ -382,19 +383,21 @@ def contact_threshold_m() -> float:
 
 def quality_at(n: int, clips: int, seeds: int, generation: str, steps,
                spacing: Optional[str] = None, model: Optional[Path] = None,
-               deep_threshold_m: Optional[float] = None,
-               policy: str = 'random') -> Dict[str, Optional[float]]:
+               deep_threshold_m: Optional[float] = None, policy: str = 'random',
+               scene_cfg: Optional[SceneConfig] = None) -> Dict[str, Optional[float]]:
     """
     Return the mean (and std) over seeds of the QUALITY_KEYS of an n-character scene.
 
     ``model``: a model stem (None: the shipped one); ``deep_threshold_m``: the deep shares'
-    threshold (None: :func:`contact_threshold_m`). A key no seed has a value for is None.
+    threshold (None: :func:`contact_threshold_m`); ``scene_cfg``: the scene settings (None:
+    the defaults; its generation is replaced by ``generation``). A key no seed has a value
+    for is None.
     """
     deep_m = contact_threshold_m() if deep_threshold_m is None else deep_threshold_m
     vals: Dict[str, List[float]] = {k: [] for k in QUALITY_KEYS}
     for seed in range(seeds):
         scene = build_scene(model, steps=steps, generation=generation, seed=seed,
-                            spacing=spacing)
+                            spacing=spacing, scene_cfg=scene_cfg)
         run_scene(scene, n, clips, make_policy(policy, seed))
         m = scene_metrics(scene.to_sequence(), deep_threshold_m=deep_m)
         for k in vals:

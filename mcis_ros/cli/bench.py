@@ -279,6 +279,10 @@ def register(sub) -> None:
     qu.add_argument('--spacing', choices=SPACINGS, default='quadratic',
                     help='DDIM timestep spacing (default quadratic, the live one)')
     qu.add_argument('--generation', choices=('batched', 'sequential'), default='batched')
+    qu.add_argument('--set', dest='settings', action='append', default=[],
+                    metavar='KEY=VALUE', type=scene_setting,
+                    help='a scene setting of the scenes measured, not of the reference (as '
+                         'mcis generate --set)')
     qu.add_argument('--reference', action='store_true',
                     help='also run the sequential 50-step reference (slow: about 12x)')
     qu.add_argument('--threads', type=positive_int, default=2)
@@ -464,13 +468,14 @@ def _bench_quality(args) -> int:
     from mcis_ros.core.interaction.factory import FactoryError
     try:
         setting = timing.quality_at(args.characters, args.clips, args.seeds, args.generation,
-                                    args.steps, args.spacing, args.model, deep_m)
+                                    args.steps, args.spacing, args.model, deep_m,
+                                    scene_cfg=scene_config(args.settings))
     except FactoryError as exc:
         raise CliError(str(exc)) from exc
     out = {'characters': args.characters, 'clips': args.clips, 'seeds': args.seeds,
            'model': str(args.model or paths.find(paths.DEFAULT_MODEL)), 'steps': args.steps,
            'spacing': args.spacing, 'generation': args.generation, 'deep_threshold_m': deep_m,
-           'quality': setting}
+           'settings': dict(args.settings), 'quality': setting}
     if args.reference:
         ref = timing.quality_at(args.characters, args.clips, args.seeds, 'sequential', 50,
                                 None, None, deep_m)
