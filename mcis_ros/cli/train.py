@@ -80,7 +80,7 @@ def register(sub) -> None:
     d.add_argument('--split', type=Path, default=None, help='split JSON (default: shipped)')
     d.add_argument('--student-steps', type=positive_int, default=None,
                    help=f'DDIM steps of the student: {" or ".join(map(str, STUDENT_STEPS))} '
-                        '(default 1)')
+                        '(default 2, the shipped student)')
     d.add_argument('--teacher-steps', type=positive_int, default=None,
                    help='DDIM steps of the teacher runs it imitates (default 8)')
     d.add_argument('--spacing', choices=SPACINGS, default=None,

@@ -422,7 +422,7 @@ STUDENT_STEPS = (1, 2)
 
 def _distill_train() -> 'TrainConfig':
     """Return the optimiser settings of a distillation run (a fine-tune of the teacher)."""
-    return TrainConfig(lr=3e-4, iterations=5000, warmup_iterations=100, log_every=25,
+    return TrainConfig(lr=3e-4, iterations=4000, warmup_iterations=100, log_every=25,
                        val_every=250, checkpoint_every=250)
 
 
@@ -440,7 +440,7 @@ class DistillConfig:
     'intergen' adds LossConfig's geometric and interaction terms against the target.
     """
 
-    student_steps: int = 1
+    student_steps: int = 2       # the shipped student (docs/distill.md: 1 step is faster, worse)
     teacher_steps: int = 8
     spacing: str = 'quadratic'
     loss: str = 'intergen'       # docs/distill.md: smoother and stiller than 'simple'

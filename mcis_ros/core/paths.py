@@ -31,7 +31,7 @@ ASSET_FOLDERS = ('data', 'weights')
 DEFAULT_DATA = 'data/salsa_v1.npz'
 DEFAULT_SPLIT = 'data/salsa_split.json'
 DEFAULT_MODEL = 'weights/model'
-DEFAULT_FAST_MODEL = 'weights/model_fast'  # the distilled 1-step student (mcis train distill)
+DEFAULT_FAST_MODEL = 'weights/model_fast'  # the distilled 2-step student (mcis train distill)
 DEFAULT_PLANNER = 'weights/planner'
 DEFAULT_SCENE_CONFIG = 'config/scene.yaml'
 

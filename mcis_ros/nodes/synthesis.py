@@ -118,6 +118,10 @@ class SynthesisNode(Node):
         self.rung = Rung(self.params.config.sample_steps)  # steps and model of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
+        # The planner's decisions arrive on an executor thread while the worker takes them:
+        # every read-modify-write of ``decisions`` holds this (a bare dict iteration there
+        # raised 'dictionary changed size during iteration' and stopped the node).
+        self.decisions_lock = threading.Lock()
         self.plan_event = threading.Event()
         self.decision_event = threading.Event()
         self.running = True
@@ -227,7 +231,8 @@ class SynthesisNode(Node):
         live = self.params.config
         rung = self._rung(live)
         with self.lock:
-            plan = self.decisions.pop(self.counts[2], {})
+            with self.decisions_lock:
+                plan = self.decisions.pop(self.counts[2], {})
             t0 = time.perf_counter()
             result = self.scene.step(plan, rung.steps, rung.fast)
             self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
@@ -362,9 +367,10 @@ class SynthesisNode(Node):
         clip, decisions = parsed
         if abs(clip - self.counts[2]) > 8:  # far from the scene's clip: not for this scene
             return self.intake.refuse('decisions', 'clip far from the scene clip', str(clip))
-        self.decisions[clip] = decisions
-        for old in [k for k in self.decisions if k < clip - 4]:
-            del self.decisions[old]
+        with self.decisions_lock:
+            self.decisions[clip] = decisions
+            for old in [k for k in self.decisions if k < clip - 4]:
+                del self.decisions[old]
         self.decision_event.set()
 
     def _capacity(self) -> Optional[str]:

@@ -80,8 +80,8 @@ def _quality(capsys, *extra):
 def test_quality_of_the_fast_model_against_the_full_step_reference(capsys):
     from mcis_ros.core import paths
     fast = str(paths.find(paths.DEFAULT_FAST_MODEL))
-    doc = _quality(capsys, '--model', fast, '--steps', '1', '--reference')
-    assert (doc['model'], doc['steps'], doc['generation']) == (fast, 1, 'batched')
+    doc = _quality(capsys, '--model', fast, '--steps', '2', '--reference')
+    assert (doc['model'], doc['steps'], doc['generation']) == (fast, 2, 'batched')
     assert 0.0 < doc['deep_threshold_m'] < 0.2  # the data's partner p95 capsule depth
     q, ref = doc['quality'], doc['reference']
     for key in ('ts', 'hd', 'penetration_rate', 'partner_deep_share', 'nonpartner_deep_share',
@@ -93,7 +93,7 @@ def test_quality_of_the_fast_model_against_the_full_step_reference(capsys):
     assert q['hd'] > 0 and q['ts'] > 0 and q['ts_std'] == 0.0  # one seed
     # the student and the reference make different clips; the same seed the same clips
     assert q['ts'] != ref['ts']
-    again = _quality(capsys, '--model', fast, '--steps', '1')
+    again = _quality(capsys, '--model', fast, '--steps', '2')
     assert again['quality'] == q and 'reference' not in again
 
 

@@ -224,7 +224,8 @@ def test_cli_distils_ships_and_refuses_bad_arguments(teacher, tmp_path, monkeypa
     split.write_text(json.dumps({'train': [TRAIN_TAKE], 'val': [VAL_TAKE], 'test': []}))
     argv = ['train', 'distill', '--teacher', str(teacher), '--data', str(data),
             '--split', str(split),
-            '--teacher-steps', '3', '--iterations', '3', '--batch-size', '4',
+            '--student-steps', '1', '--teacher-steps', '3', '--iterations', '3',
+            '--batch-size', '4',
             '--chunk-size', '8', '--threads', '1', '--quiet', '--out', str(tmp_path / 'run')]
     assert main(argv + ['--ship']) == 0
     out = capsys.readouterr().out
@@ -269,13 +270,14 @@ def test_a_batch_wide_mask_covers_both_persons():
     assert full[0, :2].all() and not full[0, 2:].any() and not full[1].any()
 
 
-def test_shipped_fast_model_is_a_one_step_student_of_the_shipped_model():
+def test_shipped_fast_model_is_a_two_step_student_of_the_shipped_model():
     try:
         stem = paths.find(paths.DEFAULT_FAST_MODEL)
     except FileNotFoundError:
         pytest.skip('no shipped model_fast')
     bundle = load_bundle(stem)
-    assert bundle.diffusion_cfg.sample_steps == 1 and bundle.distilled['timesteps'] == [999]
+    assert bundle.diffusion_cfg.sample_steps == 2
+    assert bundle.distilled['timesteps'] == [999, 250]
     teacher = paths.find(paths.DEFAULT_MODEL).with_suffix('.safetensors')
     assert bundle.distilled['teacher_sha256'] == file_sha256(teacher)
     assert stem.with_suffix('.safetensors').stat().st_size <= 25e6

@@ -132,14 +132,14 @@ def test_the_fast_model_generates_a_clip_when_asked_and_only_then(shipped_bundle
     scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
                          threads=1, fast=(fast, True))
     try:
-        assert scene.fast_steps == 1  # the shipped student's own steps
+        assert scene.fast_steps == 2  # the shipped student's own steps
         level, text = scene.fast_note
         assert level == 'info' and 'takes over below min_sample_steps' in text
         scene.reset(4)
         scene.apply_rebalance(scene.rebalance())
         fast_clip = scene.step({}, 4, fast=True)
         own_clip = scene.step({}, 4)
-        assert (fast_clip['steps'], fast_clip['fast']) == (1, True)
+        assert (fast_clip['steps'], fast_clip['fast']) == (2, True)
         assert (own_clip['steps'], own_clip['fast']) == (4, False)
         assert own_clip['clip_index'] == fast_clip['clip_index'] + 1
     finally:
@@ -187,7 +187,7 @@ def test_the_shipped_student_is_not_taken_for_another_model(shipped_bundle, tmp_
     scene = SceneProcess(str(other), SceneConfig(), seed=0, steps=4, threads=1,
                          fast=(fast, False))
     try:
-        assert scene.fast_steps == 1 and scene.fast_note[0] == 'warn'
+        assert scene.fast_steps == 2 and scene.fast_note[0] == 'warn'
     finally:
         scene.close()
 

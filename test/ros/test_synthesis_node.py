@@ -254,7 +254,7 @@ def test_clips_over_the_budget_at_the_fewest_steps_go_to_the_fast_model(start_no
     assert probe.spin_until(lambda: 'fast_model_steps' in values(), 90.0), diags
     if values()['fast_model_steps'] == '0':
         pytest.skip('the model under test has no distilled student (MCIS_TEST_MODEL)')
-    # 1 ms per clip: every clip is over, one rung down per clip, then the student's 1 step
+    # 1 ms per clip: every clip is over, one rung down per clip, then the student's steps
     assert probe.spin_until(lambda: values().get('fast_model_active') == 'True'
                             and int(values().get('fast_clips', 0)) >= 2, 60.0), values()
     assert values()['sample_steps'] == values()['fast_model_steps']
