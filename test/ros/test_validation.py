@@ -117,10 +117,22 @@ def _raw(name: str, type_: int) -> Parameter:
     return Parameter(name=name, value=ParameterValue(type=type_))
 
 
-def _call(probe, cli, request):
-    future = cli.call_async(request)
-    assert probe.spin_until(future.done, 10.0), 'no answer: the node has exited'
-    return future.result()
+def _call(probe, node, cli, request, tries: int = 3):
+    """
+    Return the answer of a service call; fail if the node exits.
+
+    A call is sent again (up to ``tries`` times) if no answer came in 10 s while the node
+    still runs: under CI load the server can answer before it has discovered the client's
+    reader, and DDS then drops the answer (the requests here are idempotent).
+    """
+    for _ in range(tries):
+        future = cli.call_async(request)
+        if probe.spin_until(future.done, 10.0):
+            return future.result()
+        assert node.running, f'no answer: the node has exited\n{node.output()}'
+        cli.remove_pending_request(future)
+    raise AssertionError(f'no answer in {tries} tries of 10 s while the node runs\n'
+                         f'{node.output()}')
 
 
 @pytest.mark.parametrize('module, params, name', [
@@ -137,17 +149,17 @@ def test_a_parameter_of_an_invalid_type_is_refused_and_the_node_runs(start_node,
                                           f'{base}/set_parameters_atomically')
     for cli in (set_cli, atomic_cli):
         assert probe.spin_until(cli.service_is_ready, TIMEOUT_S), node.output()
-    res = _call(probe, set_cli, SetParameters.Request(parameters=[_raw(name, 11)]))
+    res = _call(probe, node, set_cli, SetParameters.Request(parameters=[_raw(name, 11)]))
     (result,) = res.results
     assert not result.successful
     assert result.reason == f'{name}: invalid parameter type 11 (not a ParameterType)'
-    res = _call(probe, atomic_cli, SetParametersAtomically.Request(
+    res = _call(probe, node, atomic_cli, SetParametersAtomically.Request(
         parameters=[_raw(name, 255), _raw(name, ParameterType.PARAMETER_DOUBLE)]))
     assert not res.result.successful and 'invalid parameter type 255' in res.result.reason
     # A mixed request: the bad one refused, the good one taken; the node still answers.
     good = Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                                      double_value=0.5))
-    res = _call(probe, set_cli, SetParameters.Request(parameters=[_raw(name, 11), good]))
+    res = _call(probe, node, set_cli, SetParameters.Request(parameters=[_raw(name, 11), good]))
     assert [r.successful for r in res.results] == [False, True], res.results
     assert node.running, node.output()
     assert node.stop() == 0
