@@ -267,6 +267,11 @@ def _measures(watch: _Watch, summary: Dict[str, object], resolved, fps: float,
         'underruns': delta('underruns'),
         'clip_compute_ms_p50': float(end.get('clip_compute_ms_p50', 'nan')),
         'clip_compute_ms_p99': float(end.get('clip_compute_ms_p99', 'nan')),
+        # the synthesis node's per-clip protocol besides the step, median ms per clip (its
+        # last 200 clips): the clustering plan, room in the stream buffer, the planner's
+        # decisions, the clip's trajectories going out
+        'clip_wait_ms_p50': {k: float(end.get(f'wait_{k}_ms_p50', 'nan'))
+                             for k in ('plan', 'room', 'decisions', 'trajectories')},
         'joint_state_latency_ms_p50': pct(callback_ms, 50),
         'joint_state_latency_ms_p99': pct(callback_ms, 99),
         'joint_state_delivery_ms_p99': pct(delivery_ms, 99),

@@ -115,6 +115,11 @@ class SynthesisNode(Node):
         self.fatal = False        # the worker stopped on an error
         self.intake = Intake(self, self.stats)  # the parsers of the messages it takes
         self.clip_ms: Deque[float] = deque(maxlen=200)
+        # Where each round of the per-clip protocol spends its time besides the step (ms):
+        # the clustering node's plan, room in the stream's buffer, the planner's decisions,
+        # the clip's trajectories going out (on /diagnostics as wait_<part>_ms_p50).
+        self.wait_ms: Dict[str, Deque[float]] = {
+            k: deque(maxlen=200) for k in ('plan', 'room', 'decisions', 'trajectories')}
         self.rung = Rung(self.params.config.sample_steps)  # steps and model of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
@@ -223,9 +228,15 @@ class SynthesisNode(Node):
 
     def _next_clip(self) -> None:
         """One round of the per-clip protocol and the clip it generates."""
+        t0 = time.perf_counter()
         target, deadline = self._planning_round()
+        t1 = time.perf_counter()
         self._wait_for_room()  # the planner decides meanwhile
+        t2 = time.perf_counter()
         self._await_decisions(target, deadline)
+        t3 = time.perf_counter()
+        for key, a, b in (('plan', t0, t1), ('room', t1, t2), ('decisions', t2, t3)):
+            self.wait_ms[key].append((b - a) * 1000.0)
         if not self.running:
             return
         live = self.params.config
@@ -323,10 +334,12 @@ class SynthesisNode(Node):
         self.stats['clips'] += 1
         # The planner decides on this clip's trajectories: they go out before the next round
         # (within a clip's duration).
-        deadline = time.monotonic() + self.w / self.params.config.fps
+        start = time.monotonic()
+        deadline = start + self.w / self.params.config.fps
         while self.stream.trajectories_sent <= result['clip_index'] and \
                 time.monotonic() < deadline and self.running and self.stream.alive:
             time.sleep(0.005)
+        self.wait_ms['trajectories'].append((time.monotonic() - start) * 1000.0)
 
     def _sync_descriptions(self) -> None:
         """Keep descriptions of the characters of the clips from the playing one on."""
@@ -412,13 +425,15 @@ class SynthesisNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
-        ms = np.array(self.clip_ms) if self.clip_ms else np.zeros(1)
+        ms = np.array(list(self.clip_ms) or [0.0])  # list(): one copy under the GIL
         real, virtual, _ = self.counts
         stream, full = self.stream.counters(), self._capacity()
         values = dict(self.stats, **stream, **self.intake.values(), characters=real,
                       virtual=virtual, at_capacity=full or '',
                       clip_compute_ms_p50=round(float(np.percentile(ms, 50)), 2),
                       clip_compute_ms_p99=round(float(np.percentile(ms, 99)), 2),
+                      **{f'wait_{k}_ms_p50': round(float(np.median(v)), 2) if v else 0.0
+                         for k, v in ((k, list(d)) for k, d in self.wait_ms.items())},
                       next_frame=self.stream.next_frame, worker_alive=self.worker.is_alive(),
                       sample_steps=self.rung.steps, fast_model_active=self.rung.fast,
                       fast_model_steps=self.scene.fast_steps or 0,

@@ -258,6 +258,10 @@ def test_clips_over_the_budget_at_the_fewest_steps_go_to_the_fast_model(start_no
     assert probe.spin_until(lambda: values().get('fast_model_active') == 'True'
                             and int(values().get('fast_clips', 0)) >= 2, 60.0), values()
     assert values()['sample_steps'] == values()['fast_model_steps']
+    # where the per-clip protocol waits: no planner runs, so each round waited for decisions
+    for part in ('plan', 'room', 'decisions', 'trajectories'):
+        assert float(values()[f'wait_{part}_ms_p50']) >= 0.0, part
+    assert float(values()['wait_decisions_ms_p50']) > 0.0
     assert not values()['at_capacity'].startswith('at capacity') or \
         'of the fast model' in values()['at_capacity']
     # without adaptive steps every clip is the model's own at sample_steps again
