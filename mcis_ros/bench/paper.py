@@ -23,16 +23,14 @@ import time
 from typing import Dict, List, Optional
 
 from mcis_ros.bench.markdown import preserved_section
-from mcis_ros.bench.timing import machine
-from mcis_ros.core import paths
+from mcis_ros.bench.timing import machine, shipped_contact_reference
 from mcis_ros.core.errors import UserError
-from mcis_ros.core.evaluation import data_contact_reference, scene_metrics
+from mcis_ros.core.evaluation import scene_metrics
 from mcis_ros.core.interaction.factory import (
     build_scene, FactoryError, make_policy, run_scene)
 from mcis_ros.core.interaction.scene import SceneError
 from mcis_ros.core.metrics import pairwise_hip_distances
 from mcis_ros.core.metrics.density import density_modes, MAX_DIP_RATIO, MIN_PEAK_HEIGHT
-from mcis_ros.core.motion.dataset import load_motion_set, load_split
 from mcis_ros.viz.render import render, RenderConfig
 import numpy as np
 import torch
@@ -74,8 +72,7 @@ def run_paper(out: Path = Path('docs/results.md'), seeds: int = 5, clips: int = 
     torch.set_num_threads(threads)
     t_start = time.time()
     training = planner_training(planner_run) if planner_run else None
-    reference = data_contact_reference(load_motion_set(paths.find(paths.DEFAULT_DATA)),
-                                       load_split(paths.find(paths.DEFAULT_SPLIT)))
+    reference = shipped_contact_reference()
     deep_m = reference['partner_capsule_depth_p95_m']
     seed_list = list(range(seeds))
     methods = {'intergen': ('intergen', 'keep'), 'intergen_dagger': ('space', 'random'),

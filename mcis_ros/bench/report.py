@@ -26,8 +26,8 @@ from mcis_ros.bench.live import live_bench, with_stream_priority
 from mcis_ros.bench.markdown import display_path, md_table, preserved_section
 from mcis_ros.bench.messages import message_timing
 from mcis_ros.bench.timing import (
-    backend_timing, load_model, machine, model_timing, planner_timing, profile_step,
-    quality_at, scene_timing)
+    backend_timing, contact_threshold_m, load_model, machine, model_timing, planner_timing,
+    profile_step, quality_at, scene_timing)
 from mcis_ros.core.config import LiveConfig, sampler_spacing
 from mcis_ros.ros.sched_trace import perf_missing
 import torch
@@ -97,8 +97,10 @@ def run_all(out: Path, live_seconds: int = 30, long_seconds: int = 600, repeats:
     row64 = long_row or next(r for r in live_rows if r['characters'] == 64)
     live_cfg_steps = row64['steps_min'] or row64['sample_steps']
     live_spacing = row64['sample_spacing']
-    q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps, sampler_spacing(live_spacing))
-    q_ref = quality_at(64, 6, 3, 'sequential', 50)
+    deep_m = contact_threshold_m()
+    q_live = quality_at(64, 6, 3, 'batched', live_cfg_steps, sampler_spacing(live_spacing),
+                        deep_threshold_m=deep_m)
+    q_ref = quality_at(64, 6, 3, 'sequential', 50, deep_threshold_m=deep_m)
     profile = profile_step(64)
     img = out.parent / 'img'
     img.mkdir(parents=True, exist_ok=True)

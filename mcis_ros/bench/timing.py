@@ -50,7 +50,8 @@ from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
 from mcis_ros.core.motion.representation import heading_frame
 from mcis_ros.core.motion.urdf import pose_to_joint_positions
 from mcis_ros.core.planner.policy import load_planner, PlannerLoadError
-from mcis_ros.core.sampler.clips import pair_bone_lengths, PairClipSampler, rigid_pairs
+from mcis_ros.core.sampler.clips import (
+    pair_bone_lengths, PairClipSampler, rigid_pairs, run_spacing)
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
@@ -140,7 +141,7 @@ def model_timing(bundle, steps, clips, warmup, spacing=None,
     clip = bundle.clip_cfg
     ms = statistics.median(times)
     steps = int(steps or bundle.diffusion_cfg.sample_steps)
-    spacing = PairClipSampler(bundle, steps=steps, spacing=spacing).spacing_for(steps)
+    spacing = run_spacing(bundle, steps, spacing or bundle.diffusion_cfg.sample_spacing)
     return {'clip_frames': clip.clip_frames, 'prefix_frames': clip.prefix_frames,
             'steps': steps, 'spacing': spacing,
             'ms_per_pair_clip': round(ms, 3),
@@ -374,11 +375,15 @@ QUALITY_KEYS = ('ts', 'hd', 'penetration_rate', 'partner_deep_share', 'nonpartne
                 'partner_close_share', 'settled_partner_distance_mean_m')
 
 
+def shipped_contact_reference() -> Dict[str, object]:
+    """Return the shipped held-out data's partner capsule depths and distances (evaluation)."""
+    return data_contact_reference(load_motion_set(paths.find(paths.DEFAULT_DATA)),
+                                  load_split(paths.find(paths.DEFAULT_SPLIT)))
+
+
 def contact_threshold_m() -> float:
     """Return the data's partner capsule-depth p95 (m), the threshold of the deep shares."""
-    reference = data_contact_reference(load_motion_set(paths.find(paths.DEFAULT_DATA)),
-                                       load_split(paths.find(paths.DEFAULT_SPLIT)))
-    return float(reference['partner_capsule_depth_p95_m'])
+    return float(shipped_contact_reference()['partner_capsule_depth_p95_m'])
 
 
 def quality_at(n: int, clips: int, seeds: int, generation: str, steps,

@@ -710,12 +710,6 @@ class LiveConfig:
     def __post_init__(self):
         check_fields(self)
 
-    @property
-    def fewest_steps(self) -> int:
-        """Return the fewest DDIM steps a clip may get (min_sample_steps while adaptive)."""
-        return min(self.min_sample_steps, self.sample_steps) if self.adaptive_steps \
-            else self.sample_steps
-
     def fast(self, shipped_stem: str) -> Optional[Tuple[str, bool]]:
         """
         Return the fast model as ``(stem, own_only)`` for the scene process, or None.

@@ -267,8 +267,8 @@ class SynthesisNode(Node):
         Fewer steps while clips run over the budget, then the fast model; back up when there
         is room (budget.adapt_rung).
         """
-        rungs = self._ladder(live)
-        if not live.adaptive_steps or not self.clip_ms:
+        rungs = self._ladder(live)  # one rung without adaptive steps
+        if not self.clip_ms:
             return rungs[0]
         return adapt_rung(rungs, self.rung, self.clip_ms[-1],
                           live.step_budget * 1000.0 * self.w / live.fps)

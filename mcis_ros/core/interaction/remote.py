@@ -121,18 +121,19 @@ def _fast_sampler(fast: Optional[Tuple[str, bool]], main, model: str,
     try:
         bundle = load_bundle(stem)
         why = student_mismatch(main.bundle, bundle)
-        if why is None:
+        ours = why is None and student_of(
+            bundle, weights_file(model or paths.find(paths.DEFAULT_MODEL)))
+        if why is None and own_only and not ours:
+            return None, ('info', f'fast_model: the shipped student {stem} was distilled from '
+                                  'another model than this one; none is used (set fast_model '
+                                  'to a student of this model: mcis train distill --teacher)')
+        if why is None:  # the denoiser (an ONNX Runtime session) only for a student in use
             sampler = PairClipSampler(bundle, steps=int(bundle.distilled['student_steps']),
                                       spacing=spacing, backend=backend)
     except (CheckpointError, OSError, BackendError, ValueError, KeyError) as exc:
         why = f'{type(exc).__name__}: {exc}'
     if why is not None:
         return None, ('warn', f'fast_model {stem}: not used ({why})')
-    ours = student_of(bundle, weights_file(model or paths.find(paths.DEFAULT_MODEL)))
-    if own_only and not ours:
-        return None, ('info', f'fast_model: the shipped student {stem} was distilled from '
-                              'another model than this one; none is used (set fast_model to '
-                              'a student of this model: mcis train distill --teacher)')
     return sampler, ('info' if ours else 'warn',
                      f'fast model {stem} ({sampler.steps} DDIM steps) takes over below '
                      'min_sample_steps while clips run over the budget'

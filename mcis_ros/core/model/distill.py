@@ -44,7 +44,7 @@ from mcis_ros.core.config import DistillConfig, LossConfig, to_dict
 from mcis_ros.core.model.checkpoint import file_sha256, ModelBundle, save_bundle
 from mcis_ros.core.model.losses import training_loss
 from mcis_ros.core.model.train import (
-    ema_update, lr_at, observation_mask, optimizer_state, restore_optimizer)
+    ema_update, lr_at, observation_mask, optimizer_state, restore_optimizer, run_iterations)
 from mcis_ros.core.motion.dataset import MotionSet, WindowSampler
 from mcis_ros.core.sampler.ddim import sample
 from mcis_ros.core.sampler.schedule import ddim_step, NoiseSchedule
@@ -323,6 +323,14 @@ class Distiller:
         return ModelBundle(model, t.model_cfg, diffusion, t.clip_cfg, t.normalizer,
                            t.data_version, info, distilled)
 
+    def _validate_row(self) -> Dict[str, float]:
+        self.val_mse_last = self.validate()
+        return {'val_mse': self.val_mse_last}
+
+    def _extra_row(self) -> Dict[str, float]:
+        return {'teacher_seconds': round(self.teacher_s, 1),
+                'targets_made': self.chunks_made * self.cfg.chunk_size}
+
     def run(self, resume: bool = True, progress: bool = True,
             on_log: Optional[Callable[[Dict[str, float]], None]] = None) -> ModelBundle:
         """Distil to ``train.iterations`` (resuming if asked) and write ``<run>/model``."""
@@ -347,42 +355,8 @@ class Distiller:
                 writer.writerow({'iteration': 0, 'seconds': 0.0, 'teacher_seconds': 0.0,
                                  'val_mse': self.val_mse_start, 'targets_made': 0})
                 fh.flush()
-            bar = None
-            if progress:
-                from tqdm import tqdm
-                bar = tqdm(total=tcfg.iterations, initial=self.iteration, unit='it',
-                           dynamic_ncols=True)
-            acc: Dict[str, List[float]] = {}
-            t_last = time.perf_counter()
-            while self.iteration < tcfg.iterations:
-                terms = self.step()
-                for k, v in terms.items():
-                    acc.setdefault(k, []).append(v)
-                now = time.perf_counter()
-                self.elapsed_s += now - t_last
-                t_last = now
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(mse=f'{terms["mse"]:.4f}')
-                it = self.iteration
-                if it % tcfg.log_every == 0 or it == tcfg.iterations:
-                    row = {k: float(np.mean(v)) for k, v in acc.items()}
-                    row.update(iteration=it, seconds=round(self.elapsed_s, 1), lr=terms['lr'],
-                               teacher_seconds=round(self.teacher_s, 1),
-                               targets_made=self.chunks_made * self.cfg.chunk_size)
-                    if it % tcfg.val_every == 0 or it == tcfg.iterations:
-                        row['val_mse'] = self.val_mse_last = self.validate()
-                        t_last = time.perf_counter()  # validation is not training time
-                    writer.writerow(row)
-                    fh.flush()
-                    acc = {}
-                    if on_log:
-                        on_log(row)
-                if it % tcfg.checkpoint_every == 0 or it == tcfg.iterations:
-                    self.save_state()
-                    t_last = time.perf_counter()
-            if bar is not None:
-                bar.close()
+            run_iterations(self, tcfg, writer, fh, 'mse', self._validate_row, self._extra_row,
+                           progress=progress, on_log=on_log)
         bundle = self.bundle()
         save_bundle(bundle, self.out_dir / 'model')
         plot_distill_log(log_path, self.out_dir / 'loss.png')

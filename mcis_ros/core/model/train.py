@@ -118,6 +118,57 @@ def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> No
             pe.mul_(decay).add_(pm.detach(), alpha=1.0 - decay)
 
 
+def run_iterations(run, tcfg: TrainConfig, writer: csv.DictWriter, fh, postfix: str,
+                   validate: Callable[[], Dict[str, float]],
+                   extra: Callable[[], Dict[str, float]] = dict, progress: bool = True,
+                   on_log: Optional[Callable[[Dict[str, float]], None]] = None) -> None:
+    """
+    Step a resumable run to ``tcfg.iterations``: log rows, validation and checkpoints.
+
+    The loop of :class:`Trainer` and of the distillation run (``distill.Distiller``).
+    ``run`` has ``iteration``, ``elapsed_s`` (training seconds), ``step()`` (returns the
+    terms, ``lr`` and ``postfix`` among them) and ``save_state()``. Every ``log_every``
+    iterations (and at the end) a row of the terms' means, ``iteration``, ``seconds``, ``lr``
+    and ``extra()`` goes to ``writer`` (``fh`` flushed, ``on_log`` called), with
+    ``validate()``'s values every ``val_every``; a checkpoint every ``checkpoint_every``.
+    Neither validation nor checkpoints count as training seconds.
+    """
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=tcfg.iterations, initial=run.iteration, unit='it', dynamic_ncols=True)
+    acc: Dict[str, List[float]] = {}
+    t_last = time.perf_counter()
+    while run.iteration < tcfg.iterations:
+        terms = run.step()
+        for k, v in terms.items():
+            acc.setdefault(k, []).append(v)
+        now = time.perf_counter()
+        run.elapsed_s += now - t_last
+        t_last = now
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(**{postfix: f'{terms[postfix]:.4f}'})
+        it = run.iteration
+        if it % tcfg.log_every == 0 or it == tcfg.iterations:
+            row = {k: float(np.mean(v)) for k, v in acc.items()}
+            row.update(iteration=it, seconds=round(run.elapsed_s, 1), lr=terms['lr'],
+                       **extra())
+            if it % tcfg.val_every == 0 or it == tcfg.iterations:
+                row.update(validate())
+                t_last = time.perf_counter()
+            writer.writerow(row)
+            fh.flush()
+            acc = {}
+            if on_log:
+                on_log(row)
+        if it % tcfg.checkpoint_every == 0 or it == tcfg.iterations:
+            run.save_state()
+            t_last = time.perf_counter()
+    if bar is not None:
+        bar.close()
+
+
 class Trainer:
     """One training run; call :meth:`run`."""
 
@@ -265,39 +316,9 @@ class Trainer:
             writer = csv.DictWriter(fh, fieldnames=LOG_FIELDS, extrasaction='ignore')
             if new_log:
                 writer.writeheader()
-            bar = None
-            if progress:
-                from tqdm import tqdm
-                bar = tqdm(total=tcfg.iterations, initial=self.iteration, unit='it',
-                           dynamic_ncols=True)
-            acc: Dict[str, List[float]] = {}
-            t_last = time.perf_counter()
-            while self.iteration < tcfg.iterations:
-                terms = self.step()
-                for k, v in terms.items():
-                    acc.setdefault(k, []).append(v)
-                now = time.perf_counter()
-                self.elapsed_s += now - t_last
-                t_last = now
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(loss=f'{terms["loss"]:.4f}')
-                it = self.iteration
-                if it % tcfg.log_every == 0 or it == tcfg.iterations:
-                    row = {k: float(np.mean(v)) for k, v in acc.items()}
-                    row.update(iteration=it, seconds=round(self.elapsed_s, 1), lr=terms['lr'])
-                    if it % tcfg.val_every == 0 or it == tcfg.iterations:
-                        row['val_loss'] = self.validate()
-                    writer.writerow(row)
-                    fh.flush()
-                    acc = {}
-                    if on_log:
-                        on_log(row)
-                if it % tcfg.checkpoint_every == 0 or it == tcfg.iterations:
-                    self.save_state()
-                    t_last = time.perf_counter()
-            if bar is not None:
-                bar.close()
+            run_iterations(self, tcfg, writer, fh, 'loss',
+                           lambda: {'val_loss': self.validate()}, progress=progress,
+                           on_log=on_log)
         bundle = self.bundle()
         save_bundle(bundle, self.out_dir / 'model')
         plot_log(log_path, self.out_dir / 'loss.png')

@@ -59,6 +59,14 @@ class ClipContext:
     steps: int                 # DDIM steps of this run (the guidance is scaled for them)
 
 
+def run_spacing(bundle: ModelBundle, steps: int, spacing: str) -> str:
+    """Return the spacing a run of ``steps`` steps asked for ``spacing`` uses (spacing_for)."""
+    distilled = bundle.distilled
+    if distilled and int(steps) == int(distilled.get('student_steps', -1)):
+        return str(distilled.get('spacing', spacing))
+    return spacing
+
+
 class PairClipSampler:
     """Generate clips for batches of pairs with a trained model bundle."""
 
@@ -101,10 +109,7 @@ class PairClipSampler:
         weights were trained at the timesteps of its distillation spacing (for one step, t =
         999 with quadratic or trailing, where leading would give t = 0), so that spacing.
         """
-        distilled = self.bundle.distilled
-        if distilled and int(steps) == int(distilled.get('student_steps', -1)):
-            return str(distilled.get('spacing', self.spacing))
-        return self.spacing
+        return run_spacing(self.bundle, steps, self.spacing)
 
     def steps_for(self, steps: Optional[int]) -> int:
         """Return the DDIM steps a call with ``steps`` runs (None: the default)."""
