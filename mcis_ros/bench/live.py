@@ -187,7 +187,8 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         # of streaming; the watch drops it then).
         if topic.endswith('/joint_states'):
             return topic.split('/')[-2] == 'c0'
-        return not topic.endswith(('/trajectory', '/markers', '/robot_description'))
+        return not topic.endswith(('/trajectory', '/markers', '/robot_description',
+                                   '/clip_roots'))
 
     with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
         overrides_file = scene_runner.write_overrides(overrides, namespace, Path(tmp), resolved)
@@ -269,9 +270,9 @@ def _measures(watch: _Watch, summary: Dict[str, object], resolved, fps: float,
         'clip_compute_ms_p99': float(end.get('clip_compute_ms_p99', 'nan')),
         # the synthesis node's per-clip protocol besides the step, median ms per clip (its
         # last 200 clips): the clustering plan, room in the stream buffer, the planner's
-        # decisions, the clip's trajectories going out
+        # decisions, the clip's root tracks going out (clip_roots, the planner's input)
         'clip_wait_ms_p50': {k: float(end.get(f'wait_{k}_ms_p50', 'nan'))
-                             for k in ('plan', 'room', 'decisions', 'trajectories')},
+                             for k in ('plan', 'room', 'decisions', 'roots')},
         'joint_state_latency_ms_p50': pct(callback_ms, 50),
         'joint_state_latency_ms_p99': pct(callback_ms, 99),
         'joint_state_delivery_ms_p99': pct(delivery_ms, 99),

@@ -16,13 +16,12 @@
 The planner node: decides a pairing for every 4-character cluster, once per clip.
 
 Step 4 of the per-clip loop in docs/ros_interfaces.md. For each plan on the latched
-``clusters`` topic (``clip`` = n) the node holds the last clip of every cluster member, from
-``characters/<id>/trajectory`` (real) or ``virtual/<id>/trajectory`` (virtual) — subscriptions
-are created and destroyed as cluster membership changes (a ``CharacterRegistry``,
-mcis_ros/ros/registry.py). Which members are virtual comes from ``scene_state`` and the plan's
-spawned groups (an unknown id counts as real). A cluster is decided once all four members
-hold a trajectory of the same, newest clip (same ``header.stamp``) that is newer than the clip
-used for the previous plan:
+``clusters`` topic (``clip`` = n) the node holds the last clip of every cluster member: the
+root tracks of ``clip_roots`` (one ``MultiDOFJointTrajectory`` per clip with every
+character's pelvis pose, real and virtual; mcis_ros/ros/roots.py), read from its CDR bytes.
+One subscription whatever the scene's size, so joins and leaves create and destroy nothing
+here. A cluster is decided once all four members hold the same, newest clip (same
+``header.stamp``) that is newer than the clip used for the previous plan:
 
 - ``learned``: ``LearnedPlanner.decide`` on the members' pelvis tracks (the shipped planner
   unless ``planner`` names one; the node does not start without a planner file);
@@ -36,13 +35,12 @@ message is parsed strictly (``wire.py``; a plan must also be decidable, :func:`p
 a plan far ahead of the last ``scene_state`` is dropped, one a few clips behind the current
 plan is stale, one far behind becomes the reference (docs/ros_interfaces.md, Validation).
 ``/diagnostics`` reports decisions per clip, the act time per cluster (the learned policy's
-pelvis tracks are taken as each trajectory arrives, off the plan -> decision path), members
-missing at the timeout and bad messages.
+pelvis tracks are taken as each clip_roots message arrives, off the plan -> decision path,
+``roots_ms_p50``), members missing at the timeout and bad messages.
 """
 
 from collections import deque
 from dataclasses import dataclass
-import functools
 import time
 from typing import Deque, Dict, FrozenSet, List, Optional, Sequence
 
@@ -51,18 +49,17 @@ from mcis_ros.core.config import PlannerNodeConfig
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.clustering import pairing_index
 from mcis_ros.core.interaction.wire import MessageError
-from mcis_ros.core.motion.urdf import pelvis_track
 from mcis_ros.core.planner.policy import load_learned
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.registry import CharacterRegistry
+from mcis_ros.ros.roots import clip_roots_from_cdr
 from mcis_ros.ros.spin import run_node
 import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 # A plan at most this many clips behind the current one is stale (dropped); farther behind, it
 # is taken (the clip counter restarted, or the current plan came from far ahead).
@@ -80,21 +77,6 @@ class _Track:
     heading: Optional[np.ndarray] = None     # (F,) rad
 
 
-class _Member:
-    """The trajectory subscription of one cluster member."""
-
-    def __init__(self, node: 'PlannerNode', cid: str, virtual: bool):
-        self.node = node
-        self.topic = topics.character(cid, 'trajectory', virtual)
-        self.sub = node.create_subscription(
-            JointTrajectory, self.topic, functools.partial(node._on_trajectory, cid, self),
-            qos.events(2), event_callbacks=qos.quiet_subscription())
-
-    def close(self) -> None:
-        self.node.destroy_subscription(self.sub)
-        self.node.tracks.pop(self.topic, None)
-
-
 def check_plan(plan: RebalancePlan) -> None:
     """Raise ValueError unless every cluster is four distinct ids forming two plan groups."""
     for k, members in plan.clusters.items():
@@ -110,24 +92,6 @@ def parse_plan(text: str) -> RebalancePlan:
     return plan
 
 
-def track_of(msg: JointTrajectory, pelvis: bool = False) -> _Track:
-    """Return a trajectory's clip (with its pelvis track if asked); ValueError if malformed."""
-    if len(msg.joint_names) != conv.NUM_JOINT_STATES or len(msg.points) < 2:
-        raise ValueError(f'need {conv.NUM_JOINT_STATES} joints and >= 2 points, got '
-                         f'{len(msg.joint_names)} joints, {len(msg.points)} points')
-    values = conv.trajectory_values(msg)  # ValueError if the points are ragged
-    if values.shape[1] != conv.NUM_JOINT_STATES or not np.isfinite(values).all():
-        raise ValueError('trajectory points need 69 finite positions each')
-    dt_ns = conv.time_ns(msg.points[1].time_from_start) - \
-        conv.time_ns(msg.points[0].time_from_start)
-    if dt_ns <= 0:
-        raise ValueError('trajectory points must be increasing in time_from_start')
-    track = _Track(conv.time_ns(msg.header.stamp), len(values), conv.NS_PER_S / dt_ns)
-    if pelvis:
-        track.pelvis_xz, track.heading = pelvis_track(values)
-    return track
-
-
 class PlannerNode(Node):
     """See the module docstring."""
 
@@ -140,10 +104,7 @@ class PlannerNode(Node):
             'pass -p planner:=<stem>, or use -p policy:=random or -p policy:=keep')) \
             if cfg.policy == 'learned' else None
         self.rng = np.random.default_rng(cfg.seed)
-        self.virtual: Dict[str, bool] = {}
-        self.members = CharacterRegistry(     # member -> its trajectory subscription
-            lambda cid, virtual: _Member(self, cid, virtual))
-        self.tracks: Dict[str, _Track] = {}     # topic -> last clip received
+        self.tracks: Dict[str, _Track] = {}     # id -> its clip of the last clip_roots
         self.newest_ns = -1                     # newest clip stamp received
         self.floor_ns = -1                      # clip stamp used for the previous plan
         self.used_ns = -1                       # clip stamp used for the current plan
@@ -157,26 +118,23 @@ class PlannerNode(Node):
         self.intake = Intake(self, self.stats)
         self.last = {'clip': -1, 'clusters': 0, 'decisions': 0, 'missing': 0}
         self.act_ms: Deque[float] = deque(maxlen=500)
-        self.track_ms: Deque[float] = deque(maxlen=500)
+        self.roots_ms: Deque[float] = deque(maxlen=500)
         self.decision_pub = self.create_publisher(String, topics.DECISIONS, qos.events())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(String, topics.SCENE_STATE, self._on_scene_state, qos.events())
         self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
+        self.create_subscription(MultiDOFJointTrajectory, topics.CLIP_ROOTS, self._on_roots,
+                                 qos.events(2), raw=True)
         self.wait_timer = self.create_timer(cfg.decision_wait_s, self._on_wait_over)
         self.wait_timer.cancel()
         self.create_timer(1.0, self._diagnostics)
 
     # ------------------------------------------------------------------ inputs
     def _on_scene_state(self, msg: String) -> None:
-        """Learn which characters are virtual (the plan does not say)."""
+        """Learn the scene's clip (a plan far ahead of it is refused)."""
         snap = self.intake.parse(SceneSnapshot.from_json, msg.data, 'scene_state message')
-        if snap is None:
-            return
-        self.virtual = {c: s.virtual for c, s in snap.characters.items()}
-        self.scene_clip = snap.clip
-        if self.plan is not None:
-            self._mark_spawned(self.plan)
-            self._sync_subscriptions()
+        if snap is not None:
+            self.scene_clip = snap.clip
 
     def _on_clusters(self, msg: String) -> None:
         plan = self.intake.parse(parse_plan, msg.data, 'clusters message')
@@ -200,8 +158,6 @@ class PlannerNode(Node):
         self.pending = dict(plan.clusters)
         self.decided = {}
         self.used_ns = -1
-        self._mark_spawned(plan)
-        self._sync_subscriptions()
         if self.learned is not None:
             live = {frozenset(m) for m in plan.clusters.values()}
             for key in [k for k in self.learned.memory if k not in live]:
@@ -209,38 +165,28 @@ class PlannerNode(Node):
         self.wait_timer.reset()
         self._try_decide()
 
-    def _on_trajectory(self, cid: str, member: _Member, msg: JointTrajectory) -> None:
-        if self.members.get(cid) is not member:
-            return  # destroyed in the meantime
-        topic = member.topic
+    def _on_roots(self, data: bytes) -> None:
         t0 = time.perf_counter()
         try:
-            # The learned policy's features are taken here, off the plan -> decision path.
-            track = track_of(msg, pelvis=self.learned is not None)
+            roots = clip_roots_from_cdr(data)
         except ValueError as exc:
-            self.intake.drop(f'trajectory message on {topic}', exc, 'trajectory')
+            self.intake.drop(f'{topics.CLIP_ROOTS} message', exc)
             return
-        self.track_ms.append((time.perf_counter() - t0) * 1000.0)
-        self.tracks[topic] = track
-        self.newest_ns = max(self.newest_ns, track.stamp_ns)
+        # The learned policy's features are taken here, off the plan -> decision path.
+        frames = roots.poses.shape[1]
+        if self.learned is not None:
+            self.tracks = {c: _Track(roots.stamp_ns, frames, roots.fps, xz, hd)
+                           for c, (xz, hd) in roots.tracks().items()}
+        else:
+            self.tracks = {c: _Track(roots.stamp_ns, frames, roots.fps) for c in roots.ids}
+        self.roots_ms.append((time.perf_counter() - t0) * 1000.0)
+        self.newest_ns = max(self.newest_ns, roots.stamp_ns)
         if self.pending:
             self._try_decide()
 
-    # ------------------------------------------------------------------ subscriptions
-    def _mark_spawned(self, plan: RebalancePlan) -> None:
-        for group, _ in plan.spawn:
-            for c in group:
-                self.virtual[c] = True
-
-    def _sync_subscriptions(self) -> None:
-        """Subscribe to the trajectories of the plan's cluster members, and only those."""
-        self.members.sync({c: self.virtual.get(c, False)
-                           for m in self.plan.clusters.values() for c in m})
-
     def _track(self, member: str) -> Optional[_Track]:
-        """Return the last clip received from ``member``'s trajectory topic, if any."""
-        sub = self.members.get(member)
-        return None if sub is None else self.tracks.get(sub.topic)
+        """Return ``member``'s clip in the last clip_roots message, if it had one."""
+        return self.tracks.get(member)
 
     # ------------------------------------------------------------------ decisions
     def _clip_of(self, members: Sequence[str]) -> Optional[List[_Track]]:
@@ -308,16 +254,16 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
         ms = np.array(self.act_ms) if self.act_ms else np.zeros(1)
-        track_ms = np.array(self.track_ms) if self.track_ms else np.zeros(1)
+        roots_ms = np.array(self.roots_ms) if self.roots_ms else np.zeros(1)
         values = dict(self.stats, **self.intake.values(), policy=self.policy,
                       clip=self.last['clip'],
                       scene_clip=-1 if self.scene_clip is None else self.scene_clip,
                       clusters=self.last['clusters'], decisions_last=self.last['decisions'],
-                      missing_last=self.last['missing'], subscriptions=len(self.members),
+                      missing_last=self.last['missing'],
                       act_ms_p50=round(float(np.percentile(ms, 50)), 3),
                       act_ms_p99=round(float(np.percentile(ms, 99)), 3),
                       act_ms_max=round(float(ms.max()), 3),
-                      trajectory_ms_p50=round(float(np.percentile(track_ms, 50)), 3))
+                      roots_ms_p50=round(float(np.percentile(roots_ms, 50)), 3))
         undecided = self.last['clusters'] - self.last['decisions']
         self.diag_pub.publish(conv.diagnostics(
             self.get_clock().now().to_msg(), 'planner', 'warn' if undecided else 'ok',

@@ -22,7 +22,8 @@ generates each clip and sends its joint values straight to the stream process
 (mcis_ros/ros/stream.py, its own ROS node ``<name>_stream``) over a pipe this node creates,
 and the stream process publishes everything on the frame grid: every real character's
 ``sensor_msgs/JointState`` when its frame is due (a frame that is due but not generated is an
-underrun: counted, the schedule waits), the tracked list and each clip's trajectories. This
+underrun: counted, the schedule waits), the tracked list, each clip's root tracks and its
+trajectories. This
 node only gets each clip's metadata back; it publishes the latched per-character
 ``robot_description``, the scene state and (as a fallback) the clusters, and answers the join
 and leave services, which take effect from the next generated clip.
@@ -117,9 +118,9 @@ class SynthesisNode(Node):
         self.clip_ms: Deque[float] = deque(maxlen=200)
         # Where each round of the per-clip protocol spends its time besides the step (ms):
         # the clustering node's plan, room in the stream's buffer, the planner's decisions,
-        # the clip's trajectories going out (on /diagnostics as wait_<part>_ms_p50).
+        # the clip's root tracks going out (on /diagnostics as wait_<part>_ms_p50).
         self.wait_ms: Dict[str, Deque[float]] = {
-            k: deque(maxlen=200) for k in ('plan', 'room', 'decisions', 'trajectories')}
+            k: deque(maxlen=200) for k in ('plan', 'room', 'decisions', 'roots')}
         self.rung = Rung(self.params.config.sample_steps)  # steps and model of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
@@ -332,14 +333,17 @@ class SynthesisNode(Node):
                                    int(result['frames']), virtual))
         self._sync_descriptions()
         self.stats['clips'] += 1
-        # The planner decides on this clip's trajectories: they go out before the next round
-        # (within a clip's duration).
+        # The planner decides on this clip's root tracks (clip_roots, which the stream
+        # publishes as the clip arrives): they are out before the next round (within a clip's
+        # duration). The per-character trajectories follow, paced, while the next clip is
+        # made; the previous clip's are all out first, so they never fall a clip behind.
         start = time.monotonic()
         deadline = start + self.w / self.params.config.fps
-        while self.stream.trajectories_sent <= result['clip_index'] and \
+        index = int(result['clip_index'])
+        while (self.stream.roots_sent <= index or self.stream.trajectories_sent < index) and \
                 time.monotonic() < deadline and self.running and self.stream.alive:
-            time.sleep(0.005)
-        self.wait_ms['trajectories'].append((time.monotonic() - start) * 1000.0)
+            time.sleep(0.002)
+        self.wait_ms['roots'].append((time.monotonic() - start) * 1000.0)
 
     def _sync_descriptions(self) -> None:
         """Keep descriptions of the characters of the clips from the playing one on."""

@@ -25,6 +25,9 @@ resumed from a resume file) and publishes, in one thread:
 
 - at each due frame, every real character's ``sensor_msgs/JointState`` stamped with the due
   time, and the tracked list at each clip change;
+- each clip's root tracks (``clip_roots``, every character's pelvis pose over the clip in one
+  ``MultiDOFJointTrajectory``, mcis_ros/ros/roots.py), as the clip arrives: what the planner
+  decides on;
 - each clip's per-character ``JointTrajectory`` (``characters/<id>/trajectory``, virtual
   ones on ``virtual/<id>/trajectory`` when ``publish_virtual``), stamped with the clip's first
   due time, ``TRAJECTORY_BURST`` at a time with ``TRAJECTORY_PAUSE_NS`` between bursts and
@@ -62,17 +65,18 @@ from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts,
     set_fifo, start_child, stop_child
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
+from mcis_ros.ros.roots import clip_roots_bytes, root_poses
 from mcis_ros.ros.serialized import CharacterMessages
 import numpy as np
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 # Slots of the shared int64 array (written by the child, read by the node).
 NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, FIFO, \
-    YIELDS, HOLDS, SENT, N_SLOTS = range(12)
+    YIELDS, HOLDS, SENT, ROOTS_SENT, N_SLOTS = range(13)
 
 # Per-clip trajectories go out this many back to back, then a pause: a burst of every
 # character's ~35 KB clip at once overflows Fast DDS's shared-memory segment under load, and
@@ -169,6 +173,8 @@ class _Streamer:
         self.yield_ahead = 0
         self.resume_ns: Optional[int] = None  # set while the generation process is stopped
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
+        self.roots_pub = node.create_publisher(MultiDOFJointTrajectory, topics.CLIP_ROOTS,
+                                               qos.events(2))
 
     # ------------------------------------------------------------------ inputs
     def take(self, message) -> bool:
@@ -210,6 +216,7 @@ class _Streamer:
         self.buffer.append(entry)
         self._sync()
         start_ns = self.clock.due_ns(entry.start)
+        self._publish_roots(clip, start_ns, settings.frame_id)
         for cid, values in clip.values.items():
             if settings.publish_virtual or not entry.virtual[cid]:
                 self.pending.append((cid, entry.virtual[cid], values, start_ns,
@@ -217,6 +224,14 @@ class _Streamer:
         self.last_clip = entry.index
         self._count_sent()
         self._check_yield_pid()
+
+    def _publish_roots(self, clip: ClipValues, start_ns: int, frame_id: str) -> None:
+        """Publish the clip's root tracks at once (one message; the planner's input)."""
+        if clip.values:
+            ids = list(clip.values)
+            poses = root_poses(np.stack([clip.values[c] for c in ids]))
+            self.roots_pub.publish(clip_roots_bytes(ids, poses, start_ns, self.fps, frame_id))
+        self.shared[ROOTS_SENT] = int(clip.index) + 1
 
     def _count_sent(self) -> None:
         """Tell the node up to which clip every trajectory is out (it waits for them)."""
@@ -500,6 +515,11 @@ class StreamProcess:
     def trajectories_sent(self) -> int:
         """Return the index of the last clip whose trajectories are all published, plus one."""
         return int(self.shared[SENT])
+
+    @property
+    def roots_sent(self) -> int:
+        """Return the index of the last clip whose clip_roots message is published, plus one."""
+        return int(self.shared[ROOTS_SENT])
 
     @property
     def t0_ns(self) -> Optional[int]:

@@ -18,6 +18,7 @@
 TRACKED = 'characters/tracked'
 SCENE_STATE = 'scene_state'
 CLUSTERS = 'clusters'
+CLIP_ROOTS = 'clip_roots'
 DECISIONS = 'decisions'
 MARKERS = 'markers'
 ADD_CHARACTER = 'add_character'

@@ -62,7 +62,9 @@ def test_a_burst_of_joins_and_leaves_leaves_the_graph_as_it_was(start_node, prob
     assert probe.spin_until(settled, 30.0), (graph(), report())
     probe.spin_for(2.0)
     base = graph()
-    assert base['nodes']['planner']['subscriptions'] >= len(base_ids), base
+    # Per-character endpoints to tear down: the visualizer's subscriptions (the planner has
+    # the same few whatever the scene: clip_roots carries every character).
+    assert base['nodes']['visualizer']['subscriptions'] >= len(base_ids), base
 
     add = Client(probe, topics.ADD_CHARACTER)
     remove = Client(probe, topics.REMOVE_CHARACTER)

@@ -108,7 +108,8 @@ def test_loop_clusters_decides_and_regroups(start_node, probe):
     decided = {json.loads(m.data)['clip'] for m in decisions if json.loads(m.data)['decisions']}
     assert decided & set(window), (sorted(decided), window)
     p = diags['mcis: planner']
-    assert p['policy'] == 'random' and int(p['subscriptions']) == 8, p
+    assert p['policy'] == 'random' and p['bad_messages'] == '0', p
+    assert float(p['roots_ms_p50']) > 0.0, p  # decided on the stream's clip_roots
     c = diags['mcis: clustering']
     assert (c['clusters'], c['characters'], c['virtual'], c['bad_messages']) == \
         ('2', '8', '2', '0'), c

@@ -35,6 +35,7 @@ from mcap.reader import make_reader
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros.recorder import McapRecorder
+from mcis_ros.ros.roots import clip_roots_message
 import numpy as np
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
@@ -111,6 +112,9 @@ def _one_of_each(path) -> Dict[str, int]:
         'sensor_msgs/msg/JointState': conv.joint_state(names, values, 5, 'world'),
         'trajectory_msgs/msg/JointTrajectory': conv.joint_trajectory(
             names, np.stack([values, values]), 7, 30.0, 'world'),
+        'trajectory_msgs/msg/MultiDOFJointTrajectory': clip_roots_message(
+            ['c0', 'v1'], np.tile([1.0, 2.0, 0.9, 0.0, 0.0, 0.6, 0.8], (2, 3, 1)), 9, 30.0,
+            'world'),
         'std_msgs/msg/String': String(data='c0 c1'),
         'visualization_msgs/msg/MarkerArray': MarkerArray(markers=[marker]),
         'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray(status=[DiagnosticStatus(

@@ -13,11 +13,11 @@
 # limitations under the License.
 
 """
-The planner node over real DDS: plans and trajectories in, one decision message per plan out.
+The planner node over real DDS: plans and clip roots in, one decision message per plan out.
 
-Trajectories are hand-made from the shipped salsa data: data positions -> 69 joint values
-(``urdf.positions_to_joint_positions``) -> ``JointTrajectory`` (``conversions``), one clip of
-30 frames per character, all members of a clip with the same ``header.stamp``.
+Clips are hand-made from the shipped salsa data: data positions -> 69 joint values
+(``urdf.positions_to_joint_positions``) -> root poses -> one ``clip_roots`` message
+(``roots.clip_roots_bytes``, as the stream process publishes it) of 30 frames per clip.
 """
 
 import dataclasses
@@ -29,16 +29,16 @@ from mcis_ros.core.interaction.balance import (
     CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
 from mcis_ros.core.interaction.clustering import pairing_index
 from mcis_ros.core.motion.dataset import load_motion_set
-from mcis_ros.core.motion.urdf import (
-    joint_state_names, pelvis_track, positions_to_joint_positions)
+from mcis_ros.core.motion.urdf import pelvis_track, positions_to_joint_positions
 from mcis_ros.core.planner import features
 from mcis_ros.core.planner.policy import load_planner, MlpActor, save_planner
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.roots import clip_roots_bytes, clip_roots_message, root_poses
 import numpy as np
 import pytest
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 pytestmark = pytest.mark.ros
 
@@ -75,18 +75,18 @@ def first_plan(clip: int = 5) -> RebalancePlan:
 
 class Feeder:
     """
-    Publish plans and member trajectories from the probe, as synthesis and clustering would.
+    Publish plans and clip roots from the probe, as synthesis, its stream and clustering would.
 
-    The planner subscribes to a member's trajectory only when a plan names it, so (as in the
-    live loop) the first plan of new members goes undecided: ``prime`` publishes it and
-    waits for its (empty) decisions; the clip published next is used for the next plan.
+    The first plan comes before any clip (as in the live loop, it goes undecided): ``prime``
+    publishes a plan and waits for its (empty) decisions.
     """
 
     def __init__(self, probe, clips):
         self.probe = probe
         self.clips = clips
         self.plan_pub = probe.node.create_publisher(String, topics.CLUSTERS, qos.latched())
-        self.pubs = {}
+        self.roots_pub = probe.node.create_publisher(MultiDOFJointTrajectory, topics.CLIP_ROOTS,
+                                                     qos.events(2))
         self.decisions = probe.collect(String, topics.DECISIONS, qos.events())
         self.virtual = set()
 
@@ -95,33 +95,21 @@ class Feeder:
         self.plan_pub.publish(String(data=plan.to_json()))
 
     def prime(self, plan: RebalancePlan) -> None:
-        """Publish ``plan`` for new members; wait until they are followed and it timed out."""
+        """Publish ``plan``; wait until it timed out undecided (its members hold no new clip)."""
         self.plan(plan)
-        assert self.probe.spin_until(
-            lambda: all(self.probe.subscribers(self.topic(c)) == [PLANNER]
-                        for c in members_of(plan)), TIMEOUT_S)
         assert self.decision(plan.clip)['decisions'] == {}
 
-    def topic(self, cid: str) -> str:
-        return topics.character(cid, 'trajectory', cid in self.virtual)
-
-    def publisher(self, cid: str):
-        topic = self.topic(cid)
-        if topic not in self.pubs:
-            self.pubs[topic] = self.probe.node.create_publisher(JointTrajectory, topic,
-                                                                qos.events(2))
-        return self.pubs[topic]
+    def publish(self, data) -> None:
+        """Publish one clip_roots message (bytes or a message) once the planner is matched."""
+        assert self.probe.spin_until(lambda: self.roots_pub.get_subscription_count() >= 1,
+                                     TIMEOUT_S)
+        self.roots_pub.publish(data)
+        self.probe.spin_for(0.2)
 
     def trajectories(self, members, k: int, stamp_ns: int) -> None:
-        """Publish clip ``k`` of ``members`` (once each has matched the planner), let it land."""
-        pubs = [self.publisher(c) for c in members]
-        assert self.probe.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs),
-                                     TIMEOUT_S), [self.topic(c) for c in members]
-        for c, pub in zip(members, pubs):
-            pub.publish(conv.joint_trajectory(joint_state_names(f'{c}/'),
-                                              self.clips(data_index(c), k), stamp_ns, FPS,
-                                              'world'))
-        self.probe.spin_for(0.2)
+        """Publish clip ``k`` of ``members`` in one clip_roots message, let it land."""
+        poses = np.stack([root_poses(self.clips(data_index(c), k)) for c in members])
+        self.publish(clip_roots_bytes(list(members), poses, stamp_ns, FPS, 'world'))
 
     def decision(self, clip: int, timeout: float = TIMEOUT_S) -> dict:
         """Return the (only) decisions message for ``clip``."""
@@ -156,9 +144,10 @@ def test_random_policy_follows_cluster_membership(start_node, probe, clips):
     plan = first_plan(4)
     virtual = sorted(c for g, _ in plan.spawn for c in g)
     feed.prime(plan)
-    # Virtual members are followed on virtual/<id>/trajectory, never on characters/<id>/.
-    assert all(probe.subscribers(topics.character(c, 'trajectory')) == [] for c in virtual)
-    assert all(probe.subscribers(f'virtual/{c}/trajectory') == [PLANNER] for c in virtual)
+    # One subscription for every member's clips, real or virtual: none per character.
+    assert probe.subscribers(topics.CLIP_ROOTS) == [PLANNER]
+    assert all(probe.subscribers(topics.character(c, 'trajectory', c in virtual)) == []
+               for c in members_of(plan))
 
     t1 = 10 ** 18
     feed.trajectories(members_of(plan), 0, t1)
@@ -169,20 +158,17 @@ def test_random_policy_follows_cluster_membership(start_node, probe, clips):
     assert all(v in (0, 1, 2) for v in got['decisions'].values())
 
     # c4, c5 leave the scene and the virtual group is dropped: one cluster of c0..c3 remains.
-    # A malformed plan and a malformed trajectory on the way are ignored and counted.
+    # A malformed plan and a malformed clip_roots message on the way are ignored and counted.
     feed.plan_pub.publish(String(data='{"clip": 6, "groups": 7}'))
     # (depth 1: wait until it is taken, or the next plan may replace it in the queue)
     assert probe.spin_until(
         lambda: diags.get('mcis: planner', {}).get('bad_messages') == '1', 3.0)
     second = RebalancePlan(6, [('c0', 'c1'), ('c2', 'c3')], drop=virtual,
                            clusters={1: ('c0', 'c1', 'c2', 'c3')}, next_cluster_id=2)
-    gone = [feed.topic(c) for c in ('c4', 'c5', *virtual)]
     feed.prime(second)  # c0..c3 hold only clip 0, already used for clip 5
-    assert probe.spin_until(lambda: all(probe.node.count_subscribers(f'/mcis/{t}') == 0
-                                        for t in gone), TIMEOUT_S), node.output()
-    assert all(probe.subscribers(t) == [] for t in gone)
-    bad = conv.joint_trajectory(['x'] * 10, np.zeros((CLIP, 10)), t1 + 10 ** 9, FPS, 'world')
-    feed.publisher('c0').publish(bad)
+    bad = np.stack([root_poses(clips(i, 1)) for i in range(4)])
+    bad[2, 7, 0] = np.nan
+    feed.publish(clip_roots_message(['c0', 'c1', 'c2', 'c3'], bad, t1 + 10 ** 9, FPS, 'world'))
     feed.trajectories(members_of(second), 1, t1 + 10 ** 9)
     feed.plan(next_clip(second))
     assert set(feed.decision(7)['decisions']) == {'1'}
@@ -195,11 +181,12 @@ def test_random_policy_follows_cluster_membership(start_node, probe, clips):
     d = diags['mcis: planner']
     assert (d['plans'], d['published'], d['decisions'], d['timeouts']) == ('5', '5', '3', '3')
     assert (d['missing_last'], d['missing_members']) == ('1', str(8 + 4 + 1))
-    assert (d['bad_messages'], d['subscriptions']) == ('2', '4')
+    assert d['bad_messages'] == '2'
+    assert d['dropped: clip_roots: root poses must be finite'] == '1', d
     assert node.stop() == 0
     # Teardown is complete: no subscription of the planner is left in the graph.
-    assert probe.spin_until(lambda: all(probe.node.count_subscribers(f'/mcis/{feed.topic(c)}')
-                                        == 0 for c in members_of(plan)), TIMEOUT_S)
+    assert probe.spin_until(
+        lambda: probe.node.count_subscribers(f'/mcis/{topics.CLIP_ROOTS}') == 0, TIMEOUT_S)
 
 
 def test_keep_policy_keeps_the_current_pairing(start_node, probe, clips):
@@ -261,7 +248,8 @@ def test_learned_policy_decides_as_the_planner(start_node, probe, clips, tmp_pat
     plan = first_plan(4)
     feed.prime(plan)
     reference = load_planner(stem)
-    fps = conv.NS_PER_S / round(conv.NS_PER_S / FPS)  # as the points' time_from_start say
+    # as the points' time_from_start say (their mean step)
+    fps = conv.NS_PER_S * (CLIP - 1) / round((CLIP - 1) * conv.NS_PER_S / FPS)
     for k in range(2):  # the second clip's observation includes the first decision
         feed.trajectories(members_of(plan), k, 10 ** 18 + k * 10 ** 9)
         feed.plan(dataclasses.replace(plan, clip=5 + k, spawn=[]))

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The stream process: frames and trajectories on the wall-clock grid, publishers follow clips."""
+"""The stream process: frames, root tracks and trajectories on the wall-clock grid."""
 
 import subprocess
 import sys
@@ -22,11 +22,12 @@ from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.roots import clip_roots_of, root_poses
 from mcis_ros.ros.stream import StreamProcess, StreamSettings
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 FPS = 30.0
 FRAMES = 6
@@ -47,6 +48,7 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
     tracks = {c: probe.collect(JointTrajectory, topics.character(c, 'trajectory', c > 'u'),
                                qos.events(10)) for c in ('a', 'b', 'v', 'w')}
     tracked = probe.collect(String, topics.TRACKED, qos.latched())
+    roots = probe.collect(MultiDOFJointTrajectory, topics.CLIP_ROOTS, qos.events(10))
     receiver, sender = clip_pipe()
     clips = ClipSender(sender)
     # Frame 0 due 3 s after the first clip: time for discovery, so that no frame is lost.
@@ -81,7 +83,7 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
         assert stream.t0_ns == t0 + counters['underruns'] * int(round(period))
         next_frame = stream.next_frame
         # every clip's trajectories are out (the node waits for them before the next round)
-        assert stream.trajectories_sent == 4
+        assert stream.trajectories_sent == 4 and stream.roots_sent == 4
         # v's trajectory publisher went with the clips that have v
         assert probe.node.count_publishers(topic_v) == 0
     finally:
@@ -113,6 +115,15 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
             assert conv.time_ns(msg.points[1].time_from_start) == int(round(period))
             np.testing.assert_array_equal(conv.trajectory_values(msg),
                                           values[starts[_stamp(msg)]][cid])
+    # One clip_roots per clip with characters, every one of them (virtual ones too, whatever
+    # publish_virtual), stamped as its trajectories: each one's root pose at 1/fps.
+    got = [clip_roots_of(m) for m in roots]
+    assert [starts[r.stamp_ns] for r in got][-2:] == [1, 2]
+    for r in got:
+        clip = values[starts[r.stamp_ns]]
+        assert r.ids == list(clip) and abs(r.fps - FPS) < 1e-6
+        np.testing.assert_allclose(r.poses, root_poses(np.stack([clip[c] for c in r.ids])),
+                                   atol=1e-12)
 
 
 def test_bad_priority_is_refused_or_applied(probe):

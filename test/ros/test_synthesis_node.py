@@ -259,7 +259,7 @@ def test_clips_over_the_budget_at_the_fewest_steps_go_to_the_fast_model(start_no
                             and int(values().get('fast_clips', 0)) >= 2, 60.0), values()
     assert values()['sample_steps'] == values()['fast_model_steps']
     # where the per-clip protocol waits: no planner runs, so each round waited for decisions
-    for part in ('plan', 'room', 'decisions', 'trajectories'):
+    for part in ('plan', 'room', 'decisions', 'roots'):
         assert float(values()[f'wait_{part}_ms_p50']) >= 0.0, part
     assert float(values()['wait_decisions_ms_p50']) > 0.0
     assert not values()['at_capacity'].startswith('at capacity') or \

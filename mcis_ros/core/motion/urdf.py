@@ -203,19 +203,33 @@ def joint_positions_to_pose(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]
     return from_rep103(v[..., :3]), rotation_from_rep103(rot)
 
 
-def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def root_transform(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """
-    Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69).
+    Return the root's translation (..., 3) and rotation (..., 3, 3) from joint values (..., 69).
 
-    Heading is the facing of the hips, from the root rotation's lateral axis: for a skeleton
-    whose hips lie along its x axis, as every skeleton here, this equals
-    ``representation.heading_of`` of the posed joints.
+    Both in the URDF's (REP-103) frame: the pose of the pelvis link in the parent frame.
     """
     v = np.asarray(values, dtype=np.float64)
-    rot = rotation_from_rep103(euler_to_matrix(v[:, 3:6], ROOT_ORDER))  # only the root
-    lateral = rot[:, :, 0]  # pelvis x axis (towards the left hip) in the world
-    heading = np.arctan2(-lateral[:, 2], lateral[:, 0])
-    return from_rep103(v[:, :3])[:, [0, 2]], heading
+    return v[..., :3], euler_to_matrix(v[..., 3:6], ROOT_ORDER)
+
+
+def root_track(translation: np.ndarray, rotation: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return pelvis x/z (..., 2) and headings (...,) in the motion frame from root transforms.
+
+    ``translation`` (..., 3) and ``rotation`` (..., 3, 3) are the root's pose in the REP-103
+    frame (:func:`root_transform`). Heading is the facing of the hips, from the root
+    rotation's lateral axis: for a skeleton whose hips lie along its x axis, as every
+    skeleton here, this equals ``representation.heading_of`` of the posed joints.
+    """
+    lateral = rotation_from_rep103(np.asarray(rotation, dtype=np.float64))[..., :, 0]
+    heading = np.arctan2(-lateral[..., 2], lateral[..., 0])
+    return from_rep103(np.asarray(translation, dtype=np.float64))[..., [0, 2]], heading
+
+
+def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Return pelvis x/z (F, 2) and headings (F,) in the motion frame from joint values (F, 69)."""
+    return root_track(*root_transform(values))
 
 
 def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
