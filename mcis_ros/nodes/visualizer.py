@@ -42,7 +42,7 @@ from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import markers, qos, topics
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
-from mcis_ros.ros.registry import CharacterRegistry
+from mcis_ros.ros.registry import CharacterRegistry, forget_destroyed
 from mcis_ros.ros.spin import run_node
 import numpy as np
 from rclpy.duration import Duration
@@ -182,6 +182,8 @@ class VisualizerNode(Node):
     def _sync(self) -> None:
         """Create and destroy per-character subscriptions (a virtual flag that flips: both)."""
         added, removed = self.chars.sync(self._wanted())
+        if removed:
+            forget_destroyed(self)
         for cid in removed:
             self.slots.pop(cid, None)
         for cid in added:

@@ -49,6 +49,7 @@ from mcis_ros.core.motion.skeleton import default_offsets_m, NUM_JOINTS, Skeleto
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos
+from mcis_ros.ros.registry import forget_destroyed
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -341,6 +342,7 @@ class GraphRecorder:
                 self.node.destroy_subscription(sub)
                 del self._subs[topic]
                 self.types.pop(topic, None)
+        forget_destroyed(self.node)
 
     def subscriptions(self) -> int:
         """Return how many subscriptions are open (the graph's topics with publishers)."""

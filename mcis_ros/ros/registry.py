@@ -29,6 +29,28 @@ from typing import Callable, Dict, Generic, Hashable, Iterable, Iterator, List, 
 H = TypeVar('H')
 
 
+def forget_destroyed(node) -> int:
+    """
+    Drop the references to destroyed entities from ``node``'s default callback group.
+
+    rclpy's callback groups keep a weak reference to every subscription, timer, client and
+    service ever added to them, also once it is destroyed and gone (ros2/rclpy#1356, open):
+    a node that creates and destroys per-character subscriptions grows by one dead
+    reference for each (with the set's own slot; docs/reliability.md, "Churn"). Call after
+    destroying entities; a reference whose entity the executor still holds is dropped by a
+    later call. Returns how many were dropped. Never loses an entity added meanwhile by
+    another thread: the dead ones are discarded one by one from the live set.
+    """
+    group = node.default_callback_group
+    entities = getattr(group, 'entities', None)
+    if not isinstance(entities, set):
+        return 0  # another rclpy's layout: nothing to do
+    dead = [ref for ref in list(entities) if ref() is None]
+    for ref in dead:
+        entities.discard(ref)
+    return len(dead)
+
+
 def newest_keys(clips: Iterable[Mapping[str, Hashable]]) -> Dict[str, Hashable]:
     """
     Return ``{id: key}`` of every character of ``clips`` (oldest first).

@@ -14,9 +14,12 @@
 
 """The character registry: its sync rules, and teardown of real entities over DDS."""
 
+import gc
+
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.registry import CharacterRegistry
+from mcis_ros.ros.registry import CharacterRegistry, forget_destroyed
 import pytest
+import rclpy
 from std_msgs.msg import String
 
 
@@ -148,3 +151,25 @@ def test_publishers_and_subscriptions_follow_the_wanted_set_back_to_zero(probe):
     subs.close_all()
     assert probe.spin_until(lambda: (node.count_publishers(topic('B', True)),
                                      node.count_subscribers(topic('B', True))) == (0, 0), 10.0)
+
+
+def test_destroyed_subscriptions_leave_the_callback_group(probe):
+    """A destroyed entity stays in its callback group (ros2/rclpy#1356) until forgotten."""
+    node = rclpy.create_node('registry_forget_test', context=probe.node.context)
+    try:
+        group = node.default_callback_group
+        before = len(group.entities)
+        for k in range(40):
+            node.destroy_subscription(node.create_subscription(
+                String, f'registry_forget/t{k}', lambda _: None, qos.events(),
+                event_callbacks=qos.quiet_subscription()))
+        gc.collect()
+        assert len(group.entities) == before + 40  # the leak this guards against
+        live = node.create_subscription(String, 'registry_forget/live', lambda _: None,
+                                        qos.events(), event_callbacks=qos.quiet_subscription())
+        assert forget_destroyed(node) == 40
+        assert len(group.entities) == before + 1
+        assert group.can_execute(live)  # the live one is still known to its group
+        assert forget_destroyed(node) == 0
+    finally:
+        node.destroy_node()
