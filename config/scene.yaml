@@ -151,9 +151,12 @@
     # the denoiser's inference backend: 'auto' (ONNX Runtime where installed, else torch), 'torch' or 'onnxruntime' (pip install mcis_ros[onnx]); the same clips within float rounding, ONNX Runtime 1.1-1.5x faster on the one thread of the generation process (docs/performance.md)
     # accepts: 'auto', 'torch' or 'onnxruntime'; read-only while the node runs
     model_backend: 'auto'
-    # publish the clips of virtual characters (for the planner)
+    # publish the trajectories of virtual characters (the visualizer ghosts them; clip_roots has them anyway)
     # accepts: true or false
     publish_virtual: true
+    # start the generation process from a fork server that has torch loaded (started with the node): a dead generation process is replaced about 1.4 s sooner, for one more process of about 550 MB resident, most of it shared with the generation process (docs/reliability.md)
+    # accepts: true or false; read-only while the node runs
+    fork_server: true
     # nice increment of the generation process (0-19) so that the streams and the other nodes get the CPU first (no gain measured on the 2-core VM, docs/performance.md)
     # accepts: an integer in [0, 19]; read-only while the node runs
     generation_niceness: 0

@@ -145,7 +145,8 @@ class _Churn:
         pids = dict(self.runner.node_pids())
         status = self.runner.synthesis_status()
         for key, name in (('generation_pid', 'synthesis/generation'),
-                          ('stream_pid', 'synthesis/stream')):
+                          ('stream_pid', 'synthesis/stream'),
+                          ('forkserver_pid', 'synthesis/forkserver')):
             try:
                 pid = int(status.get(key, 0) or 0)
             except ValueError:

@@ -130,7 +130,9 @@ class _Killer:
             return nodes.get(target)
         status, parent = self.runner.synthesis_status(), nodes.get('synthesis')
         pid = int(status.get(CHILD_PID[target], 0) or 0)
-        return pid if pid and parent and _parent(pid) == parent else None
+        # the node's child, or its fork server's (synthesis:fork_server)
+        up = _parent(pid) if pid else None
+        return pid if pid and parent and parent in (up, up and _parent(up)) else None
 
     def run(self) -> None:
         try:

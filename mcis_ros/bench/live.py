@@ -103,7 +103,8 @@ class _Watch:
             status = runner.synthesis_status()
             roles = {int(status.get(k, 0) or 0): role for k, role in
                      (('generation_pid', 'synthesis/generation'),
-                      ('stream_pid', 'synthesis/stream'))}
+                      ('stream_pid', 'synthesis/stream'),
+                      ('forkserver_pid', 'synthesis/forkserver'))}
             for name, pid in runner.node_pids().items():
                 # A node and the processes it started (the synthesis node's scene and stream
                 # processes).

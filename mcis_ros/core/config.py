@@ -662,8 +662,14 @@ class LiveConfig:
                                        'faster on the one thread of the generation process '
                                        '(docs/performance.md)',
                                choices=MODEL_BACKENDS, read_only=True)
-    publish_virtual: bool = param(True, 'publish the clips of virtual characters (for the '
-                                        'planner)')
+    publish_virtual: bool = param(True, 'publish the trajectories of virtual characters (the '
+                                        'visualizer ghosts them; clip_roots has them anyway)')
+    fork_server: bool = param(True, 'start the generation process from a fork server that '
+                                    'has torch loaded (started with the node): a dead '
+                                    'generation process is replaced about 1.4 s sooner, for '
+                                    'one more process of about 550 MB resident, most of it '
+                                    'shared with the generation process (docs/reliability.md)',
+                              read_only=True)
     generation_niceness: int = param(0, 'nice increment of the generation process (0-19) so '
                                         'that the streams and the other nodes get the CPU first '
                                         '(no gain measured on the 2-core VM, '

@@ -39,7 +39,7 @@ import pickle
 import signal
 import struct
 import time
-from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple, Type
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple, Type
 
 import numpy as np
 
@@ -141,17 +141,51 @@ def ignore_interrupts() -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
-def start_child(target: Callable, args: Tuple, name: str, timeout_s: float,
-                error: Type[Exception]) -> Tuple[Any, Any, Dict[str, Any]]:
-    """
-    Start ``target(conn, *args)`` in a spawned daemon child; return (process, conn, info).
+def forkserver_available() -> bool:
+    """Return whether this platform's multiprocessing has the forkserver start method."""
+    return 'forkserver' in mp.get_all_start_methods()
 
-    The child sends ``('ok', info)`` when it is ready; anything else, or nothing within
-    ``timeout_s``, stops it and raises ``error`` with the reason. The child starts with
-    SIGINT blocked (the mask is inherited through the spawn's exec) and ``target`` must call
-    :func:`ignore_interrupts` first.
+
+def warm_forkserver(preload: Sequence[str]) -> None:
     """
-    ctx = mp.get_context('spawn')
+    Start multiprocessing's fork server now, importing ``preload`` once, in the background.
+
+    Children started with ``method='forkserver'`` (:func:`start_child`) are then forked
+    from a process that has those modules loaded: a child that needs torch starts without
+    importing it (about 1.2 s on the 2-core VM). The server starts with SIGINT blocked, as
+    every child it forks (as a spawned child's exec inherits it); it ends when this process
+    does. Returns at once: the imports run in the server while this process goes on.
+    """
+    from multiprocessing import forkserver
+    mp.get_context('forkserver').set_forkserver_preload(list(preload))
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def forkserver_pid() -> Optional[int]:
+    """Return the pid of this process's fork server, None while it has none."""
+    from multiprocessing import forkserver
+    pid = getattr(getattr(forkserver, '_forkserver', None), '_forkserver_pid', None)
+    return int(pid) if pid else None
+
+
+def start_child(target: Callable, args: Tuple, name: str, timeout_s: float,
+                error: Type[Exception], method: str = 'spawn'
+                ) -> Tuple[Any, Any, Dict[str, Any]]:
+    """
+    Start ``target(conn, *args)`` in a daemon child; return (process, conn, info).
+
+    ``method``: ``'spawn'`` (a new interpreter) or ``'forkserver'`` (forked from the fork
+    server, :func:`warm_forkserver`, started here with nothing preloaded if it is not
+    running). The child sends ``('ok', info)`` when it is ready; anything else, or nothing
+    within ``timeout_s``, stops it and raises ``error`` with the reason. The child starts
+    with SIGINT blocked (the mask is inherited through the spawn's exec, or from the fork
+    server) and ``target`` must call :func:`ignore_interrupts` first.
+    """
+    ctx = mp.get_context(method)
     conn, child = ctx.Pipe()
     proc = ctx.Process(target=target, name=f'mcis-{name}', args=(child,) + tuple(args),
                        daemon=True)

@@ -46,14 +46,15 @@ from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
-from mcis_ros.core.interaction.remote import SceneProcessError
+from mcis_ros.core.interaction.remote import PRELOAD as SCENE_PRELOAD, SceneProcessError
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
+from mcis_ros.core.processes import forkserver_pid, warm_forkserver
 from mcis_ros.core.sampler.budget import (
     adapt_rung, capacity_refusal, ladder, Rung, rung_index)
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.children import start_children, startup_notes
+from mcis_ros.ros.children import scene_start_method, start_children, startup_notes
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
@@ -98,6 +99,9 @@ class SynthesisNode(Node):
         self.params = ConfigParameters(self, LiveConfig())
         self.scene_params = ConfigParameters(self, SceneConfig(), prefix='scene.')
         live = self.params.config
+        if scene_start_method(live) == 'forkserver':
+            # First: torch loads in the fork server while this node sets itself up.
+            warm_forkserver(SCENE_PRELOAD)
         self.resume_path = resume.resume_path(live.resume_file, live.resume_max_age_s,
                                               self.get_namespace(), self.get_name())
         self._start_children()
@@ -444,7 +448,8 @@ class SynthesisNode(Node):
                       model_backend=self.scene.backend,
                       resumed_clip=self.resumed_clip,
                       # the node's child processes, for whoever pins, renices or profiles them
-                      generation_pid=self.scene.pid, stream_pid=self.stream.pid)
+                      generation_pid=self.scene.pid, stream_pid=self.stream.pid,
+                      forkserver_pid=forkserver_pid() or 0)
         healthy = self.worker.is_alive() and stream['stream_alive']
         self.diag_pub.publish(conv.diagnostics(
             self.get_clock().now().to_msg(), 'synthesis',

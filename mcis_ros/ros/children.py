@@ -26,7 +26,7 @@ from typing import Dict, List, Optional, Tuple
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
 from mcis_ros.core.interaction.remote import SceneProcess, SceneProcessError
-from mcis_ros.core.processes import clip_pipe
+from mcis_ros.core.processes import clip_pipe, forkserver_available, forkserver_pid
 from mcis_ros.ros.stream import StreamProcess, StreamProcessError, StreamSettings
 
 
@@ -58,7 +58,7 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
                              niceness=live.generation_niceness, policy=live.generation_policy,
                              backend=live.model_backend,
                              spacing=sampler_spacing(live.sample_spacing), clips=sender,
-                             fast=_fast_model(live))
+                             fast=_fast_model(live), method=scene_start_method(live))
     except SceneProcessError as exc:
         thread.join()
         if 'stream' in started:
@@ -77,8 +77,14 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
         scene.close()
         raise
     if live.generation_yield_ms > 0:
-        stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']))
+        stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']),
+                        via=forkserver_pid() if scene.method == 'forkserver' else None)
     return scene, stream
+
+
+def scene_start_method(live: LiveConfig) -> str:
+    """Return how the scene process starts: from the fork server where asked and possible."""
+    return 'forkserver' if live.fork_server and forkserver_available() else 'spawn'
 
 
 def _fast_model(live: LiveConfig) -> Optional[Tuple[str, bool]]:

@@ -169,6 +169,7 @@ class _Streamer:
         # Yielding: the generation process is stopped for the clock's yield window from each
         # due frame while more than yield_ahead frames are buffered (StreamProcess.yield_to).
         self.yield_pid: Optional[int] = None
+        self.yield_via: Optional[int] = None  # the fork server that started it, if one did
         self.yield_ms = 0.0
         self.yield_ahead = 0
         self.resume_ns: Optional[int] = None  # set while the generation process is stopped
@@ -183,9 +184,10 @@ class _Streamer:
         if kind == 'stop':
             return False
         if kind == 'yield':
-            _, pid, window_ms, ahead = message
+            _, pid, window_ms, ahead, via = message
             self.resume()
             self.yield_pid = int(pid) if window_ms > 0 else None
+            self.yield_via = via
             self.yield_ms = float(window_ms)
             self.yield_ahead = int(ahead)
             self._check_yield_pid()
@@ -260,7 +262,7 @@ class _Streamer:
         is gone sends no clips, so the buffer runs down and yielding stops by itself within
         a clip; the check keeps a pid that another process took from ever being stopped.
         """
-        if self.yield_pid is not None and not _sibling(self.yield_pid):
+        if self.yield_pid is not None and not _sibling(self.yield_pid, self.yield_via):
             self.node.get_logger().warn(f'generation_yield_ms off: process {self.yield_pid} '
                                         'is no longer a child of the synthesis node')
             self.yield_pid = None
@@ -366,16 +368,29 @@ class _Streamer:
         self.trajectories.close_all()
 
 
-def _sibling(pid: int) -> bool:
-    """Return whether ``pid`` has this process's parent (True where /proc cannot tell)."""
+def _parent_of(pid: int) -> Optional[int]:
+    """Return the parent of ``pid``; None if it is gone, -1 where /proc cannot tell."""
     try:
         with open(f'/proc/{pid}/stat', 'rb') as f:
-            ppid = int(f.read().rsplit(b')', 1)[1].split()[1])
+            return int(f.read().rsplit(b')', 1)[1].split()[1])
     except FileNotFoundError:
-        return not os.path.isdir('/proc/self')  # no such process, or no /proc at all
+        return None if os.path.isdir('/proc/self') else -1  # gone, or no /proc at all
     except (OSError, ValueError, IndexError):
-        return True
-    return ppid == os.getppid()
+        return -1
+
+
+def _sibling(pid: int, via: Optional[int] = None) -> bool:
+    """
+    Return whether ``pid`` was started by this process's parent (True where /proc cannot tell).
+
+    Directly, or by process ``via`` if that is a child of the parent (its fork server: the
+    scene process of ``synthesis:fork_server``).
+    """
+    ppid = _parent_of(pid)
+    if ppid is None or ppid == -1:
+        return ppid == -1
+    return ppid == os.getppid() or (
+        via is not None and ppid == via and _parent_of(via) in (os.getppid(), -1))
 
 
 def _p99(values) -> int:
@@ -479,7 +494,8 @@ class StreamProcess:
         except (OSError, BrokenPipeError) as exc:
             raise StreamProcessError(f'the stream process stopped ({exc})') from exc
 
-    def yield_to(self, pid: int, window_ms: float, ahead_frames: int) -> None:
+    def yield_to(self, pid: int, window_ms: float, ahead_frames: int,
+                 via: Optional[int] = None) -> None:
         """
         Stop process ``pid`` (SIGSTOP) from each due frame for ``window_ms``, then continue it.
 
@@ -487,9 +503,12 @@ class StreamProcess:
         is never held up; 0 ms turns it off. The subscribers of the frame then get the cores
         it would hold. The stream always continues a process it stopped: when it closes, and
         from this side when the stream process is found gone (:attr:`alive`, :meth:`close`).
+        Only a child of this process, or of process ``via`` (this process's fork server, a
+        child of it) is ever stopped.
         """
         self._held = int(pid) if window_ms > 0 else None
-        self._send(('yield', int(pid), float(window_ms), int(ahead_frames)))
+        self._send(('yield', int(pid), float(window_ms), int(ahead_frames),
+                    None if via is None else int(via)))
 
     def configure(self, settings: StreamSettings) -> None:
         """Use new live settings from the next clip (frame id, publish_virtual) or burst on."""

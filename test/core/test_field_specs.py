@@ -68,7 +68,7 @@ def test_read_only_parameters_are_the_ones_the_nodes_fixed_at_start():
         'LiveConfig': sorted(['characters', 'seed', 'fps', 'model', 'fast_model', 'threads',
                               'generation_niceness', 'generation_policy', 'stream_priority',
                               'sample_spacing', 'model_backend', 'generation_yield_ms',
-                              'resume_file', 'resume_max_age_s']),
+                              'resume_file', 'resume_max_age_s', 'fork_server']),
         'SceneConfig': [],
         'PlannerNodeConfig': ['planner', 'policy', 'seed'],
         'VisualizerConfig': ['source'],

@@ -14,12 +14,14 @@
 
 """The stream process: frames, root tracks and trajectories on the wall-clock grid."""
 
+import multiprocessing as mp
 import subprocess
 import sys
 import time
 
 from mcis_ros.core.motion.urdf import joint_state_names
-from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues
+from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues, forkserver_pid, \
+    warm_forkserver
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.roots import clip_roots_of, root_poses
@@ -153,14 +155,29 @@ def test_yielding_stops_the_generation_process_only_while_clips_are_buffered(pro
         spinner.wait()
 
 
-def _yield_to_spinner(probe, rng, pid: int) -> None:
+def test_yielding_stops_a_generation_process_of_the_fork_server(probe):
+    """synthesis:fork_server: the scene process is the fork server's child, and is stopped."""
+    rng = np.random.default_rng(3)
+    warm_forkserver([])
+    sleeper = mp.get_context('forkserver').Process(target=time.sleep, args=(120.0,),
+                                                   daemon=True)
+    sleeper.start()
+    try:
+        assert forkserver_pid() is not None
+        _yield_to_spinner(probe, rng, sleeper.pid, via=forkserver_pid())
+    finally:
+        sleeper.kill()
+        sleeper.join()
+
+
+def _yield_to_spinner(probe, rng, pid: int, via=None) -> None:
     receiver, sender = clip_pipe()
     clips = ClipSender(sender)
     stream = StreamProcess(probe.node.get_namespace(), 'stream_yield_test', FPS, receiver,
                            start_delay_s=0.5)
     frames = 60  # 2 s of frames per clip
     try:
-        stream.yield_to(pid, 10.0, frames)
+        stream.yield_to(pid, 10.0, frames, via=via)
         # One clip buffered: never more than `frames` ahead, so no yield.
         clips.send(ClipValues(0, 0, frames, _clip('a', rng, frames), {'a': False}))
         seen = []

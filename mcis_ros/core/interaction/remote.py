@@ -51,6 +51,10 @@ import numpy as np
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
               'regrouped', 'ignored_decisions', 'undecided_clusters')
 RESUME_RING = 8  # clips whose end state the child keeps for ``checkpoint``
+# What a fork server for scene processes imports once (processes.warm_forkserver): torch and
+# the modules the child's start needs (onnxruntime is imported by the backend if installed).
+PRELOAD = ('torch', 'onnxruntime', 'mcis_ros.core.interaction.factory',
+           'mcis_ros.core.model.onnx_backend')
 
 
 class SceneProcessError(RuntimeError):
@@ -246,7 +250,7 @@ class SceneProcess:
     def __init__(self, model: str, scene_cfg: SceneConfig, seed: int, steps: int,
                  threads: int, start_timeout_s: float = 120.0, niceness: int = 0,
                  spacing: Optional[str] = None, policy: str = 'other', backend: str = 'torch',
-                 clips=None, fast: Optional[Tuple[str, bool]] = None):
+                 clips=None, fast: Optional[Tuple[str, bool]] = None, method: str = 'spawn'):
         """
         Start the child; ``clips``: the sending end of a clip pipe (core/processes.py).
 
@@ -254,17 +258,20 @@ class SceneProcess:
         one the clips' values go nowhere (``reset`` and ``step`` return metadata only).
         ``fast``: ``(stem, own_only)`` of a distilled student that ``step(..., fast=True)``
         generates with (see ``_fast_sampler``); :attr:`fast_steps` is None where there is
-        none, and :attr:`fast_note` says what became of it.
+        none, and :attr:`fast_note` says what became of it. ``method``: how the child
+        starts (``processes.start_child``; ``'forkserver'`` after ``warm_forkserver`` with
+        :data:`PRELOAD`: torch is loaded already).
         """
         try:
             self.proc, self.conn, value = start_child(
                 _serve, (model, to_dict(scene_cfg), seed, steps, threads, niceness, spacing,
                          policy, backend, clips, fast),
-                'scene', start_timeout_s, SceneProcessError)
+                'scene', start_timeout_s, SceneProcessError, method)
         finally:
             if clips is not None:
                 clips.close()
         self.cfg = scene_cfg
+        self.method = method
         self.clip_cfg = value['clip']
         self.pid = value['pid']
         self.policy_refused: Optional[str] = value['policy_refused']
