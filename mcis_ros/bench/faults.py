@@ -51,6 +51,7 @@ from typing import Dict, List, Optional, Tuple
 
 from mcis_ros.bench import BenchError
 from mcis_ros.bench.live import probe_rows, run_probed, start_probes
+from mcis_ros.core.processes import parent_pid
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros.spin import background_node
@@ -68,15 +69,6 @@ MAX_BACK_S = 3.0     # a dead child or synthesis node: back with the same scene 
 HEALTHY_S = 0.2      # a part is killed only while c0's joint states flow this recently
 SETTLE_S = 15.0      # after the last kill
 LATE_S = 0.5         # scene states this soon after a kill may still be the dead node's
-
-
-def _parent(pid: int) -> Optional[int]:
-    """Return the parent pid of ``pid`` (None: gone)."""
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            return int(f.read().rsplit(')', 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 class _Watch:
@@ -130,9 +122,11 @@ class _Killer:
             return nodes.get(target)
         status, parent = self.runner.synthesis_status(), nodes.get('synthesis')
         pid = int(status.get(CHILD_PID[target], 0) or 0)
+        if not (pid and parent):
+            return None
         # the node's child, or its fork server's (synthesis:fork_server)
-        up = _parent(pid) if pid else None
-        return pid if pid and parent and parent in (up, up and _parent(up)) else None
+        up = parent_pid(pid)
+        return pid if up is not None and parent in (up, parent_pid(up)) else None
 
     def run(self) -> None:
         try:

@@ -165,6 +165,15 @@ def warm_forkserver(preload: Sequence[str]) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
+def parent_pid(pid: int) -> Optional[int]:
+    """Return the parent of process ``pid`` (Linux /proc); None if it is gone or unreadable."""
+    try:
+        with open(f'/proc/{pid}/stat', 'rb') as f:
+            return int(f.read().rsplit(b')', 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def forkserver_pid() -> Optional[int]:
     """Return the pid of this process's fork server, None while it has none."""
     from multiprocessing import forkserver

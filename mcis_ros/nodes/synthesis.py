@@ -67,6 +67,9 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from std_msgs.msg import String
 
+# A resumed scene waits at most this long for a subscriber of its first scene state (s).
+RESUME_DISCOVERY_S = 0.5
+
 
 @dataclass
 class _Queued:
@@ -104,6 +107,10 @@ class SynthesisNode(Node):
             warm_forkserver(SCENE_PRELOAD)
         self.resume_path = resume.resume_path(live.resume_file, live.resume_max_age_s,
                                               self.get_namespace(), self.get_name())
+        # Before the children: the graph discovers these while the children start.
+        self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
+        self.cluster_pub = self.create_publisher(String, topics.CLUSTERS, qos.latched())
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._start_children()
         self.w = int(self.scene.clip_cfg['clip_frames'])
         self.scene_params.on_change = self._on_scene_config
@@ -137,9 +144,6 @@ class SynthesisNode(Node):
         self.running = True
 
         io_group = ReentrantCallbackGroup()
-        self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
-        self.cluster_pub = self.create_publisher(String, topics.CLUSTERS, qos.latched())
-        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched(),
                                  callback_group=io_group)
         self.create_subscription(String, topics.DECISIONS, self._on_decisions, qos.events(),
@@ -172,10 +176,12 @@ class SynthesisNode(Node):
     def _work(self) -> None:
         try:
             # Give a clustering node a moment to discover us (bounded; it is optional), before
-            # the first clip of a new scene starts the stream's clock (a resumed scene's first
-            # clip keeps its groups: no plan to wait for).
+            # the first clip of a new scene starts the stream's clock. A resumed scene's first
+            # clip keeps its groups (no plan to wait for), but its first state should still
+            # reach the graph: a shorter wait, usually over before it starts (the graph
+            # discovers the node while its children start).
             resuming = self.resume_path is not None and self.resume_path.exists()
-            deadline = time.monotonic() + (0.0 if resuming else 2.0)
+            deadline = time.monotonic() + (RESUME_DISCOVERY_S if resuming else 2.0)
             while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
             self._first_clip()

@@ -26,21 +26,23 @@ decides on: about 56 bytes per character and frame instead of the ~1.2 KB of eac
 trajectory point, so one message carries a 4-cluster's recent clips for every cluster (at 136
 characters 0.23 MB against the trajectories' 4.8 MB, which go out paced; ros/stream.py).
 
-The stream writes the CDR bytes with numpy (:func:`clip_roots_bytes`, the same bytes as rclpy
-serializing :func:`clip_roots_message`, tested); :func:`clip_roots_of` reads a received
-message back strictly (a ``MessageError``, a ValueError, naming what is wrong).
+The stream writes the CDR bytes with numpy (:func:`clip_roots_bytes`: they deserialize to
+:func:`clip_roots_message`, tested); :func:`clip_roots_from_cdr` reads received bytes back
+strictly (a ``MessageError``, a ValueError, naming what is wrong).
 """
 
 from dataclasses import dataclass
 from typing import Dict, List, Sequence, Tuple
 
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Quaternion, Transform, Vector3
 from mcis_ros.core.interaction.wire import MessageError
 from mcis_ros.core.motion.rotations import matrix_to_quat, quat_to_matrix
 from mcis_ros.core.motion.urdf import root_track, root_transform
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros.cdr import CdrWriter
 import numpy as np
-from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 NS_PER_S = conv.NS_PER_S
 MAX_CHARACTERS = 4096   # more ids than a scene can hold: a message to refuse
@@ -88,9 +90,6 @@ def clip_roots_bytes(ids: Sequence[str], poses: np.ndarray, start_ns: int, fps: 
 def clip_roots_message(ids: Sequence[str], poses: np.ndarray, start_ns: int, fps: float,
                        frame_id: str) -> MultiDOFJointTrajectory:
     """Return the clip_roots message as an rclpy message (the plain path; tests compare)."""
-    from builtin_interfaces.msg import Duration
-    from geometry_msgs.msg import Quaternion, Transform, Vector3
-    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = conv.time_msg(start_ns)
     msg.header.frame_id = frame_id
@@ -166,7 +165,7 @@ class _Reader:
 
 def clip_roots_from_cdr(data: bytes) -> ClipRoots:
     """
-    Return a serialized clip_roots message's content; ValueError naming what is wrong.
+    Return a serialized clip_roots message's content; MessageError naming what is wrong.
 
     Reads the CDR bytes as the planner's raw subscription gets them (no rclpy message of
     some 4000 Transforms is built: at 136 characters about 2 ms with the tracks, against
@@ -192,23 +191,6 @@ def clip_roots_from_cdr(data: bytes) -> ClipRoots:
             r.doubles(size // 8 * r.uint32())
         times[i] = r.time_ns()
     return _checked(stamp_ns, ids, poses, times)
-
-
-def clip_roots_of(msg: MultiDOFJointTrajectory) -> ClipRoots:
-    """Return a clip_roots message's content; ValueError naming what is wrong with it."""
-    ids = list(msg.joint_names)
-    n, frames = len(ids), len(msg.points)
-    if not 1 <= n <= MAX_CHARACTERS:
-        raise _bad(f'need 1 to {MAX_CHARACTERS} character ids', str(n))
-    if not 2 <= frames <= MAX_FRAMES:
-        raise _bad(f'need 2 to {MAX_FRAMES} points', str(frames))
-    if any(len(p.transforms) != n for p in msg.points):
-        raise _bad('every point needs one transform per id')
-    poses = np.array([[(t.translation.x, t.translation.y, t.translation.z, t.rotation.x,
-                        t.rotation.y, t.rotation.z, t.rotation.w) for t in p.transforms]
-                      for p in msg.points], dtype=np.float64).transpose(1, 0, 2)
-    times = np.array([conv.time_ns(p.time_from_start) for p in msg.points], dtype=np.int64)
-    return _checked(conv.time_ns(msg.header.stamp), ids, poses, times)
 
 
 def _checked(stamp_ns: int, ids: List[str], poses: np.ndarray, times: np.ndarray) -> ClipRoots:

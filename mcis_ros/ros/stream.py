@@ -61,8 +61,8 @@ from typing import Deque, Dict, List, Optional, Tuple
 
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.motion.urdf import joint_state_names
-from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts, resume, \
-    set_fifo, start_child, stop_child
+from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts, parent_pid, \
+    resume, set_fifo, start_child, stop_child
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.roots import clip_roots_bytes, root_poses
@@ -231,7 +231,7 @@ class _Streamer:
         """Publish the clip's root tracks at once (one message; the planner's input)."""
         if clip.values:
             ids = list(clip.values)
-            poses = root_poses(np.stack([clip.values[c] for c in ids]))
+            poses = root_poses(np.stack([clip.values[c][:, :6] for c in ids]))
             self.roots_pub.publish(clip_roots_bytes(ids, poses, start_ns, self.fps, frame_id))
         self.shared[ROOTS_SENT] = int(clip.index) + 1
 
@@ -368,17 +368,6 @@ class _Streamer:
         self.trajectories.close_all()
 
 
-def _parent_of(pid: int) -> Optional[int]:
-    """Return the parent of ``pid``; None if it is gone, -1 where /proc cannot tell."""
-    try:
-        with open(f'/proc/{pid}/stat', 'rb') as f:
-            return int(f.read().rsplit(b')', 1)[1].split()[1])
-    except FileNotFoundError:
-        return None if os.path.isdir('/proc/self') else -1  # gone, or no /proc at all
-    except (OSError, ValueError, IndexError):
-        return -1
-
-
 def _sibling(pid: int, via: Optional[int] = None) -> bool:
     """
     Return whether ``pid`` was started by this process's parent (True where /proc cannot tell).
@@ -386,11 +375,11 @@ def _sibling(pid: int, via: Optional[int] = None) -> bool:
     Directly, or by process ``via`` if that is a child of the parent (its fork server: the
     scene process of ``synthesis:fork_server``).
     """
-    ppid = _parent_of(pid)
-    if ppid is None or ppid == -1:
-        return ppid == -1
-    return ppid == os.getppid() or (
-        via is not None and ppid == via and _parent_of(via) in (os.getppid(), -1))
+    if not os.path.isdir('/proc/self'):
+        return True  # no /proc to ask
+    ppid = parent_pid(pid)
+    return ppid is not None and (ppid == os.getppid() or (
+        via is not None and ppid == via and parent_pid(via) == os.getppid()))
 
 
 def _p99(values) -> int:

@@ -81,11 +81,8 @@ def test_a_killed_node_is_resumed_with_its_characters_partners_and_clips(
     diags = probe.watch_diagnostics()
     assert probe.spin_until(lambda: len(states) > seen + 1, TIMEOUT_S), again.output()
     first = states[seen]
-    # The clip counter goes on (the first clip after the resume keeps every group) ... A
-    # resumed node publishes its first state at once, without waiting to be discovered (its
-    # fork server has torch loaded: that can be before the probe matched it), so the probe
-    # may see the next one first; never a new scene's counter.
-    assert saved.clip + 1 <= first['clip'] <= saved.clip + 2, (first['clip'], saved.clip)
+    # The clip counter goes on (the first clip after the resume keeps every group) ...
+    assert first['clip'] == saved.clip + 1, (first['clip'], saved.clip)
     # ... with the same characters and partners.
     assert _real(first) == _real(before) == ['c0', 'c1', 'c2', 'guest']
     assert set(first['characters']) == set(saved.ids)

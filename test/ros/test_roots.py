@@ -50,7 +50,9 @@ def test_bytes_are_rclpys_and_read_back_exactly(values):
     assert len(data) == len(serialize_message(
         roots.clip_roots_message(IDS, poses, START_NS, FPS, 'world')))
     raw = roots.clip_roots_from_cdr(data)
-    plain = roots.clip_roots_of(deserialize_message(data, MultiDOFJointTrajectory))
+    # rclpy's own bytes of the plain message read back the same
+    plain = roots.clip_roots_from_cdr(serialize_message(
+        deserialize_message(data, MultiDOFJointTrajectory)))
     for got in (raw, plain):
         assert got.ids == IDS and got.stamp_ns == START_NS and abs(got.fps - FPS) < 1e-6
         np.testing.assert_array_equal(got.poses, poses)
@@ -109,4 +111,4 @@ def test_malformed_messages_are_refused_with_the_reason(values):
     msg = roots.clip_roots_message(IDS, poses, START_NS, FPS, 'world')
     msg.points[0].transforms = []
     with pytest.raises(MessageError, match='every point needs one transform per id'):
-        roots.clip_roots_of(msg)
+        roots.clip_roots_from_cdr(serialize_message(msg))

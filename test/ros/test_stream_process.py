@@ -24,9 +24,10 @@ from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues, forkserve
     warm_forkserver
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.roots import clip_roots_of, root_poses
+from mcis_ros.ros.roots import clip_roots_from_cdr, root_poses
 from mcis_ros.ros.stream import StreamProcess, StreamSettings
 import numpy as np
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
@@ -119,7 +120,7 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
                                           values[starts[_stamp(msg)]][cid])
     # One clip_roots per clip with characters, every one of them (virtual ones too, whatever
     # publish_virtual), stamped as its trajectories: each one's root pose at 1/fps.
-    got = [clip_roots_of(m) for m in roots]
+    got = [clip_roots_from_cdr(serialize_message(m)) for m in roots]
     assert [starts[r.stamp_ns] for r in got][-2:] == [1, 2]
     for r in got:
         clip = values[starts[r.stamp_ns]]

@@ -208,6 +208,7 @@ def root_transform(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     Return the root's translation (..., 3) and rotation (..., 3, 3) from joint values (..., 69).
 
     Both in the URDF's (REP-103) frame: the pose of the pelvis link in the parent frame.
+    Only the first 6 values (the root joint) are read, so (..., 6) is enough.
     """
     v = np.asarray(values, dtype=np.float64)
     return v[..., :3], euler_to_matrix(v[..., 3:6], ROOT_ORDER)
