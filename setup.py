@@ -38,6 +38,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         share('launch', '*.launch.py'),
         share('config', '*.yaml'),
+        share('config', '*.xml'),
         share('rviz', '*.rviz'),
         share(os.path.join('mcis_ros', 'assets', 'data')),
         share(os.path.join('mcis_ros', 'assets', 'weights')),

@@ -57,8 +57,12 @@ OVERRIDES = {
 }
 BOOLEANS = {'true': True, 'false': False}
 # The graph's DDS transport settings, as mcis_ros.ros.qos.TRANSPORT_ENV (a test keeps them
-# equal): none today, Fast DDS's defaults (see there). A value set by the user wins.
-TRANSPORT_ENV = {}
+# equal): the participant profile config/fastdds.xml of the package's share folder (see
+# there). A value set by the user wins.
+TRANSPORT_ENV = {'FASTDDS_DEFAULT_PROFILES_FILE': 'config/fastdds.xml'}
+# Fast DDS 2 (these distributions) reads the profile's file from the older variable.
+FAST_DDS_2_DISTROS = ('humble', 'iron', 'jazzy')
+PROFILES_VARIABLES = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
 
 
 def _text(context, name):
@@ -95,7 +99,15 @@ def _nodes(context):
     # The graph's DDS transport (see mcis_ros/ros/qos.py), unless the user chose one.
     transport = {}
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
-        transport = {k: v for k, v in TRANSPORT_ENV.items() if k not in os.environ}
+        share = FindPackageShare(PACKAGE).perform(context)
+        for key, value in TRANSPORT_ENV.items():
+            if key == PROFILES_VARIABLES[0]:
+                if any(name in os.environ for name in PROFILES_VARIABLES):
+                    continue  # the user's profile
+                key = PROFILES_VARIABLES[os.environ.get('ROS_DISTRO', '') in FAST_DDS_2_DISTROS]
+            if key not in os.environ:
+                transport[key] = os.path.join(share, value) if value.startswith('config/') \
+                    else value
     respawn = _text(context, 'respawn').lower()
     if respawn not in BOOLEANS:
         raise RuntimeError(f'respawn:={respawn!r}: use true or false')

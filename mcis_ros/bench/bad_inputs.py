@@ -16,9 +16,11 @@
 The bad inputs of ``mcis bench robustness`` as ROS requests and texts, from seeded generators.
 
 Requests to the synthesis node's services (:func:`service_requests`), bad parameter values
-(:func:`parameter_inputs`) and the texts of each JSON topic (:func:`topic_texts`), built
-from the plain values of :mod:`mcis_ros.core.interaction.fuzz` (the generator that the
-parser tests use too); :mod:`mcis_ros.bench.robustness` sends them to a live graph. Each
+(:func:`parameter_inputs`), the texts of each JSON topic (:func:`topic_texts`), built from
+the plain values of :mod:`mcis_ros.core.interaction.fuzz` (the generator that the parser
+tests use too), and the serialized ``clip_roots`` messages the planner refuses
+(:func:`roots_inputs`: mutated bytes of a real one, and well-formed ones with bad content);
+:mod:`mcis_ros.bench.robustness` sends them to a live graph. Each
 generator is endless and takes its own ``random.Random``: a seed gives the same inputs.
 """
 
@@ -32,7 +34,11 @@ from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.wire import parse_decisions, parse_tracked
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
+from mcis_ros.ros.roots import clip_roots_bytes, clip_roots_from_cdr, MAX_CHARACTERS
+import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
 REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
@@ -42,12 +48,15 @@ REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
 VIRTUAL_KINDS = ('add_duplicate_virtual_id', 'remove_virtual_id')
 PARAM_KINDS = ('param_invalid_type', 'param_wrong_type', 'param_non_finite', 'param_huge',
                'param_out_of_range')
-# topic: (its parser, its QoS); the nodes that take it come from the graph
-TOPICS: Dict[str, Tuple[Callable[[str], Any], Callable[[], Any]]] = {
-    topics.SCENE_STATE: (SceneSnapshot.from_json, qos.events),
-    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched),
-    topics.DECISIONS: (parse_decisions, qos.events),
-    topics.TRACKED: (parse_tracked, qos.latched),
+# topic: (its parser, its QoS, its message type); the nodes that take it come from the graph.
+# std_msgs/String topics carry JSON texts (the parser takes the text); the others are sent
+# and read as serialized bytes (the parser takes those).
+TOPICS: Dict[str, Tuple[Callable[[Any], Any], Callable[[], Any], type]] = {
+    topics.SCENE_STATE: (SceneSnapshot.from_json, qos.events, String),
+    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched, String),
+    topics.DECISIONS: (parse_decisions, qos.events, String),
+    topics.TRACKED: (parse_tracked, qos.latched, String),
+    topics.CLIP_ROOTS: (clip_roots_from_cdr, lambda: qos.events(2), MultiDOFJointTrajectory),
 }
 LATCHED = (topics.CLUSTERS, topics.TRACKED)
 Request = Tuple[str, str, List[Parameter]]   # (kind, target, parameters)
@@ -290,15 +299,81 @@ def parameter_inputs(rng: random.Random,
                 yield kind, rng.random() < 0.25, _param(p.name, bad_parameter(rng, p, kind))
 
 
-def topic_texts(rng: random.Random, topic: str) -> Iterator[str]:
+def roots_inputs(rng: random.Random) -> Iterator[bytes]:
+    """
+    Yield serialized ``clip_roots`` messages that the planner must refuse, in turn by kind.
+
+    Well-formed ones with bad content (no ids, more than it reads, duplicate or empty ids,
+    one point, non-finite poses, rotations that are no unit quaternions, points not
+    increasing in time), then bytes of a real message truncated, overwritten in places,
+    grown in the middle or replaced by noise; a mutation that still parses is not sent.
+    """
+    ids = ['c0', 'c1', 'c2']
+    poses = np.zeros((3, 30, 7))
+    poses[..., 6] = 1.0
+    poses[..., 0] = np.linspace(0.0, 1.0, 30)
+    good = clip_roots_bytes(ids, poses, 10 ** 9, 30.0, 'world')
+    at = good.index(len(ids).to_bytes(4, 'little'), 12)  # the id count, after the header
+
+    def nan(p):
+        p = p.copy()
+        p[1, 3, 0] = math.nan
+        return p
+
+    def huge(p):
+        p = p.copy()
+        p[0, 0, 2] = math.inf
+        return p
+
+    def unnormed(p):
+        p = p.copy()
+        p[2, :, 3:] = 0.4  # norm 0.8
+        return p
+    built = [
+        clip_roots_bytes([], poses[:0], 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(['c0', 'c0', 'c2'], poses, 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(['c0', '', 'c2'], poses, 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(ids, poses[:, :1], 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(ids, nan(poses), 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(ids, huge(poses), 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(ids, unnormed(poses), 10 ** 9, 30.0, 'world'),
+        clip_roots_bytes(ids, poses, 10 ** 9, -30.0, 'world'),
+        good[:at] + (MAX_CHARACTERS + 1).to_bytes(4, 'little') + good[at + 4:],
+    ]
+    yield from built
+    while True:
+        data = bytearray(good)
+        how = rng.randrange(4)
+        if how == 0:
+            data = data[:rng.randrange(len(data))]
+        elif how == 1:
+            for _ in range(rng.randint(1, 8)):
+                data[rng.randrange(len(data))] = rng.randrange(256)
+        elif how == 2:
+            at = rng.randrange(len(data))
+            data[at:at] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 16)))
+        else:
+            data = bytearray(rng.randrange(256) for _ in range(rng.randint(0, 200)))
+        try:
+            clip_roots_from_cdr(bytes(data))
+        except ValueError:
+            yield bytes(data)
+
+
+def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:
     """
     Yield the texts to send on ``topic``: bad by construction, then generated ones it refuses.
+
+    (The serialized messages of :func:`roots_inputs` on a topic that is not a String one.)
 
     First :data:`fuzz.LIMIT_TEXTS` (beyond the limits of every kind: sent whatever the parser
     says, so that a parser that takes one shows as an unrefused message), then the texts of
     :func:`fuzz.fuzz_texts` that the topic's parser refuses and a ROS string carries as they are.
     """
-    parser = TOPICS[topic][0]
+    parser, _, kind = TOPICS[topic]
+    if kind is not String:
+        yield from roots_inputs(rng)
+        return
     yield from fuzz.LIMIT_TEXTS
     for text in fuzz.fuzz_texts(rng):
         if '\x00' in text:

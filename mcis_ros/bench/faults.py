@@ -25,8 +25,10 @@ c0's joint states and the scene states. Per kill the record has:
 
 - ``gap_s``: the longest wait between two of c0's joint states from the kill to the next kill,
   at a subscriber process of its own (the latency probe, :mod:`mcis_ros.ros.probe`; the
-  stream runs at 1/fps: 0.033 s at 30 Hz); after a dead child or synthesis node ``back_s``:
-  from the kill to the first joint state after that gap;
+  stream runs at 1/fps: 0.033 s at 30 Hz): after a dead child or synthesis node, the pause
+  the subscriber sees; ``back_s``: from the kill to the first joint state after that gap (a
+  stream that drains, docs/ros_interfaces.md "Faults", goes on after the kill, so the gap
+  comes later than the kill);
 - ``jump_m``: how far c0's pelvis moved across that gap (``step_m_p99``: its frame-to-frame
   step outside the faults, for scale);
 - after a dead child or synthesis node, ``ids_kept``: the real characters of the first scene
@@ -37,7 +39,8 @@ c0's joint states and the scene states. Per kill the record has:
 
 Targets (issue 15): a dead clustering, planner or visualizer node never disturbs the stream
 (``gap_s`` <= 0.1 s); after a dead child or synthesis node the same characters and partners go
-on from the resume file within 3 s (``back_s``).
+on from the resume file, the stream pausing 3 s at most (``pause_s_max``: the longest
+``gap_s`` of those kills).
 """
 
 import json
@@ -65,7 +68,7 @@ SYNTHESIS_TARGETS = ('stream', 'generation', 'synthesis')
 TARGETS = NODE_TARGETS + SYNTHESIS_TARGETS
 CHILD_PID = {'stream': 'stream_pid', 'generation': 'generation_pid'}
 MAX_GAP_S = 0.1      # a dead node beside the synthesis node: the stream's longest wait
-MAX_BACK_S = 3.0     # a dead child or synthesis node: back with the same scene this soon
+MAX_PAUSE_S = 3.0    # a dead child or synthesis node: the stream pauses this long at most
 HEALTHY_S = 0.2      # a part is killed only while c0's joint states flow this recently
 SETTLE_S = 15.0      # after the last kill
 LATE_S = 0.5         # scene states this soon after a kill may still be the dead node's
@@ -284,19 +287,21 @@ def _record(seed, characters, rounds, period_s, warmup_s, fps, killer: _Killer, 
                    default=None)
     back = max((by_target[n]['back_s_max'] or float('inf') for n in SYNTHESIS_TARGETS),
                default=None)
-    targets = {'node_gap_s': bool(node_gap <= MAX_GAP_S), 'back_s': bool(back <= MAX_BACK_S),
+    pause = max((by_target[n]['gap_s_max'] or float('inf') for n in SYNTHESIS_TARGETS),
+                default=None)
+    targets = {'node_gap_s': bool(node_gap <= MAX_GAP_S), 'pause_s': bool(pause <= MAX_PAUSE_S),
                'kept': bool(all_kept(SYNTHESIS_TARGETS))}
     targets['all'] = all(targets.values())
     status = summary.get('synthesis') or {}
     return {
         'seed': seed, 'characters': characters, 'rounds': rounds, 'period_s': period_s,
         'warmup_s': warmup_s, 'fps': fps, 'kills': kills, 'by_target': by_target,
-        'node_gap_s_max': node_gap, 'back_s_max': back,
+        'node_gap_s_max': node_gap, 'pause_s_max': pause, 'back_s_max': back,
         'step_m_p99': round(float(np.percentile(np.asarray(steps)[calm], 99)), 4)
         if len(steps) and calm.any() else None,
         'restarts_by_node': {n: v['restarts'] for n, v in summary['nodes'].items()},
         'child_restarts': status.get('child_restarts'),
         'underruns': status.get('underruns'),
-        'targets': {'gap_s_max': MAX_GAP_S, 'back_s_max': MAX_BACK_S},
+        'targets': {'gap_s_max': MAX_GAP_S, 'pause_s_max': MAX_PAUSE_S},
         'targets_met': targets, 'error': summary.get('error'),
     }

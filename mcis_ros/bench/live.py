@@ -271,7 +271,8 @@ def _measures(watch: _Watch, summary: Dict[str, object], resolved, fps: float,
         'clip_compute_ms_p99': float(end.get('clip_compute_ms_p99', 'nan')),
         # the synthesis node's per-clip protocol besides the step, median ms per clip (its
         # last 200 clips): the clustering plan, room in the stream buffer, the planner's
-        # decisions, the clip's root tracks going out (clip_roots, the planner's input)
+        # decisions, the clip's root tracks going out (clip_roots, the planner's input; after
+        # the resume file is written)
         'clip_wait_ms_p50': {k: float(end.get(f'wait_{k}_ms_p50', 'nan'))
                              for k in ('plan', 'room', 'decisions', 'roots')},
         'joint_state_latency_ms_p50': pct(callback_ms, 50),

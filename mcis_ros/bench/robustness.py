@@ -19,7 +19,7 @@ The scene runner (:mod:`mcis_ros.ros.runner`) starts and supervises the four nod
 scene`` does; a latency probe (:mod:`mcis_ros.ros.probe`, started as ``mcis bench live``
 starts it) takes c0's joint states. After the warm-up a fuzzer (a node of its own, in a
 private context) sends bad inputs (:mod:`mcis_ros.bench.bad_inputs`) at a steady rate on
-nine channels, each with a generator seeded from ``--seed`` and the channel's name, taken in
+ten channels, each with a generator seeded from ``--seed`` and the channel's name, taken in
 turn:
 
 - the synthesis node's services (one request in flight): ``add_character`` with ids that are
@@ -38,7 +38,13 @@ turn:
   ``test/core/test_wire.py``) that the topic's parser refuses; one per topic every 0.2 s
   (0.3 s on a latched one, and then only where no message of the graph's own follows it
   closely: a depth-1 reader keeps one of two messages that arrive together; see
-  :data:`CLIP_MIDDLE_S`).
+  :data:`CLIP_MIDDLE_S`);
+- ``clip_roots`` (``trajectory_msgs/MultiDOFJointTrajectory``, sent and read as serialized
+  bytes): well-formed messages with bad content (no ids, more than a message may have,
+  duplicate or empty ids, one point, non-finite poses, rotations that are no unit
+  quaternions, points not increasing in time), then the bytes of a real one truncated,
+  overwritten, grown or replaced by noise, where the planner's reader refuses them
+  (:func:`mcis_ros.bench.bad_inputs.roots_inputs`); one every 0.2 s.
 
 Valid joins and leaves run meanwhile (the runner's join and leave events, every 20 s). The
 record counts per input kind what was sent, refused, taken (``unrefused``: a bad request
@@ -182,9 +188,11 @@ class _Fuzzer:
             self._fuzz(node)
 
     def _fuzz(self, node) -> None:
-        for topic in TOPICS:
-            node.create_subscription(String, topic, self._watcher(topic), TOPICS[topic][1]())
-        pubs = {t: node.create_publisher(String, t, TOPICS[t][1]()) for t in TOPICS}
+        for topic, (_, profile, kind) in TOPICS.items():
+            node.create_subscription(kind, topic, self._watcher(topic), profile(),
+                                     raw=kind is not String)
+        pubs = {t: node.create_publisher(kind, t, profile())
+                for t, (_, profile, kind) in TOPICS.items()}
         services = {'add': node.create_client(SetParameters, topics.ADD_CHARACTER),
                     'remove': node.create_client(SetParameters, topics.REMOVE_CHARACTER)}
         setters = {n: (node.create_client(SetParameters, f'{n}/set_parameters'),
@@ -259,12 +267,12 @@ class _Fuzzer:
                                      if v != self.base_kinds[n].get(k, 0)}
 
     # -------------------------------------------------------------- setup
-    def _watcher(self, topic: str) -> Callable[[String], None]:
-        parser = TOPICS[topic][0]
+    def _watcher(self, topic: str) -> Callable[[Any], None]:
+        parser, _, kind = TOPICS[topic]
 
-        def on_message(msg: String) -> None:
+        def on_message(msg) -> None:  # a String, or the bytes of another message
             try:
-                value = parser(msg.data)
+                value = parser(msg.data if kind is String else msg)
             except ValueError:
                 return  # one of ours
             self.last_real[topic] = time.monotonic()
@@ -391,7 +399,8 @@ class _Fuzzer:
             ch.pending = (future, now, kind, f'{node}: {_describe([param])}')
         else:
             topic = ch.name[len('topic:'):]
-            pubs[topic].publish(String(data=next(ch.make)))
+            payload = next(ch.make)
+            pubs[topic].publish(String(data=payload) if TOPICS[topic][2] is String else payload)
             for n in self.subscribers[topic]:
                 self.expected[n] += 1
                 by_kind = self.expected_kinds.setdefault(n, {})

@@ -155,8 +155,8 @@ def register(sub) -> None:
                     'back, how far c0 moved across the gap, and whether the same characters, '
                     'partners and clip counter went on; targets_met: a dead node beside the '
                     'synthesis node never holds the stream more than 0.1 s, a dead child or '
-                    'synthesis node is back with the same scene within 3 s '
-                    '(docs/reliability.md).')
+                    'synthesis node goes on with the same scene, the stream pausing 3 s at '
+                    'most (docs/reliability.md).')
     fa.add_argument('--seed', type=non_negative_int, default=15, help='seed (default 15)')
     fa.add_argument('--characters', type=positive_int, default=8,
                     help='real characters (default 8)')
@@ -199,6 +199,18 @@ def register(sub) -> None:
                     help='seconds after the last leave (default 30)')
     ch.add_argument('--json', action='store_true')
     ch.set_defaults(func=_bench_churn)
+    di = bsub.add_parser(
+        'discovery', help="how soon a new process's publisher reaches a running subscriber",
+        description='Start a subscriber process, then --trials publisher processes one after '
+                    "the other; per trial the seconds from the publisher's creation to the "
+                    "first message at the subscriber, with Fast DDS's default participant "
+                    "profile and with the graph's (config/fastdds.xml), in ROS domain "
+                    '--domain (mcis_ros/bench/discovery.py; docs/reliability.md).')
+    di.add_argument('--trials', type=positive_int, default=10, help='publishers (default 10)')
+    di.add_argument('--domain', type=non_negative_int, default=77,
+                    help='ROS domain of the measurement (default 77; keep it free)')
+    di.add_argument('--json', action='store_true')
+    di.set_defaults(func=_bench_discovery)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -394,6 +406,15 @@ def _bench_faults(args) -> int:
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
                               args.warmup, args.policy), args.json)
+
+
+def _bench_discovery(args) -> int:
+    if args.trials > 100:
+        raise CliError(f'--trials {args.trials}: at most 100')
+    if args.domain > 232:
+        raise CliError(f'--domain {args.domain}: ROS domains go up to 232')
+    from mcis_ros.bench.discovery import discovery_bench
+    return _emit(discovery_bench(args.trials, args.domain), args.json)
 
 
 def _bench_churn(args) -> int:

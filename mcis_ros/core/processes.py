@@ -165,13 +165,31 @@ def warm_forkserver(preload: Sequence[str]) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
-def parent_pid(pid: int) -> Optional[int]:
-    """Return the parent of process ``pid`` (Linux /proc); None if it is gone or unreadable."""
+def _stat(pid: int) -> Optional[List[bytes]]:
+    """Return the fields after the name in /proc/<pid>/stat (0: state); None if unreadable."""
     try:
-        with open(f'/proc/{pid}/stat', 'rb') as f:
-            return int(f.read().rsplit(b')', 1)[1].split()[1])
+        with open(f'/proc/{int(pid)}/stat', 'rb') as f:
+            return f.read().rsplit(b')', 1)[1].split()
     except (OSError, ValueError, IndexError):
         return None
+
+
+def parent_pid(pid: int) -> Optional[int]:
+    """Return the parent of process ``pid`` (Linux /proc); None if it is gone or unreadable."""
+    fields = _stat(pid)
+    return int(fields[1]) if fields and len(fields) > 1 else None
+
+
+def process_identity(pid: int) -> Optional[Tuple[int, int]]:
+    """
+    Return ``(pid, start time in clock ticks since boot)`` of a running process, else None.
+
+    Names one process across a reused pid (Linux /proc); None where it is gone or a zombie.
+    """
+    fields = _stat(pid)
+    if not fields or len(fields) < 20 or fields[0] in (b'Z', b'X'):
+        return None
+    return int(pid), int(fields[19])
 
 
 def forkserver_pid() -> Optional[int]:

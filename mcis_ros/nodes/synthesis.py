@@ -28,17 +28,22 @@ node only gets each clip's metadata back; it publishes the latched per-character
 ``robot_description``, the scene state and (as a fallback) the clusters, and answers the join
 and leave services, which take effect from the next generated clip.
 
-Faults (docs/ros_interfaces.md, "Faults"): as each clip starts playing, the scene process
-writes the scene at that clip's end to the resume file; a node that starts with a fresh one
-goes on from it (same characters, partners, clip counter) instead of a new scene, and a dead
-child (stream or scene process) is replaced, both children at once, resuming the same way.
+Faults (docs/ros_interfaces.md, "Faults"): after each clip, the scene process writes the
+resume file: the scene at the end of its newest clip and the tail, the clips from the playing
+one to that (core/interaction/resume.py). A node that starts with a fresh one goes on from it
+(same characters, partners, clip counter) instead of a new scene, on the old frame grid: the
+old stream process plays what it has buffered and ends (it drains), or, where it is gone, the
+new stream plays the tail's frames still ahead of the clock while the generation process
+starts; the scene goes on from the tail's end. A dead scene process is replaced under the
+running stream (which gets the new clip pipe); a dead stream process is replaced with the
+scene process, resuming the same way.
 """
 
 from collections import deque
 from dataclasses import dataclass
 import threading
 import time
-from typing import Deque, Dict, List, Optional, Tuple
+from typing import Deque, Dict, List, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
@@ -46,15 +51,18 @@ from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction import resume
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
-from mcis_ros.core.interaction.remote import PRELOAD as SCENE_PRELOAD, SceneProcessError
+from mcis_ros.core.interaction.remote import (
+    Checkpoint, PRELOAD as SCENE_PRELOAD, SceneProcessError)
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
-from mcis_ros.core.processes import forkserver_pid, warm_forkserver
+from mcis_ros.core.processes import (
+    clip_pipe, forkserver_pid, process_identity, warm_forkserver)
 from mcis_ros.core.sampler.budget import (
     adapt_rung, capacity_refusal, ladder, Rung, rung_index)
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
-from mcis_ros.ros.children import scene_start_method, start_children, startup_notes
+from mcis_ros.ros.children import (
+    scene_start_method, start_children, start_scene, startup_notes, yield_to_scene)
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
@@ -69,6 +77,10 @@ from std_msgs.msg import String
 
 # A resumed scene waits at most this long for a subscriber of its first scene state (s).
 RESUME_DISCOVERY_S = 0.5
+# Where each round of the per-clip protocol waits besides the step (wait_<part>_ms_p50).
+WAIT_PARTS = ('plan', 'room', 'decisions', 'roots')
+# The new stream's first frame is due this long after it starts (StreamProcess's default).
+STREAM_START_DELAY_S = 0.2
 
 
 @dataclass
@@ -107,6 +119,10 @@ class SynthesisNode(Node):
             warm_forkserver(SCENE_PRELOAD)
         self.resume_path = resume.resume_path(live.resume_file, live.resume_max_age_s,
                                               self.get_namespace(), self.get_name())
+        self.skeletons: Dict[str, Skeleton] = {}
+        self.tail: List[resume.TailClip] = []  # the resume file's clips the stream got
+        self.on_old_grid = False  # the stream goes on on the grid of the resume file's
+        self.draining: List = []  # streams replaced while they had frames to play
         # Before the children: the graph discovers these while the children start.
         self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
         self.cluster_pub = self.create_publisher(String, topics.CLUSTERS, qos.latched())
@@ -116,22 +132,23 @@ class SynthesisNode(Node):
         self.scene_params.on_change = self._on_scene_config
         self.params.on_change = lambda cfg: self.stream.configure(StreamSettings.of(cfg))
         self.counts = (0, 0, 0)
-        self.skeletons: Dict[str, Skeleton] = {}
         self.lock = threading.RLock()          # the scene
         self.queued: Deque[_Queued] = deque()  # clips sent to the stream, not yet over
         self.descriptions = CharacterRegistry(  # the worker's only
             lambda cid, virtual: _Description(self, cid, virtual))
         self.stats = {'clips': 0, 'undecided': 0, 'ignored': 0, 'cluster_fallbacks': 0,
-                      'bad_messages': 0, 'child_restarts': 0, 'fast_clips': 0}
+                      'bad_messages': 0, 'child_restarts': 0, 'fast_clips': 0,
+                      'resumed_tail_frames': 0}
         self.resumed_clip = -1    # the clip the scene last resumed at (-1: never)
         self.fatal = False        # the worker stopped on an error
         self.intake = Intake(self, self.stats)  # the parsers of the messages it takes
         self.clip_ms: Deque[float] = deque(maxlen=200)
         # Where each round of the per-clip protocol spends its time besides the step (ms):
         # the clustering node's plan, room in the stream's buffer, the planner's decisions,
-        # the clip's root tracks going out (on /diagnostics as wait_<part>_ms_p50).
+        # the clip's root tracks going out (after the resume file is written; on /diagnostics
+        # as wait_<part>_ms_p50).
         self.wait_ms: Dict[str, Deque[float]] = {
-            k: deque(maxlen=200) for k in ('plan', 'room', 'decisions', 'roots')}
+            k: deque(maxlen=200) for k in WAIT_PARTS}
         self.rung = Rung(self.params.config.sample_steps)  # steps and model of the latest clip
         self.cluster_plan: Optional[RebalancePlan] = None
         self.decisions: Dict[int, Dict[int, int]] = {}
@@ -166,25 +183,80 @@ class SynthesisNode(Node):
         on the frame grid.
         """
         live = self.params.config
+        self.tail, self.on_old_grid = [], False
+        saved = self._saved_state(live)
+
+        def play_tail(stream) -> None:
+            # As soon as the new stream runs (the generation process takes longer): the
+            # frames of the tail that are still ahead of the clock, on the old grid. The
+            # old stream plays them itself if it still runs (it drains: its node died or
+            # replaced it); the new one then starts where the tail ends.
+            due_ns = time.time_ns() + int(STREAM_START_DELAY_S * 1e9)
+            try:
+                clips = self._known(saved, resume.tail_clips(saved, live.fps, due_ns))
+            except resume.ResumeError as exc:
+                self.get_logger().warn(f'the tail of the resume file is not played: {exc}')
+                return
+            t0_ns, end = saved.meta.get('tail_t0_ns'), int(saved.meta['frame'])
+            if t0_ns is None:
+                return  # the old stream never played: the scene goes on on a new grid
+            old = saved.meta.get('tail_stream')
+            if clips and not (isinstance(old, list) and process_identity(int(old[0])) ==
+                              tuple(old)):
+                self.tail = clips
+            # The old grid, from the first tail frame still due (or the tail's end: over,
+            # or the old stream plays it; then later by whole frames if it is due already).
+            stream.play_tail(self.tail, t0_ns, self.tail[0].start if self.tail else end,
+                             {c['id']: bool(c['virtual']) for c in saved.meta['characters']
+                              if 'skeleton' in c})
+            self.on_old_grid = True
         self.scene, self.stream = start_children(
             self.get_namespace(), f'{self.get_name()}_stream', live,
             live.model or str(paths.find(paths.DEFAULT_MODEL)), self.scene_params.config,
-            StreamSettings.of(live))
+            StreamSettings.of(live), on_stream=play_tail if saved is not None else None)
         for level, text in startup_notes(self.scene, self.stream, live):
             getattr(self.get_logger(), level)(text)
+
+    def _saved_state(self, live: LiveConfig) -> Optional[resume.ResumeState]:
+        """Return the resume file's state if there is one to resume from (else None)."""
+        if self.resume_path is None or not self.resume_path.exists():
+            return None
+        try:
+            return resume.load(self.resume_path, live.resume_max_age_s)
+        except resume.ResumeError:
+            return None  # the scene process's restore says why, and a new scene starts
+
+    def _known(self, saved: resume.ResumeState,
+               clips: Sequence[resume.TailClip]) -> List[resume.TailClip]:
+        """
+        Keep the characters of ``clips`` whose skeleton the state has; learn those skeletons.
+
+        (A character that left by the tail's end is not in the state; its last frames are
+        not played again.)
+        """
+        known = {cid for cid in {c for clip in clips for c in clip.values}
+                 if f'offsets/{cid}' in saved.arrays and f'hinges/{cid}' in saved.arrays}
+        for cid in known:
+            self.skeletons[cid] = Skeleton(saved.arrays[f'offsets/{cid}'], name=cid,
+                                           hinge_axes=saved.arrays[f'hinges/{cid}'])
+        return [clip._replace(values={c: v for c, v in clip.values.items() if c in known},
+                              virtual={c: v for c, v in clip.virtual.items() if c in known})
+                for clip in clips]
 
     def _work(self) -> None:
         try:
             # Give a clustering node a moment to discover us (bounded; it is optional), before
             # the first clip of a new scene starts the stream's clock. A resumed scene's first
-            # clip keeps its groups (no plan to wait for), but its first state should still
-            # reach the graph: a shorter wait, usually over before it starts (the graph
-            # discovers the node while its children start).
+            # clip keeps its groups (no plan to wait for) and goes first (the streams wait
+            # for it), but the state of the round after it should still reach the graph: a
+            # shorter wait, usually over before it starts (the graph discovers the node while
+            # its children start).
             resuming = self.resume_path is not None and self.resume_path.exists()
-            deadline = time.monotonic() + (RESUME_DISCOVERY_S if resuming else 2.0)
-            while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-                time.sleep(0.05)
+            if not resuming:
+                self._await_subscriber(2.0)
             self._first_clip()
+            if resuming:
+                self._await_subscriber(RESUME_DISCOVERY_S)
             while self.running and rclpy.ok():
                 try:
                     self._next_clip()
@@ -200,6 +272,12 @@ class SynthesisNode(Node):
             self.fatal = True
             raise
 
+    def _await_subscriber(self, timeout_s: float) -> None:
+        """Wait until the scene state has a subscriber, ``timeout_s`` at most."""
+        deadline = time.monotonic() + timeout_s
+        while self.state_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+
     def _first_clip(self) -> None:
         """Go on from the resume file if there is a fresh one that fits, else start anew."""
         live = self.params.config
@@ -210,32 +288,84 @@ class SynthesisNode(Node):
                     resumed = self.scene.restore(self.resume_path, live.resume_max_age_s)
                 except SceneError as exc:
                     self.get_logger().warn(f'not resumed: {exc}; a new scene starts')
+            if resumed is None and (self.on_old_grid or self.stream.t0_ns is not None):
+                # The stream goes on from the old scene's tail, or is the old scene's: start
+                # both anew, without it.
+                resume.discard(self.resume_path)
+                for child in (self.stream, self.scene):
+                    child.close()
+                self._start_children()
             if resumed is None:
-                result = self.scene.reset(live.characters)
+                result = self.scene.reset(live.characters, self._checkpoint())
             else:
+                for clip in self.tail:  # the stream plays these first
+                    self.queued.append(_Queued(clip.index, clip.start, clip.frames,
+                                               dict(clip.virtual)))
+                self.stats['resumed_tail_frames'] += sum(c.frames for c in self.tail)
                 # The first clip of a resumed scene keeps every group (no planning round yet)
                 # and is the cheapest the ladder has: the streams wait for it.
                 floor = self._ladder(live)[-1]
-                result = self.scene.step({}, floor.steps, floor.fast)
+                result = self.scene.step({}, floor.steps, floor.fast, self._checkpoint())
                 self.resumed_clip = int(resumed['clip'])
                 real = sorted(c for c, v in resumed['ids'].items() if not v)
+                tail = sum(c.frames for c in self.tail)
                 self.get_logger().info(
                     f'resumed at clip {resumed["clip"]} (frame {resumed["frame"]}) from '
-                    f'{self.resume_path}: {len(real)} characters ({", ".join(real)})')
+                    f'{self.resume_path}: {len(real)} characters ({", ".join(real)})'
+                    + (f'; {tail} frames made before the restart streamed meanwhile'
+                       if tail else ''))
             self.counts = tuple(result['counts'])
         self._queue_clip(result)
+        self._after_clip(result)
 
     def _restart_children(self, exc: Exception) -> None:
-        """Replace dead children (both: they share the clip pipe) and resume the scene."""
-        self.get_logger().error(f'{exc}; restarting the generation and stream processes')
+        """
+        Replace dead children and resume the scene.
+
+        A dead scene process while the stream runs: a new scene process only, its clip pipe
+        handed to the stream (which goes on with what it has). Else both: a stream that
+        still runs plays what it has (drains) while the new one starts.
+        """
         with self.lock:
-            for child in (self.stream, self.scene):
-                child.close()
-            self.queued.clear()
-            self.clip_ms.clear()
-            self._start_children()
+            if not (isinstance(exc, SceneProcessError) and self._restart_generation(exc)):
+                self.get_logger().error(f'{exc}; restarting the generation and stream '
+                                        'processes')
+                if self.stream.alive:  # it plays what it has while the new one starts
+                    self.stream.drain()
+                    self.draining.append(self.stream)
+                else:
+                    self.stream.close()
+                self.scene.close()
+                self.queued.clear()
+                self.clip_ms.clear()
+                self._start_children()
             self.stats['child_restarts'] += 1
         self._first_clip()
+
+    def _restart_generation(self, exc: Exception) -> bool:
+        """Start a new scene process for the running stream; False: both must be replaced."""
+        live = self.params.config
+        saved = self._saved_state(live)
+        if saved is None or not self.stream.alive:
+            return False  # nothing to resume the stream's scene from
+        self.get_logger().error(f'{exc}; restarting the generation process (the stream '
+                                'goes on)')
+        self.scene.close()
+        last = saved.clip - 1  # the newest clip in the file; the stream forgets later ones
+        receiver, sender = clip_pipe()
+        try:
+            self.stream.take_pipe(receiver, last)
+            self.scene = start_scene(live, live.model or str(paths.find(paths.DEFAULT_MODEL)),
+                                     self.scene_params.config, sender)
+            yield_to_scene(self.stream, self.scene, live)
+        except (StreamProcessError, ValueError) as err:
+            sender.close()
+            self.get_logger().error(f'{err}; restarting both')
+            return False
+        self.queued = deque(q for q in self.queued if q.clip <= last)
+        self.clip_ms.clear()
+        self.tail, self.on_old_grid = [], False
+        return True
 
     def _next_clip(self) -> None:
         """One round of the per-clip protocol and the clip it generates."""
@@ -256,7 +386,7 @@ class SynthesisNode(Node):
             with self.decisions_lock:
                 plan = self.decisions.pop(self.counts[2], {})
             t0 = time.perf_counter()
-            result = self.scene.step(plan, rung.steps, rung.fast)
+            result = self.scene.step(plan, rung.steps, rung.fast, self._checkpoint())
             self.clip_ms.append((time.perf_counter() - t0) * 1000.0)
             self.counts = tuple(result['counts'])
         self.rung = Rung(int(result['steps']), bool(result['fast']))  # what it was made with
@@ -264,6 +394,7 @@ class SynthesisNode(Node):
         self.stats['undecided'] += result['undecided_clusters']
         self.stats['ignored'] += result['ignored_decisions']
         self._queue_clip(result)
+        self._after_clip(result)
 
     def _ladder(self, live: LiveConfig) -> Tuple[Rung, ...]:
         """Return the clip settings the node may use, the most work first (budget.ladder)."""
@@ -336,11 +467,17 @@ class SynthesisNode(Node):
 
     def _queue_clip(self, result) -> None:
         """Take a clip's metadata (its values went to the stream); sync the descriptions."""
-        self.skeletons = {c: self.skeletons.get(c) or Skeleton(offsets, name=c, hinge_axes=hinges)
-                          for c, (offsets, hinges) in result['skeletons'].items()}
         virtual = {c: bool(result['virtual'].get(c, False)) for c in result['ids']}
         self.queued.append(_Queued(int(result['clip_index']), int(result['start_frame']),
                                    int(result['frames']), virtual))
+        # The skeletons of every character of the clips from the playing one on (a resumed
+        # tail's among them).
+        queued = {c for clip in self.queued for c in clip.virtual}
+        old = self.skeletons
+        self.skeletons = {c: old.get(c) or Skeleton(offsets, name=c, hinge_axes=hinges)
+                          for c, (offsets, hinges) in result['skeletons'].items()}
+        self.skeletons.update({c: s for c, s in old.items() if c in queued
+                               and c not in self.skeletons})
         self._sync_descriptions()
         self.stats['clips'] += 1
         # The planner decides on this clip's root tracks (clip_roots, which the stream
@@ -360,21 +497,38 @@ class SynthesisNode(Node):
         self.descriptions.sync(newest_keys(clip.virtual for clip in self.queued))
 
     def _retire(self) -> None:
-        """
-        Forget played clips; a character leaves when no clip from the playing one has it.
-
-        As a clip starts playing, the scene at its end goes to the resume file: a restart
-        goes on from there, at most a clip ahead of what the subscribers saw last.
-        """
+        """Forget played clips; a character leaves when no clip from the playing one has it."""
         frame, played = self.stream.next_frame, False
         while len(self.queued) > 1 and self.queued[1].start <= frame:
             self.queued.popleft()
             played = True
         if played:  # else the playing clip is the same as at the last call: nobody left since
             self._sync_descriptions()
-            if self.resume_path is not None:
-                with self.lock:
-                    self.scene.checkpoint(self.queued[0].clip, self.resume_path)
+
+    def _checkpoint(self) -> Optional[Checkpoint]:
+        """
+        Return the resume file to write with the next clip (None: resuming is off).
+
+        The scene at its end and the tail: the clips from the playing one on (resume.py),
+        which a restart streams again from where the clock is, so nothing made is lost. The
+        scene process writes it before the clip goes to the stream: every clip a stream has
+        is in the file.
+        """
+        if self.resume_path is None:
+            return None
+        self._retire()
+        playing = self.queued[0].clip if self.queued else self.counts[2]
+        return (self.resume_path, playing, self.stream.t0_ns,
+                process_identity(self.stream.pid))
+
+    def _after_clip(self, result) -> None:
+        """Reap streams that drained; say so where the resume file could not be written."""
+        for stream in [s for s in self.draining if not s.proc.is_alive()]:
+            stream.close()  # played what it had and ended
+            self.draining.remove(stream)
+        if result.get('checkpoint_error'):
+            self.get_logger().warn(f'resume file {self.resume_path} not written: '
+                                   f'{result["checkpoint_error"]}', throttle_duration_sec=10.0)
 
     def _on_scene_config(self, cfg: SceneConfig) -> None:
         with self.lock:
@@ -471,7 +625,8 @@ class SynthesisNode(Node):
         self.decision_event.set()
         if self.worker.is_alive() and threading.current_thread() is not self.worker:
             self.worker.join(timeout=5.0)
-        self.stream.close()
+        for stream in [self.stream] + self.draining:
+            stream.close()
         self.scene.close()
         if not self.worker.is_alive():
             self.descriptions.close_all()

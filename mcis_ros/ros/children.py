@@ -21,7 +21,7 @@ needs: the stream stays a small process (about 90 MB resident).
 """
 
 import threading
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, sampler_spacing, SceneConfig
@@ -31,14 +31,18 @@ from mcis_ros.ros.stream import StreamProcess, StreamProcessError, StreamSetting
 
 
 def start_children(namespace: str, name: str, live: LiveConfig, model: str,
-                   scene_cfg: SceneConfig, settings: StreamSettings
+                   scene_cfg: SceneConfig, settings: StreamSettings,
+                   on_stream: Optional[Callable[[StreamProcess], None]] = None
                    ) -> Tuple[SceneProcess, StreamProcess]:
     """
     Start the synthesis node's scene process and stream process (``name``), joined by a pipe.
 
     The scene process sends each clip's joint values over the pipe, the stream yields to it
-    (``generation_yield_ms``, while a whole clip is buffered). ValueError if either fails or
-    the model's frame rate is not ``live.fps``.
+    (``generation_yield_ms``, while a whole clip is buffered). ``on_stream(stream)`` is
+    called as soon as the stream process runs, while the scene process may still be
+    starting (a resumed node hands it the tail then); a StreamProcessError in it is left
+    for the caller to find (the stream is gone). ValueError if either fails or the model's
+    frame rate is not ``live.fps``.
     """
     receiver, sender = clip_pipe()
     # Both start at once (the stream in a thread of its own): the scene process's start
@@ -51,19 +55,21 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
                                               live.stream_priority, settings)
         except StreamProcessError as exc:
             started['error'] = str(exc)
+            return
+        if on_stream is not None:
+            try:
+                on_stream(started['stream'])
+            except StreamProcessError:
+                pass  # the stream died: the node finds out (StreamProcess.alive)
     thread = threading.Thread(target=start_stream, name='mcis-stream-start', daemon=True)
     thread.start()
     try:
-        scene = SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
-                             niceness=live.generation_niceness, policy=live.generation_policy,
-                             backend=live.model_backend,
-                             spacing=sampler_spacing(live.sample_spacing), clips=sender,
-                             fast=_fast_model(live), method=scene_start_method(live))
-    except SceneProcessError as exc:
+        scene = start_scene(live, model, scene_cfg, sender)
+    except ValueError:
         thread.join()
         if 'stream' in started:
             started['stream'].close()
-        raise ValueError(str(exc)) from exc
+        raise
     thread.join()
     try:
         if 'error' in started:
@@ -76,10 +82,27 @@ def start_children(namespace: str, name: str, live: LiveConfig, model: str,
     except ValueError:
         scene.close()
         raise
+    yield_to_scene(stream, scene, live)
+    return scene, stream
+
+
+def start_scene(live: LiveConfig, model: str, scene_cfg: SceneConfig, sender) -> SceneProcess:
+    """Start the scene process with the sending end of a clip pipe; ValueError if it fails."""
+    try:
+        return SceneProcess(model, scene_cfg, live.seed, live.sample_steps, live.threads,
+                            niceness=live.generation_niceness, policy=live.generation_policy,
+                            backend=live.model_backend,
+                            spacing=sampler_spacing(live.sample_spacing), clips=sender,
+                            fast=_fast_model(live), method=scene_start_method(live))
+    except SceneProcessError as exc:
+        raise ValueError(str(exc)) from exc
+
+
+def yield_to_scene(stream: StreamProcess, scene: SceneProcess, live: LiveConfig) -> None:
+    """Have the stream yield to the scene process (``generation_yield_ms``; 0: never)."""
     if live.generation_yield_ms > 0:
         stream.yield_to(scene.pid, live.generation_yield_ms, int(scene.clip_cfg['clip_frames']),
                         via=forkserver_pid() if scene.method == 'forkserver' else None)
-    return scene, stream
 
 
 def scene_start_method(live: LiveConfig) -> str:

@@ -57,20 +57,38 @@ def quiet_subscription() -> SubscriptionEventCallbacks:
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
-# Transport settings the graph's processes get where the user set none: none today, Fast DDS's
-# default transports (shared memory on the host, UDP beyond). The per-clip trajectory bursts
-# (one ~35 KB JointTrajectory per character) fit its 512 KB shared-memory segment because the
-# stream process paces them (TRAJECTORY_BURST, ros/stream.py). LARGE_DATA (TCP + shared
-# memory) was the setting before: its TCP transport deadlocked in Fast DDS 3.2's participant
-# teardown (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once,
-# holding the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
-TRANSPORT_ENV: dict = {}
+# Transport settings the graph's processes get where the user set none: the participant profile
+# config/fastdds.xml (announcements every 0.25 s instead of 3 s, so that a restarted process
+# is matched within a fraction of a second: docs/ros_interfaces.md, "DDS transport"), and
+# Fast DDS's default transports (shared memory on the host, UDP beyond). Fast DDS 2 (Humble
+# to Jazzy) reads the profile from FASTRTPS_DEFAULT_PROFILES_FILE, Fast DDS 3 from
+# FASTDDS_DEFAULT_PROFILES_FILE (and warns about the old name): the one of ROS_DISTRO's Fast
+# DDS is set (unset: Fast DDS 3). The per-clip trajectory bursts (one ~35 KB JointTrajectory
+# per character) fit its 512 KB shared-memory segment because the stream process paces them
+# (TRAJECTORY_BURST, ros/stream.py). LARGE_DATA (TCP + shared memory) was the setting before:
+# its TCP transport deadlocked in Fast DDS 3.2's participant teardown
+# (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once, holding
+# the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
+TRANSPORT_ENV: dict = {'FASTDDS_DEFAULT_PROFILES_FILE': 'config/fastdds.xml'}
+PROFILES_VARIABLE = 'FASTDDS_DEFAULT_PROFILES_FILE'
+PROFILES_VARIABLES = {False: PROFILES_VARIABLE, True: 'FASTRTPS_DEFAULT_PROFILES_FILE'}
+FAST_DDS_2_DISTROS = ('humble', 'iron', 'jazzy')
 
 
 def transport_environment(env: dict) -> dict:
-    """Return ``env`` with :data:`TRANSPORT_ENV` added where the user did not set it."""
+    """
+    Return ``env`` with :data:`TRANSPORT_ENV` added where the user did not set it.
+
+    Values that name a shipped file (``config/...``) become its absolute path.
+    """
+    from mcis_ros.core import paths
     out = dict(env)
     if out.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
         for key, value in TRANSPORT_ENV.items():
-            out.setdefault(key, value)
+            if key == PROFILES_VARIABLE:
+                if any(name in out for name in PROFILES_VARIABLES.values()):
+                    continue  # the user's profile
+                key = PROFILES_VARIABLES[out.get('ROS_DISTRO', '') in FAST_DDS_2_DISTROS]
+            if key not in out:
+                out[key] = str(paths.find(value)) if value.startswith('config/') else value
     return out

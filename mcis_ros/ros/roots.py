@@ -198,7 +198,9 @@ def _checked(stamp_ns: int, ids: List[str], poses: np.ndarray, times: np.ndarray
         raise _bad('character ids must be non-empty and unique')
     if not np.isfinite(poses).all():
         raise _bad('root poses must be finite')
-    if np.abs(np.linalg.norm(poses[..., 3:], axis=-1) - 1.0).max() > 1e-3:
+    with np.errstate(over='ignore'):  # finite but huge: inf, refused below
+        norm = np.linalg.norm(poses[..., 3:], axis=-1)
+    if np.abs(norm - 1.0).max() > 1e-3:
         raise _bad('root rotations must be unit quaternions')
     if (np.diff(times) <= 0).any():
         raise _bad('points must be increasing in time_from_start')

@@ -51,13 +51,15 @@ outside is ever unpickled.
 
 from collections import deque
 from dataclasses import dataclass
+import math
 import multiprocessing as mp
-from multiprocessing.connection import wait as wait_ready
+from multiprocessing.connection import Connection, wait as wait_ready
+from multiprocessing.reduction import recv_handle, send_handle
 import os
 import signal
 import threading
 import time
-from typing import Deque, Dict, List, Optional, Tuple
+from typing import Deque, Dict, List, Optional, Sequence, Tuple
 
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.motion.urdf import joint_state_names
@@ -173,6 +175,14 @@ class _Streamer:
         self.yield_ms = 0.0
         self.yield_ahead = 0
         self.resume_ns: Optional[int] = None  # set while the generation process is stopped
+        # Draining: the node is gone, or replaced this process; play what is buffered, then
+        # end (drained) instead of waiting for more (an underrun).
+        self.draining = False
+        self.drained = False
+        # A resumed scene's characters ({id: virtual}): their publishers are made as the
+        # grid is handed over, before any clip, so that subscribers have matched them by the
+        # first frame (discovery of a new process's endpoints takes a second or more).
+        self.announced: Dict[str, bool] = {}
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
         self.roots_pub = node.create_publisher(MultiDOFJointTrajectory, topics.CLIP_ROOTS,
                                                qos.events(2))
@@ -193,6 +203,24 @@ class _Streamer:
             self._check_yield_pid()
         elif kind == 'settings':
             self.settings = message[1]
+        elif kind == 'drain':
+            self.drain()
+        elif kind == 'tail':  # a resumed scene's clips that were made already (resume.py)
+            _, clips, t0_ns, first_frame, ids = message
+            if self.clock is None:
+                self.announced = dict(ids)
+                self._sync()
+                self.next_frame = int(first_frame)
+                self.clock = FrameClock.at_fps(int(t0_ns), self.fps)
+                # Due too soon (the restart took longer than the tail lasted): later by whole
+                # frames, so the grid keeps its phase (as after an underrun).
+                late = time.time_ns() + self.start_delay_ns - self.clock.due_ns(self.next_frame)
+                if late > 0:
+                    self.clock = self.clock.delayed(math.ceil(late / self.clock.period_ns))
+                self.shared[NEXT_FRAME] = self.next_frame
+                self.shared[T0_NS] = self.clock.t0_ns
+            for clip in clips:
+                self.take_clip(clip)
         self._set_windows()
         return True
 
@@ -241,8 +269,12 @@ class _Streamer:
 
     def _sync(self) -> None:
         """Keep publishers for the characters of the clips from the playing one on, only those."""
-        self.states.sync({c: None for clip in self.buffer for c in clip.real})
-        self.trajectories.sync(newest_keys(clip.virtual for clip in self.buffer))
+        if self.playing >= 0:
+            self.announced = {}  # playing: the clips say who is there
+        self.states.sync(dict({c: None for c, v in self.announced.items() if not v},
+                              **{c: None for clip in self.buffer for c in clip.real}))
+        self.trajectories.sync(newest_keys([self.announced]
+                                           + [clip.virtual for clip in self.buffer]))
 
     def _fallback(self, reason: str) -> None:
         self.node.get_logger().warn(f'serialized fast path off ({reason}); plain messages',
@@ -281,6 +313,26 @@ class _Streamer:
         self.resume_ns = self.clock.yield_window(frame)[1]
         self.shared[YIELDS] += 1
 
+    def truncate(self, last: int) -> None:
+        """
+        Forget the clips after clip ``last`` that have not started.
+
+        A new scene process makes them again, from the resume file's scene at the end of
+        ``last``.
+        """
+        self.buffer = deque(c for c in self.buffer if c.index <= last or c.start < self.next_frame)
+        kept = {c.index for c in self.buffer}
+        self.pending = deque(p for p in self.pending if p[5] in kept)
+        self.last_clip = max(kept, default=self.last_clip)
+        self._count_sent()
+
+    def drain(self) -> None:
+        """Stop yielding; stream what is buffered, then end (see ``draining``)."""
+        self.resume()
+        self.yield_pid = None
+        self.draining = True
+        self.drained = self.clock is None  # nothing was ever buffered
+
     def resume(self) -> None:
         """Let a stopped generation process run again (harmless when it runs)."""
         if self.resume_ns is None:
@@ -300,6 +352,9 @@ class _Streamer:
         while self.buffer and self.buffer[0].start + self.buffer[0].length <= f:
             self.buffer.popleft()
         clip = self.buffer[0] if self.buffer and self.buffer[0].start <= f else None
+        if clip is None and self.draining:
+            self.drained = True  # all played: the stream that replaced this one goes on
+            return
         if clip is None:
             self.shared[UNDERRUNS] += 1
             self.clock = self.clock.delayed()  # the stream waits
@@ -392,6 +447,8 @@ def _run(conn, receiver: Optional[ClipReceiver], streamer: _Streamer) -> None:
     while True:
         now = time.time_ns()
         due = streamer.next_due_ns()
+        if streamer.drained:
+            return
         if due is not None and now >= due:
             streamer.stream(now)
             continue
@@ -408,7 +465,23 @@ def _run(conn, receiver: Optional[ClipReceiver], streamer: _Streamer) -> None:
             continue
         for source in wait_ready(ready_from, min(receive_until - now, _IDLE_NS) / 1e9):
             if source is conn:
-                if not streamer.take(conn.recv()):
+                try:
+                    message = conn.recv()
+                    if message[0] == 'pipe':  # a new scene process: its pipe's end follows
+                        new = ClipReceiver(Connection(recv_handle(conn), writable=False))
+                except (EOFError, OSError):  # the node died: play what is buffered, then end
+                    ready_from.remove(conn)
+                    streamer.drain()
+                    continue
+                if message[0] == 'pipe':
+                    if receiver in ready_from:
+                        ready_from.remove(receiver)
+                    if receiver is not None:
+                        receiver.close()
+                    receiver = new
+                    ready_from.append(receiver)
+                    streamer.truncate(int(message[1]))
+                elif not streamer.take(message):
                     return
             else:
                 for clip in receiver.read(until_ns=receive_until):
@@ -498,6 +571,52 @@ class StreamProcess:
         self._held = int(pid) if window_ms > 0 else None
         self._send(('yield', int(pid), float(window_ms), int(ahead_frames),
                     None if via is None else int(via)))
+
+    def play_tail(self, clips: Sequence, t0_ns: int, first_frame: int,
+                  ids: Dict[str, bool]) -> None:
+        """
+        Go on on the frame grid ``t0_ns`` from ``first_frame``: ``clips`` first, then the rest.
+
+        ``clips`` (resume.tail_clips, may be empty: another stream plays them) are a resumed
+        scene's clips that were generated before the crash; the scene process's clips
+        follow on the same grid. ``ids`` ({id: virtual}, the resumed characters) get their
+        publishers at once. Ignored by a stream that has a clip already.
+        """
+        self._send(('tail', [ClipValues(c.index, c.start, c.frames, c.values, c.virtual)
+                             for c in clips], int(t0_ns), int(first_frame),
+                    {str(c): bool(v) for c, v in ids.items()}))
+
+    def take_pipe(self, receiver, last: int) -> None:
+        """
+        Read clips from ``receiver`` (a new clip pipe's end) from now on.
+
+        The buffered clips after clip ``last`` that have not started are forgotten. For a
+        new scene process in place of a dead one (the stream goes on: no new process,
+        nothing for the subscribers to discover). This process's copy of ``receiver`` is
+        closed. StreamProcessError if the stream is gone.
+        """
+        try:
+            with self._lock:
+                self.conn.send(('pipe', int(last)))
+                send_handle(self.conn, receiver.fileno(), self.pid)
+        except (OSError, BrokenPipeError) as exc:
+            raise StreamProcessError(f'the stream process stopped ({exc})') from exc
+        finally:
+            receiver.close()
+
+    def drain(self) -> None:
+        """
+        Let the child stream what it has buffered, then end on its own (no more clips).
+
+        For a child that another stream replaces (the scene process that fed it died): it
+        plays the frames up to where the new one starts. Its handle needs :meth:`close`
+        later only to reap it.
+        """
+        self._held = None
+        try:
+            self._send(('drain',))
+        except StreamProcessError:
+            pass  # gone already
 
     def configure(self, settings: StreamSettings) -> None:
         """Use new live settings from the next clip (frame id, publish_virtual) or burst on."""

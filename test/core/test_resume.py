@@ -157,3 +157,59 @@ def test_the_default_file_is_per_domain_namespace_and_node(monkeypatch, tmp_path
     assert resume.resume_path('~/x.resume', 30.0, '/mcis', 'synthesis') == \
         Path('~/x.resume').expanduser()
     assert resume.resume_path('', 0.0, '/mcis', 'synthesis') is None  # resuming off
+
+
+def _with_tail(state, t0_ns=10 ** 9, fps=30.0):
+    """``state`` with a tail of two clips of its characters that end at its frame."""
+    from mcis_ros.core.processes import ClipValues
+    w, end = 30, int(state.meta['frame'])
+    ids = {c['id']: bool(c['virtual']) for c in state.meta['characters'] if 'skeleton' in c}
+    rng = np.random.default_rng(0)
+    clips = [ClipValues(k, end - (2 - n) * w, w, {c: rng.normal(size=(w, 69)) for c in ids},
+                        ids) for n, k in enumerate((state.clip - 2, state.clip - 1))]
+    return resume.with_tail(state, clips, t0_ns, (123, 456)), clips
+
+
+def test_the_tail_is_cut_where_the_clock_is_and_kept_on_its_grid(running, tmp_path):
+    state, clips = _with_tail(running.resume_state())
+    path = tmp_path / 'scene.resume'
+    resume.save(path, state)
+    loaded = resume.load(path)
+    assert loaded.meta['tail_stream'] == [123, 456] and loaded.meta['tail_t0_ns'] == 10 ** 9
+    period, start = 1e9 / 30.0, clips[0].start
+    # From the first frame due at or after the time asked: the first clip cut there.
+    cut = resume.tail_clips(loaded, 30.0, 10 ** 9 + int((start + 7.5) * period))
+    assert [(c.index, c.start, c.frames) for c in cut] == \
+        [(clips[0].index, start + 8, 22), (clips[1].index, start + 30, 30)]
+    for got, sent, skip in zip(cut, clips, (8, 0)):
+        assert set(got.values) == set(sent.values) and got.virtual == sent.virtual
+        for cid, values in got.values.items():  # float32 on disk
+            np.testing.assert_allclose(values, sent.values[cid][skip:], rtol=1e-6, atol=1e-6)
+    # Before it: all of it; after its end, or without a grid: nothing.
+    assert [c.frames for c in resume.tail_clips(loaded, 30.0, 0)] == [30, 30]
+    assert resume.tail_clips(loaded, 30.0, 10 ** 9 + int((start + 61) * period)) == []
+    nogrid = resume.ResumeState(dict(loaded.meta, tail_t0_ns=None), loaded.arrays)
+    assert resume.tail_clips(nogrid, 30.0, 0) == []
+
+
+def test_a_tail_that_does_not_fit_is_refused_with_the_reason(running):
+    state, _ = _with_tail(running.resume_state())
+    tail = state.meta['tail']
+    cases = {
+        'starts at frame': {'tail': [dict(tail[0], start=tail[0]['start'] - 1), tail[1]]},
+        'the tail ends at frame': {'frame': state.meta['frame'] + 5},
+        'does not parse': {'tail': [dict(tail[0], virtual=None)]},
+    }
+    for reason, edit in cases.items():
+        with pytest.raises(resume.ResumeError, match=reason):
+            resume.tail_clips(resume.ResumeState(dict(state.meta, **edit), state.arrays),
+                              30.0, 0)
+    first = f'tail/{tail[0]["clip"]}/'
+    arrays = {k: v for k, v in state.arrays.items() if not k.startswith(first)}
+    with pytest.raises(resume.ResumeError, match='does not parse'):
+        resume.tail_clips(resume.ResumeState(state.meta, arrays), 30.0, 0)
+    short = dict(state.arrays)
+    key = next(k for k in short if k.startswith('tail/'))
+    short[key] = short[key][:-1]
+    with pytest.raises(resume.ResumeError, match='another length'):
+        resume.tail_clips(resume.ResumeState(state.meta, short), 30.0, 0)

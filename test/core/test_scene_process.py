@@ -197,3 +197,33 @@ def test_live_fast_model_parameter_names_the_student_or_none():
     assert LiveConfig(fast_model='runs/distill/model').fast('shipped') == \
         ('runs/distill/model', False)
     assert LiveConfig(fast_model='none').fast('shipped') is None
+
+
+def test_every_clip_that_reaches_the_stream_is_in_the_resume_file_already(tmp_path):
+    """With a checkpoint, the file is written before the clip goes down the pipe."""
+    from mcis_ros.core.interaction import resume
+    end, sender = clip_pipe()
+    receiver = ClipReceiver(end)
+    path = tmp_path / 'scene.resume'
+    scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=2,
+                         threads=1, clips=sender)
+    try:
+        first = scene.reset(3, (path, 0, 10 ** 9, (123, 456)))
+        assert first['checkpoint_error'] is None
+        for k in range(3):
+            clip = _receive(receiver)
+            saved = resume.load(path)  # read as soon as the clip arrived
+            assert [t['clip'] for t in saved.meta['tail']][-1] == clip.index == k
+            assert saved.clip == k + 1 and saved.meta['tail_stream'] == [123, 456]
+            tail = resume.tail_clips(saved, 30.0, 0)
+            np.testing.assert_allclose(tail[-1].values['c0'], clip.values['c0'], atol=1e-4)
+            if k < 2:
+                scene.step({}, 2, checkpoint=(path, 0, 10 ** 9, (123, 456)))
+        # The tail starts at the playing clip the node names.
+        assert [t['clip'] for t in resume.load(path).meta['tail']] == [0, 1, 2]
+        # Without a checkpoint the clip goes at once and the file stays as it was.
+        scene.step({}, 2)
+        assert _receive(receiver).index == 3 and resume.load(path).clip == 3
+    finally:
+        scene.close()
+        receiver.close()

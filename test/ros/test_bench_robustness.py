@@ -34,6 +34,7 @@ from mcis_ros.bench import bad_inputs as rb
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
 import pytest
 from rcl_interfaces.msg import ParameterType
+from std_msgs.msg import String
 
 KINDS = rb.all_kinds()
 
@@ -86,7 +87,9 @@ def test_every_bad_parameter_is_outside_what_the_parameter_takes():
 
 
 def test_every_text_sent_is_refused_by_the_topics_parser():
-    for topic, (parser, _) in rb.TOPICS.items():
+    for topic, (parser, _, kind) in rb.TOPICS.items():
+        if kind is not String:
+            continue  # serialized messages: the test below
         texts = list(itertools.islice(rb.topic_texts(random.Random(topic), topic), 300))
         assert texts[0] == '[]' and len(set(texts)) > 200
         for text in texts:
@@ -120,3 +123,21 @@ def test_a_short_fuzz_run_crashes_nothing_and_every_bad_input_is_refused(ros_dom
     assert valid['joins_streamed'] == 1, valid
     assert set(d['targets_met']) == {'crashes', 'restarts', 'unrefused', 'min_rate_hz', 'all'}
     assert d['joint_state_rate_hz_min'] is not None and d['rate_windows'] >= 20
+
+
+def test_every_clip_roots_message_is_one_the_planner_refuses_and_a_seed_repeats_them():
+    from mcis_ros.ros.roots import clip_roots_from_cdr
+
+    def first(n):
+        return list(itertools.islice(rb.topic_texts(random.Random('15:roots'), 'clip_roots'), n))
+    sent = first(200)
+    assert sent == first(200) and all(isinstance(b, bytes) for b in sent)
+    reasons = set()
+    for data in sent:
+        with pytest.raises(ValueError) as err:
+            clip_roots_from_cdr(data)
+        reasons.add(str(err.value).split(':', 1)[1].split('(')[0].strip())
+    # the well-formed ones with bad content first, one reason each
+    assert {'character ids must be non-empty and unique', 'root poses must be finite',
+            'root rotations must be unit quaternions', 'need 1 to 4096 character ids',
+            'need 2 to 600 points', 'points must be increasing in time_from_start'} <= reasons

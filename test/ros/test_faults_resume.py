@@ -28,7 +28,9 @@ import signal
 
 from mcis_ros.core.interaction import resume
 from mcis_ros.ros import qos, topics
+import numpy as np
 import pytest
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from test_loop import loop_model, synthesis_values
 from test_synthesis_node import Client
@@ -58,10 +60,20 @@ def _pairs(state):
     return sorted(sorted(g) for g in state['groups'])
 
 
+def _on_one_grid(msgs, fps: float = 30.0) -> None:
+    """Assert: stamps strictly increasing, whole frame periods apart (one grid, no rewind)."""
+    stamps = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in msgs],
+                      dtype=np.int64)
+    frames = np.diff(stamps) / (1e9 / fps)
+    assert frames.size and np.all(frames > 0.5), frames[frames <= 0.5]
+    assert np.all(np.abs(frames - np.round(frames)) < 1e-3), frames
+
+
 def test_a_killed_node_is_resumed_with_its_characters_partners_and_clips(
         start_node, probe, tmp_path):
     model, path = loop_model(), tmp_path / 'synthesis.resume'
     states = _states(probe)
+    joints = probe.collect(JointState, topics.character('c0', 'joint_states'), qos.stream())
     node = start_node('synthesis', _params(model, path))
     add = Client(probe, topics.ADD_CHARACTER)
     assert add(id='guest') == (True, 'id=guest')
@@ -71,6 +83,7 @@ def test_a_killed_node_is_resumed_with_its_characters_partners_and_clips(
                             and path.exists(), TIMEOUT_S), node.output()
     node.proc.send_signal(signal.SIGKILL)
     node.wait(10.0)
+    frames = len(joints)
     before = states[-1]
     saved = resume.load(path)
     assert before['clip'] - 4 <= saved.clip <= before['clip'], (saved.clip, before['clip'])
@@ -90,6 +103,10 @@ def test_a_killed_node_is_resumed_with_its_characters_partners_and_clips(
     assert probe.spin_until(lambda: synthesis_values(diags).get('resumed_clip') ==
                             str(saved.clip), TIMEOUT_S), diags
     assert 'resumed at clip' in again.output()
+    # c0's frames go on on the old frame grid (the new stream takes it from the resume
+    # file; the old one played what it had first): never a frame twice, never back.
+    assert probe.spin_until(lambda: len(joints) > frames + 60, TIMEOUT_S)
+    _on_one_grid(joints)
     # The id counters went on too: a join without an id gets the next fresh one.
     assert add() == (True, 'id=c3')
     assert again.stop() == 0
@@ -99,6 +116,7 @@ def test_a_killed_node_is_resumed_with_its_characters_partners_and_clips(
 def test_a_killed_child_is_restarted_and_the_scene_goes_on(start_node, probe, tmp_path):
     path = tmp_path / 'synthesis.resume'
     states = _states(probe)
+    joints = probe.collect(JointState, topics.character('c0', 'joint_states'), qos.stream())
     diags = probe.watch_diagnostics()
     node = start_node('synthesis', _params(loop_model(), path))
 
@@ -119,7 +137,12 @@ def test_a_killed_child_is_restarted_and_the_scene_goes_on(start_node, probe, tm
         assert _real(states[-1]) == ids
         assert states[seen]['clip'] >= clip - 3  # resumed, not started anew at clip 0
         assert values()['worker_alive'] == 'True'
+    # The stream's death replaces both; the scene process's alone, the scene process only.
     assert 'restarting the generation and stream processes' in node.output()
+    assert 'restarting the generation process (the stream goes on)' in node.output()
+    frames = len(joints)
+    assert probe.spin_until(lambda: len(joints) > frames + 30, TIMEOUT_S)
+    _on_one_grid(joints)  # across both restarts
     assert node.stop() == 0
 
 
@@ -138,4 +161,15 @@ def test_resuming_off_writes_no_file_and_a_bad_file_is_not_resumed(start_node, p
     assert probe.spin_until(lambda: len(states) > seen + 1, TIMEOUT_S), node.output()
     assert states[seen]['clip'] <= 1
     assert 'not resumed' in node.output() and 'not a safetensors file' in node.output()
+    assert node.stop() == 0
+
+
+def test_a_resume_file_that_cannot_be_written_is_reported_and_the_scene_goes_on(
+        start_node, probe, tmp_path):
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('not a folder')
+    states = _states(probe)
+    node = start_node('synthesis', _params(loop_model(), blocker / 'synthesis.resume'))
+    assert probe.spin_until(lambda: len(states) > 4, TIMEOUT_S), node.output()
+    assert node.running and 'not written' in node.output(), node.output()
     assert node.stop() == 0

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 
+from mcis_ros.core.interaction.resume import TailClip
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues, forkserver_pid, \
     warm_forkserver
@@ -240,3 +241,89 @@ def test_yielding_never_stops_a_process_of_another_parent(probe):
         subprocess.run(['pkill', '-P', str(shell.pid)])
         shell.kill()
         shell.wait()
+
+
+def test_a_drained_stream_plays_its_buffer_and_ends_and_a_tail_goes_on_on_its_grid(probe):
+    """
+    A restart loses no frame: the replaced stream drains, the new one goes on on its grid.
+
+    Stream A (its node died, or its scene process) drains: it plays the two clips it has,
+    counts no underrun and ends by itself. Stream B, started in its place, gets the resume
+    file's tail on A's grid (play_tail) and the clips after it from its pipe: every frame
+    once, in order, with its values, stamped on A's grid (later by whole frames at most).
+    """
+    rng = np.random.default_rng(4)
+    states = probe.collect(JointState, topics.character('a', 'joint_states'),
+                           qos.stream(depth=100))
+    pipes = [clip_pipe(), clip_pipe()]
+    ns = probe.node.get_namespace()
+    a = StreamProcess(ns, 'stream_drained', FPS, pipes[0][0], start_delay_s=3.0)
+    b = StreamProcess(ns, 'stream_resumed', FPS, pipes[1][0])
+    senders = [ClipSender(pipes[0][1]), ClipSender(pipes[1][1])]
+    values = [_clip(('a',), rng) for _ in range(4)]
+    real = {'a': False}
+    period = 1e9 / FPS
+    try:
+        for k in (0, 1):
+            senders[0].send(ClipValues(k, k * FRAMES, FRAMES, values[k], real))
+        assert probe.spin_until(lambda: a.t0_ns is not None, 20.0)
+        t0 = a.t0_ns
+        a.drain()
+        tail = [TailClip(2, 2 * FRAMES, FRAMES, values[2], real)]
+        b.play_tail(tail, t0, 2 * FRAMES, real)
+        senders[1].send(ClipValues(3, 3 * FRAMES, FRAMES, values[3], real))
+        assert probe.spin_until(lambda: not a.proc.is_alive() and len(states) >= 4 * FRAMES,
+                                30.0), (a.proc.is_alive(), len(states))
+        probe.spin_for(0.3)
+        drained = a.counters()
+    finally:
+        for stream in (a, b):
+            stream.close()
+        for sender in senders:
+            sender.close()
+    assert drained['underruns'] == 0 and drained['frames_streamed'] == 2 * FRAMES
+    stamps = [_stamp(m) for m in states]
+    assert len(states) == 4 * FRAMES and stamps == sorted(stamps)
+    step = int(round(period))
+    late = (stamps[2 * FRAMES] - t0 - int(round(2 * FRAMES * period))) // step
+    for f, msg in enumerate(states):
+        assert _stamp(msg) == t0 + int(round(f * period)) + (late * step if f >= 2 * FRAMES
+                                                             else 0), f
+        np.testing.assert_array_equal(np.array(msg.position), values[f // FRAMES]['a'][f % FRAMES])
+    assert late >= 0
+
+
+def test_a_tail_due_already_goes_on_later_by_whole_frames(probe):
+    """
+    A grid whose first frame is past (a slow restart): later by whole periods, not now.
+
+    The resumed characters' publishers are there before the first clip (and go with it when
+    it has not got them: v).
+    """
+    rng = np.random.default_rng(5)
+    states = probe.collect(JointState, topics.character('a', 'joint_states'),
+                           qos.stream(depth=100))
+    receiver, sender = clip_pipe()
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_late_tail', FPS, receiver)
+    clips = ClipSender(sender)
+    step = int(round(1e9 / FPS))
+    try:
+        asked = time.time_ns()
+        old_t0 = asked - 10 ** 10  # frame 0 of the old grid was due 10 s ago
+        stream.play_tail([], old_t0, 0, {'a': False, 'v': True})
+        # The resumed characters' publishers come at once, before any clip.
+        topic = probe.node.resolve_topic_name(topics.character('a', 'joint_states'))
+        topic_v = probe.node.resolve_topic_name(topics.character('v', 'trajectory', True))
+        assert probe.spin_until(lambda: probe.node.count_publishers(topic) == 1 and
+                                probe.node.count_publishers(topic_v) == 1, 20.0)
+        clips.send(ClipValues(0, 0, FRAMES, _clip(('a',), rng), {'a': False}))
+        assert probe.spin_until(lambda: len(states) >= FRAMES, 20.0)
+        assert probe.spin_until(lambda: probe.node.count_publishers(topic_v) == 0, 20.0)
+    finally:
+        stream.close()
+        clips.close()
+    first = _stamp(states[0])
+    assert first >= asked + 0.2e9  # the start delay, not at once
+    assert (first - old_t0) % step == 0  # on the old grid's phase
+    assert [_stamp(m) - first for m in states[:FRAMES]] == \
+        [int(round(f * 1e9 / FPS)) for f in range(FRAMES)]

@@ -25,9 +25,10 @@ to the stream process over the clip pipe (``mcis_ros/core/processes.py``) when i
 ``reset`` and ``step`` return only the clip's metadata (index, start frame, ids, virtual
 flags, skeletons for the URDFs, counts, timings), so no process relays values it does not use.
 
-Resume files (``resume.py``): the child keeps the scene's state at the end of each of the last
-clips; ``checkpoint`` writes the one the node names (the clip that starts playing) to disk, and
-``restore`` makes a new child go on from such a file instead of a reset.
+Resume files (``resume.py``): with a ``checkpoint`` argument, ``reset`` and ``step`` have a
+thread of the child write the scene at the new clip's end and the tail to disk before the
+clip goes to the stream, and ``restore`` makes a new child go on from such a file instead of
+a reset.
 
 The pipe carries plain Python values and numpy arrays between this process and the child it
 started itself (multiprocessing pickles them): nothing from outside is ever unpickled.
@@ -36,8 +37,9 @@ started itself (multiprocessing pickles them): nothing from outside is ever unpi
 import dataclasses
 import os
 from pathlib import Path
+import threading
 import time
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from mcis_ros.core.config import from_dict, SceneConfig, to_dict
 from mcis_ros.core.errors import SceneError
@@ -67,9 +69,14 @@ class _ClipOutput:
     def __init__(self, clips):
         self.sender = ClipSender(clips) if clips is not None else None
         self.last: Dict[str, np.ndarray] = {}  # id -> last row sent (to unwrap the next clip)
+        self.sent: Dict[int, ClipValues] = {}  # index -> the recent clips (resume file's tail)
 
-    def clip_values(self, scene, result) -> Dict[str, Any]:
-        """Send a step result's joint values (one batched IK); return its metadata."""
+    def clip_values(self, scene, result, send: bool = True) -> Dict[str, Any]:
+        """
+        Send a step result's joint values (one batched IK); return its metadata.
+
+        ``send`` False: only build them (``self.sent[index]``; :meth:`send` later).
+        """
         from mcis_ros.core.motion.kinematics import inverse_kinematics_batch
         from mcis_ros.core.motion.urdf import pose_to_joint_positions, unwrap_continuous
         ids = [c for c in result.positions if c in scene.characters]
@@ -87,15 +94,82 @@ class _ClipOutput:
         out['ik_seconds'] = time.perf_counter() - t0
         out['counts'] = _counts(scene)
         t0 = time.perf_counter()
-        if self.sender is not None:
-            virtual = {c: bool(result.virtual.get(c, False)) for c in ids}
-            try:
-                self.sender.send(ClipValues(int(result.clip_index), int(result.start_frame),
-                                            out['frames'], values, virtual))
-            except OSError:  # the stream process is gone (the node finds out and stops)
-                self.sender = None
+        clip = ClipValues(int(result.clip_index), int(result.start_frame), out['frames'],
+                          values, {c: bool(result.virtual.get(c, False)) for c in ids})
+        self.sent[clip.index] = clip
+        for old in [k for k in self.sent if k <= clip.index - RESUME_RING]:
+            del self.sent[old]
+        if send:
+            self.send(clip)
         out['send_seconds'] = time.perf_counter() - t0
         return out
+
+    def send(self, clip: ClipValues) -> None:
+        """Send one clip's values to the stream process (nothing once it is gone)."""
+        if self.sender is not None:
+            try:
+                self.sender.send(clip)
+            except OSError:  # the stream process is gone (the node finds out and stops)
+                self.sender = None
+
+
+class _Writer:
+    """
+    A thread of the scene process that writes the resume file, then sends the clip.
+
+    In that order, job by job: every clip the stream process has is in the file (a node
+    started after a crash never makes a clip again that the old stream still plays). The
+    node's step call returns once the clip is made; the file and the clip follow (about 20
+    ms at 136 characters, the node waiting for the clip's root tracks meanwhile).
+    :meth:`close` does what waits.
+    """
+
+    def __init__(self):
+        self.cond = threading.Condition()
+        self.jobs: List[Tuple[Callable[[], None], Callable[[], None]]] = []
+        self.closed = False
+        self.error: Optional[str] = None  # the last write that failed, for the node's log
+        self.thread = threading.Thread(target=self._run, name='mcis-resume-writer',
+                                       daemon=True)
+        self.thread.start()
+
+    def put(self, write: Callable[[], None], send: Callable[[], None]) -> None:
+        with self.cond:
+            self.jobs.append((write, send))
+            self.cond.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self.cond:
+                while not self.jobs and not self.closed:
+                    self.cond.wait()
+                if not self.jobs:
+                    return
+                write, send = self.jobs.pop(0)
+            try:
+                write()
+                self.error = None
+            except (OSError, ValueError) as exc:  # a full disk, a path gone: the next tries
+                self.error = f'{type(exc).__name__}: {exc}'
+            send()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify()
+        self.thread.join(timeout=10.0)
+
+
+# A resume file to write with a clip: (path, playing clip, stream's t0_ns, stream identity)
+Checkpoint = Tuple[Path, int, Optional[int], Optional[Tuple[int, int]]]
+
+
+def _checkpoint_args(checkpoint: Optional[Checkpoint]):
+    if checkpoint is None:
+        return None
+    path, playing, t0_ns, stream = checkpoint
+    return (str(path), int(playing), None if t0_ns is None else int(t0_ns),
+            None if stream is None else [int(v) for v in stream])
 
 
 def _counts(scene) -> Tuple[int, int, int]:
@@ -175,40 +249,47 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         return
 
     output = _ClipOutput(clips)
-    # The scene's state at the end of each recent clip, for checkpoint (the node asks for the
-    # one of the clip that starts playing: a restart goes on from where the streams were).
+    writer = _Writer()
+    # The scene's state at the end of each recent clip (the newest goes to the resume file).
     states: Dict[int, Tuple[ResumeState, Dict[str, np.ndarray]]] = {}
 
-    def _clip_values(result):
-        out = output.clip_values(scene, result)
-        states[int(result.clip_index)] = (scene.resume_state(), dict(output.last))
-        for old in [k for k in states if k <= result.clip_index - RESUME_RING]:
+    def _clip_values(result, checkpoint=None):
+        # checkpoint: (path, playing clip, stream grid t0_ns, stream identity) or None
+        out = output.clip_values(scene, result, send=checkpoint is None)
+        index = int(result.clip_index)
+        state, last = scene.resume_state(), dict(output.last)
+        states[index] = (state, last)
+        for old in [k for k in states if k <= index - RESUME_RING]:
             del states[old]
+        if checkpoint is not None:
+            path, playing, t0_ns, stream = checkpoint
+            arrays = dict(state.arrays, **{f'joints/{c}': v for c, v in last.items()})
+            tail = [output.sent[k] for k in sorted(output.sent) if playing <= k <= index]
+            clip = output.sent[index]
+            # (none of these arrays changes after this: the thread writes them as they are)
+            writer.put(lambda: resume.save(Path(path), resume.with_tail(
+                ResumeState(state.meta, arrays), tail, t0_ns, stream)),
+                lambda: output.send(clip))
+        out['checkpoint_error'] = writer.error
         return out
 
-    def reset(n):
+    def reset(n, checkpoint=None):
         states.clear()
-        return _clip_values(scene.reset(n))
+        output.sent.clear()
+        return _clip_values(scene.reset(n), checkpoint)
 
-    def step(plan, steps_now, use_fast=False):
+    def step(plan, steps_now, use_fast=False, checkpoint=None):
         if use_fast and fast_sampler is None:
             raise SceneError('this scene has no fast model')
         result = scene.step(plan, steps=fast_sampler.steps if use_fast else steps_now,
                             rebalance=False, sampler=fast_sampler if use_fast else None)
-        return dict(_clip_values(result), steps=result.steps, fast=bool(use_fast))
-
-    def checkpoint(clip, path):
-        if clip not in states:
-            return False
-        state, last = states[clip]
-        arrays = dict(state.arrays, **{f'joints/{c}': v for c, v in last.items()})
-        resume.save(Path(path), ResumeState(state.meta, arrays))
-        return True
+        return dict(_clip_values(result, checkpoint), steps=result.steps, fast=bool(use_fast))
 
     def restore(path, max_age_s):
         state = resume.load(Path(path), max_age_s)
         scene.restore(state)
         states.clear()
+        output.sent.clear()
         output.last = {k[len('joints/'):]: np.asarray(v, dtype=np.float64)
                        for k, v in state.arrays.items()
                        if k.startswith('joints/') and k[len('joints/'):] in scene.characters}
@@ -225,7 +306,7 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         'reset': reset, 'step': step, 'snapshot': lambda: scene.snapshot().to_json(),
         'apply_rebalance': apply_rebalance, 'rebalance': rebalance,
         'add_character': scene.add_character, 'remove_character': scene.remove_character,
-        'counts': lambda: _counts(scene), 'checkpoint': checkpoint, 'restore': restore,
+        'counts': lambda: _counts(scene), 'restore': restore,
         'set_config': lambda cfg: scene.set_config(from_dict(SceneConfig, cfg)),
     }
     while True:
@@ -234,6 +315,7 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         except (EOFError, OSError):
             return
         if method == 'stop':
+            writer.close()
             conn.send(('ok', None))
             return
         try:
@@ -293,17 +375,25 @@ class SceneProcess:
             raise SceneProcessError(value)
         return value
 
-    def reset(self, n: int) -> Dict[str, Any]:
-        """Start the scene; return the first clip's metadata (see ``_ClipOutput``)."""
-        return self._call('reset', int(n))
+    def reset(self, n: int, checkpoint: Optional[Checkpoint] = None) -> Dict[str, Any]:
+        """Start the scene; return the first clip's metadata (see ``_ClipOutput``, ``step``)."""
+        return self._call('reset', int(n), _checkpoint_args(checkpoint))
 
-    def step(self, plan: Dict[int, int], steps: int, fast: bool = False) -> Dict[str, Any]:
+    def step(self, plan: Dict[int, int], steps: int, fast: bool = False,
+             checkpoint: Optional[Checkpoint] = None) -> Dict[str, Any]:
         """
         Generate the next clip (no rebalance) with ``steps`` DDIM steps; its metadata.
 
         ``fast``: with the fast model (at its own steps; SceneError where there is none).
+        ``checkpoint``: the resume file to write first, ``(path, playing, t0_ns, stream)``:
+        the scene at the clip's end and the tail, the clips from ``playing`` (the one the
+        stream plays) to this one, on the stream's frame grid ``t0_ns``, and the stream
+        process that has them (``stream``: processes.process_identity; resume.with_tail).
+        The clip goes to the stream once the file is written, by a thread of the child
+        (``_Writer``); ``checkpoint_error`` in the result: the last write that failed.
         """
-        return self._call('step', dict(plan), int(steps), bool(fast))
+        return self._call('step', dict(plan), int(steps), bool(fast),
+                          _checkpoint_args(checkpoint))
 
     def snapshot(self) -> SceneSnapshot:
         """Return the scene snapshot."""
@@ -328,10 +418,6 @@ class SceneProcess:
     def counts(self) -> Tuple[int, int, int]:
         """Return (real characters, virtual characters, next clip index)."""
         return tuple(self._call('counts'))
-
-    def checkpoint(self, clip: int, path: Path) -> bool:
-        """Write the scene at the end of ``clip`` to the resume file ``path`` (False: gone)."""
-        return bool(self._call('checkpoint', int(clip), str(path)))
 
     def restore(self, path: Path, max_age_s: float) -> Dict[str, Any]:
         """

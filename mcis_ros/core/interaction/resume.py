@@ -27,14 +27,24 @@ On disk it is one safetensors file (the arrays; the rest as JSON in its metadata
 a temporary name and renamed over the old one, so that a reader sees the old file or the new
 one, never half of one. Nothing in it is unpickled; a file that does not parse, or does not
 fit the scene, raises :class:`ResumeError` naming the problem.
+
+The live node also keeps the clips it has generated from the one playing on (the *tail*:
+:func:`with_tail`, joint values as float32 ``tail/<clip>/<id>``, their frames, the stream's
+frame grid and the stream process that has them in the metadata) and the state at the end of
+the newest of them. After a crash, the old stream process plays the tail itself if it still
+runs (it drains), else the new node sends the part still ahead of the wall clock to its new
+stream (:func:`tail_clips`) while its generation process starts; either way on the old frame
+grid, so that the subscribers get every frame that was made, as if the stream had paused,
+and the new scene goes on from the end of the tail.
 """
 
 from dataclasses import dataclass, field
 import json
+import math
 import os
 from pathlib import Path
 import time
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -150,3 +160,78 @@ def discard(path: Optional[Path]) -> None:
         Path(path).unlink()
     except OSError:
         pass
+
+
+class TailClip(NamedTuple):
+    """One generated clip of a resume file's tail (the scene child's ClipValues' fields)."""
+
+    index: int                       # the clip index
+    start: int                       # its first global frame
+    frames: int                      # its length
+    values: Dict[str, np.ndarray]    # id -> (frames, 69) joint values
+    virtual: Dict[str, bool]         # id -> virtual flag, the same ids
+
+
+def with_tail(state: ResumeState, clips: Sequence, t0_ns: Optional[int],
+              stream: Optional[Sequence[int]] = None) -> ResumeState:
+    """
+    Return ``state`` with the generated clips ``clips`` (ClipValues) that end where it is.
+
+    ``t0_ns``: the stream's frame 0 wall time (its grid; None before it has one: the tail
+    is kept without a grid and never played). ``stream``: ``(pid, start ticks)`` of the
+    stream process that has the clips (processes.process_identity): a stream that outlives
+    its node plays them itself (it drains), and the next node's stream starts after them.
+    """
+    arrays = dict(state.arrays)
+    tail = []
+    for clip in clips:
+        for cid, values in clip.values.items():
+            arrays[f'tail/{int(clip.index)}/{cid}'] = np.asarray(values, dtype=np.float32)
+        tail.append({'clip': int(clip.index), 'start': int(clip.start),
+                     'frames': int(clip.frames),
+                     'virtual': {c: bool(v) for c, v in clip.virtual.items()}})
+    meta = dict(state.meta, tail=tail, tail_t0_ns=None if t0_ns is None else int(t0_ns),
+                tail_stream=None if stream is None else [int(v) for v in stream])
+    return ResumeState(meta, arrays)
+
+
+def tail_clips(state: ResumeState, fps: float, from_ns: int) -> List[TailClip]:
+    """
+    Return the tail's frames due from ``from_ns`` on the saved frame grid, as whole clips.
+
+    The first clip is cut to start at the first frame due at or after ``from_ns``; clips
+    already over are left out, and so is the whole tail when its grid is unknown or it
+    ends before ``from_ns`` (the new scene then starts where the tail ends, on a new grid).
+    ResumeError if the tail does not fit the state (clips not contiguous, not ending at the
+    state's frame, a character's values missing or of the wrong length).
+    """
+    tail, t0 = state.meta.get('tail') or [], state.meta.get('tail_t0_ns')
+    if not tail or not isinstance(t0, int):
+        return []
+    period = 1e9 / fps
+    first = max(0, math.ceil((from_ns - t0) / period - 1e-6))  # the first frame due then
+    out, frame = [], None
+    try:
+        for entry in tail:
+            index, start, frames = int(entry['clip']), int(entry['start']), int(entry['frames'])
+            virtual = {str(c): bool(v) for c, v in dict(entry['virtual']).items()}
+            if frame is not None and start != frame:
+                raise ResumeError(f'tail clip {index} starts at frame {start}, not {frame}')
+            frame = start + frames
+            values = {c: state.arrays[f'tail/{index}/{c}'] for c in virtual}
+            if any(len(v) != frames for v in values.values()):
+                raise ResumeError(f'tail clip {index}: values of another length than '
+                                  f'{frames} frames')
+            cut = max(0, first - start)
+            if cut < frames:
+                out.append(TailClip(index, start + cut, frames - cut,
+                                    {c: np.asarray(v[cut:], dtype=np.float64)
+                                     for c, v in values.items()}, virtual))
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ResumeError):
+            raise
+        raise ResumeError(f'a tail that does not parse ({type(exc).__name__}: {exc})') from None
+    if frame != int(state.meta.get('frame', -1)):
+        raise ResumeError(f'the tail ends at frame {frame}, the state is at '
+                          f'{state.meta.get("frame")}')
+    return out
