@@ -253,11 +253,14 @@ def test_a_drained_stream_plays_its_buffer_and_ends_and_a_tail_goes_on_on_its_gr
     once, in order, with its values, stamped on A's grid (later by whole frames at most).
     """
     rng = np.random.default_rng(4)
-    states = probe.collect(JointState, topics.character('a', 'joint_states'),
-                           qos.stream(depth=100))
+    states = []
+    sub = probe.node.create_subscription(JointState, topics.character('a', 'joint_states'),
+                                         states.append, qos.stream(depth=100))
     pipes = [clip_pipe(), clip_pipe()]
     ns = probe.node.get_namespace()
-    a = StreamProcess(ns, 'stream_drained', FPS, pipes[0][0], start_delay_s=3.0)
+    # Frame 0 due 8 s after A's first clip: time for both publishers to be matched first
+    # (waited for below), so that no frame is lost to discovery.
+    a = StreamProcess(ns, 'stream_drained', FPS, pipes[0][0], start_delay_s=8.0)
     b = StreamProcess(ns, 'stream_resumed', FPS, pipes[1][0])
     senders = [ClipSender(pipes[0][1]), ClipSender(pipes[1][1])]
     values = [_clip(('a',), rng) for _ in range(4)]
@@ -271,6 +274,7 @@ def test_a_drained_stream_plays_its_buffer_and_ends_and_a_tail_goes_on_on_its_gr
         a.drain()
         tail = [TailClip(2, 2 * FRAMES, FRAMES, values[2], real)]
         b.play_tail(tail, t0, 2 * FRAMES, real)
+        assert probe.spin_until(lambda: sub.get_publisher_count() == 2, 30.0)
         senders[1].send(ClipValues(3, 3 * FRAMES, FRAMES, values[3], real))
         assert probe.spin_until(lambda: not a.proc.is_alive() and len(states) >= 4 * FRAMES,
                                 30.0), (a.proc.is_alive(), len(states))
@@ -301,10 +305,14 @@ def test_a_tail_due_already_goes_on_later_by_whole_frames(probe):
     it has not got them: v).
     """
     rng = np.random.default_rng(5)
-    states = probe.collect(JointState, topics.character('a', 'joint_states'),
-                           qos.stream(depth=100))
+    states = []
+    sub = probe.node.create_subscription(JointState, topics.character('a', 'joint_states'),
+                                         states.append, qos.stream(depth=100))
     receiver, sender = clip_pipe()
-    stream = StreamProcess(probe.node.get_namespace(), 'stream_late_tail', FPS, receiver)
+    # The first frame is due at least start_delay_s after the grid is handed over: time for
+    # the publisher, made at once, to be matched (waited for below) before it.
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_late_tail', FPS, receiver,
+                           start_delay_s=6.0)
     clips = ClipSender(sender)
     step = int(round(1e9 / FPS))
     try:
@@ -315,7 +323,8 @@ def test_a_tail_due_already_goes_on_later_by_whole_frames(probe):
         topic = probe.node.resolve_topic_name(topics.character('a', 'joint_states'))
         topic_v = probe.node.resolve_topic_name(topics.character('v', 'trajectory', True))
         assert probe.spin_until(lambda: probe.node.count_publishers(topic) == 1 and
-                                probe.node.count_publishers(topic_v) == 1, 20.0)
+                                probe.node.count_publishers(topic_v) == 1 and
+                                sub.get_publisher_count() == 1, 30.0)
         clips.send(ClipValues(0, 0, FRAMES, _clip(('a',), rng), {'a': False}))
         assert probe.spin_until(lambda: len(states) >= FRAMES, 20.0)
         assert probe.spin_until(lambda: probe.node.count_publishers(topic_v) == 0, 20.0)
@@ -323,7 +332,7 @@ def test_a_tail_due_already_goes_on_later_by_whole_frames(probe):
         stream.close()
         clips.close()
     first = _stamp(states[0])
-    assert first >= asked + 0.2e9  # the start delay, not at once
+    assert first >= asked + 6e9  # the start delay, not at once
     assert (first - old_t0) % step == 0  # on the old grid's phase
     assert [_stamp(m) - first for m in states[:FRAMES]] == \
         [int(round(f * 1e9 / FPS)) for f in range(FRAMES)]
