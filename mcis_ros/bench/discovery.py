@@ -18,8 +18,10 @@
 
 What a restart costs at a subscriber beyond the restart itself (docs/reliability.md,
 "Discovery after a restart"): a subscriber process runs; ``--trials`` publisher processes are
-started one after the other, each publishing as soon as its publisher exists; per trial the
-record has the seconds from the publisher's creation to the subscriber's first message of it.
+started one after the other, each publishing as soon as its publisher exists (until 0.5 s
+after it matched the subscriber, 15 s at most: a trial not matched by then is ``lost``); per
+trial the record has the seconds from the publisher's creation to the subscriber's first
+message of it.
 Twice: with Fast DDS's default participant profile and with the graph's
 (``config/fastdds.xml``, on the subscriber and the publishers), in a ROS domain of their own
 so that nothing else in the graph is involved. Only Fast DDS (``RMW_IMPLEMENTATION`` unset or
@@ -37,7 +39,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-PUBLISH_S = 3.0   # each publisher publishes this long (the subscriber must get it by then)
+PUBLISH_S = 15.0  # a publisher gives up after this long unmatched (the trial is then lost)
+AFTER_MATCH_S = 0.5  # and publishes this long after it matched the subscriber
 
 _SUBSCRIBER = r"""
 import json, sys, time
@@ -70,8 +73,11 @@ node = rclpy.create_node('mcis_discovery_publisher')
 pub = node.create_publisher(String, 'mcis_discovery',
                             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
 made = time.time()
-while time.time() < made + float(sys.argv[2]):
+end = made + float(sys.argv[2])
+while time.time() < end:
     pub.publish(String(data=f'{sys.argv[1]} {made:.6f}'))
+    if pub.get_subscription_count() and end > time.time() + float(sys.argv[3]):
+        end = time.time() + float(sys.argv[3])  # matched: a little longer, then the next
     time.sleep(0.01)
 """
 
@@ -79,15 +85,15 @@ while time.time() < made + float(sys.argv[2]):
 def _trials(env: Dict[str, str], trials: int) -> List[Optional[float]]:
     """Run one subscriber and ``trials`` publishers in turn; the latency of each (None: lost)."""
     sub = subprocess.Popen([sys.executable, '-c', _SUBSCRIBER,
-                            str(trials * (PUBLISH_S + 3.0) + 10.0), str(trials)],
+                            str(trials * (PUBLISH_S + 5.0) + 10.0), str(trials)],
                            env=env, stdout=subprocess.PIPE, text=True)
     try:
         if sub.stdout.readline().strip() != 'ready':
             raise RuntimeError('the discovery subscriber did not start')
         time.sleep(1.0)  # the subscriber is running, as a controller is before a restart
         for n in range(trials):
-            subprocess.run([sys.executable, '-c', _PUBLISHER, str(n), str(PUBLISH_S)],
-                           env=env, check=True, timeout=60)
+            subprocess.run([sys.executable, '-c', _PUBLISHER, str(n), str(PUBLISH_S),
+                            str(AFTER_MATCH_S)], env=env, check=True, timeout=60)
         out, _ = sub.communicate(timeout=60)
     finally:
         if sub.poll() is None:
