@@ -10,7 +10,8 @@
   2-core VM (306.6 GFLOP/s), seconds from a new publisher to a running subscriber's first
   message: 0.07 s in 7 of 10 and up to 1.98 s with the 3 s period, at most 0.69 s with 0.25 s
   (docs/reliability.md, "Discovery after a restart"). Put your own subscribers on it too
-  (set the variable for them): it is the running subscriber's period that counts.
+  (set the variable for them): a running subscriber's own period is what a new publisher
+  waits for.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>

@@ -174,12 +174,18 @@ def test_launch_file_sets_the_same_dds_transport_as_mcis_scene():
     # The launch file cannot import mcis_ros.ros (it imports only launch and launch_ros), so
     # it repeats the transport environment: both ways of starting the graph must agree.
     import ast
-    from mcis_ros.ros.qos import TRANSPORT_ENV
+    from mcis_ros.ros.qos import FAST_DDS_2_DISTROS, PROFILES_VARIABLES, TRANSPORT_ENV
     tree = ast.parse((ROOT / 'launch' / 'scene.launch.py').read_text())
-    values = [ast.literal_eval(node.value) for node in ast.walk(tree)
-              if isinstance(node, ast.Assign) and any(
-                  isinstance(t, ast.Name) and t.id == 'TRANSPORT_ENV' for t in node.targets)]
+
+    def launch_value(name):
+        return [ast.literal_eval(node.value) for node in ast.walk(tree)
+                if isinstance(node, ast.Assign) and any(
+                    isinstance(t, ast.Name) and t.id == name for t in node.targets)]
+    values = launch_value('TRANSPORT_ENV')
     assert values == [TRANSPORT_ENV]
+    # and which Fast DDS reads which variable (the launch file picks it the same way)
+    assert launch_value('FAST_DDS_2_DISTROS') == [FAST_DDS_2_DISTROS]
+    assert launch_value('PROFILES_VARIABLES') == [PROFILES_VARIABLES]
 
 
 def test_test_modules_have_unique_names():

@@ -116,7 +116,7 @@ def discovery_bench(trials: int, domain: int) -> Dict[str, object]:
     from mcis_ros.ros.qos import PROFILES_VARIABLES, transport_environment
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
         raise RuntimeError('mcis bench discovery measures Fast DDS (rmw_fastrtps_cpp) only')
-    base = {k: v for k, v in os.environ.items() if k not in PROFILES_VARIABLES.values()}
+    base = {k: v for k, v in os.environ.items() if k not in PROFILES_VARIABLES}
     base['ROS_DOMAIN_ID'] = str(domain)
     with tempfile.TemporaryDirectory(prefix='mcis_discovery_') as home:
         base['ROS_HOME'] = str(Path(home))  # no logs of these processes elsewhere

@@ -56,7 +56,7 @@ from mcis_ros.core.interaction.remote import (
 from mcis_ros.core.motion.skeleton import Skeleton
 from mcis_ros.core.motion.urdf import character_urdf
 from mcis_ros.core.processes import (
-    clip_pipe, forkserver_pid, process_identity, warm_forkserver)
+    clip_pipe, ClipValues, forkserver_pid, process_identity, warm_forkserver)
 from mcis_ros.core.sampler.budget import (
     adapt_rung, capacity_refusal, ladder, Rung, rung_index)
 from mcis_ros.ros import conversions as conv
@@ -67,7 +67,7 @@ from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.spin import run_node
-from mcis_ros.ros.stream import StreamProcessError, StreamSettings
+from mcis_ros.ros.stream import START_DELAY_S, StreamProcessError, StreamSettings
 import numpy as np
 from rcl_interfaces.srv import SetParameters
 import rclpy
@@ -79,8 +79,6 @@ from std_msgs.msg import String
 RESUME_DISCOVERY_S = 0.5
 # Where each round of the per-clip protocol waits besides the step (wait_<part>_ms_p50).
 WAIT_PARTS = ('plan', 'room', 'decisions', 'roots')
-# The new stream's first frame is due this long after it starts (StreamProcess's default).
-STREAM_START_DELAY_S = 0.2
 
 
 @dataclass
@@ -120,7 +118,7 @@ class SynthesisNode(Node):
         self.resume_path = resume.resume_path(live.resume_file, live.resume_max_age_s,
                                               self.get_namespace(), self.get_name())
         self.skeletons: Dict[str, Skeleton] = {}
-        self.tail: List[resume.TailClip] = []  # the resume file's clips the stream got
+        self.tail: List[ClipValues] = []  # the resume file's clips the stream got
         self.on_old_grid = False  # the stream goes on on the grid of the resume file's
         self.draining: List = []  # streams replaced while they had frames to play
         # Before the children: the graph discovers these while the children start.
@@ -191,7 +189,7 @@ class SynthesisNode(Node):
             # frames of the tail that are still ahead of the clock, on the old grid. The
             # old stream plays them itself if it still runs (it drains: its node died or
             # replaced it); the new one then starts where the tail ends.
-            due_ns = time.time_ns() + int(STREAM_START_DELAY_S * 1e9)
+            due_ns = time.time_ns() + int(START_DELAY_S * 1e9)
             try:
                 clips = self._known(saved, resume.tail_clips(saved, live.fps, due_ns))
             except resume.ResumeError as exc:
@@ -227,7 +225,7 @@ class SynthesisNode(Node):
             return None  # the scene process's restore says why, and a new scene starts
 
     def _known(self, saved: resume.ResumeState,
-               clips: Sequence[resume.TailClip]) -> List[resume.TailClip]:
+               clips: Sequence[ClipValues]) -> List[ClipValues]:
         """
         Keep the characters of ``clips`` whose skeleton the state has; learn those skeletons.
 
@@ -351,10 +349,15 @@ class SynthesisNode(Node):
         self.get_logger().error(f'{exc}; restarting the generation process (the stream '
                                 'goes on)')
         self.scene.close()
-        last = saved.clip - 1  # the newest clip in the file; the stream forgets later ones
+        last = saved.clip - 1  # the newest clip in the file: the new process goes on from it
+        try:
+            tail = resume.tail_clips(saved, live.fps, 0)  # all: the stream takes what it lacks
+        except resume.ResumeError as err:
+            self.get_logger().error(f'the tail of the resume file: {err}; restarting both')
+            return False
         receiver, sender = clip_pipe()
         try:
-            self.stream.take_pipe(receiver, last)
+            self.stream.take_pipe(receiver, last, tail)
             self.scene = start_scene(live, live.model or str(paths.find(paths.DEFAULT_MODEL)),
                                      self.scene_params.config, sender)
             yield_to_scene(self.stream, self.scene, live)
@@ -518,8 +521,7 @@ class SynthesisNode(Node):
             return None
         self._retire()
         playing = self.queued[0].clip if self.queued else self.counts[2]
-        return (self.resume_path, playing, self.stream.t0_ns,
-                process_identity(self.stream.pid))
+        return self.resume_path, playing, self.stream.t0_ns, self.stream.identity
 
     def _after_clip(self, result) -> None:
         """Reap streams that drained; say so where the resume file could not be written."""

@@ -70,8 +70,8 @@ def quiet_subscription() -> SubscriptionEventCallbacks:
 # (TCPChannelResourceBasic::disconnect, every node of a 64-character graph at once, holding
 # the interpreter lock) in 2 of 7 stops; docs/ros_interfaces.md, "DDS transport".
 TRANSPORT_ENV: dict = {'FASTDDS_DEFAULT_PROFILES_FILE': 'config/fastdds.xml'}
-PROFILES_VARIABLE = 'FASTDDS_DEFAULT_PROFILES_FILE'
-PROFILES_VARIABLES = {False: PROFILES_VARIABLE, True: 'FASTRTPS_DEFAULT_PROFILES_FILE'}
+# the profile's variable: [0] Fast DDS 3, [1] Fast DDS 2 (these distributions)
+PROFILES_VARIABLES = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
 FAST_DDS_2_DISTROS = ('humble', 'iron', 'jazzy')
 
 
@@ -85,8 +85,8 @@ def transport_environment(env: dict) -> dict:
     out = dict(env)
     if out.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
         for key, value in TRANSPORT_ENV.items():
-            if key == PROFILES_VARIABLE:
-                if any(name in out for name in PROFILES_VARIABLES.values()):
+            if key == PROFILES_VARIABLES[0]:
+                if any(name in out for name in PROFILES_VARIABLES):
                     continue  # the user's profile
                 key = PROFILES_VARIABLES[out.get('ROS_DISTRO', '') in FAST_DDS_2_DISTROS]
             if key not in out:

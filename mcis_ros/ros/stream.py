@@ -64,7 +64,7 @@ from typing import Deque, Dict, List, Optional, Sequence, Tuple
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts, parent_pid, \
-    resume, set_fifo, start_child, stop_child
+    process_identity, resume, set_fifo, start_child, stop_child
 from mcis_ros.ros import qos, topics
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.roots import clip_roots_bytes, root_poses
@@ -85,6 +85,9 @@ NEXT_FRAME, T0_NS, UNDERRUNS, LATE_FRAMES, WAKE_P99_US, PUBLISH_P99_US, FRAMES, 
 # lost samples are repaired only seconds later (see docs/ros_interfaces.md, "DDS transport").
 TRAJECTORY_BURST = 4
 TRAJECTORY_PAUSE_NS = 4_000_000
+# The first frame is due this long after the first clip arrives (or, on a grid handed over by
+# a resumed node, at least this long after it came).
+START_DELAY_S = 0.2
 
 # The child reads its pipes (a clip is about 1 MB at 64 characters) and starts a burst of
 # trajectories only while a frame is at least this far from due, so that neither ever delays
@@ -205,6 +208,11 @@ class _Streamer:
             self.settings = message[1]
         elif kind == 'drain':
             self.drain()
+        elif kind == 'pipe':  # a new scene process (its pipe's end was taken in _run)
+            _, last, clips = message
+            for clip in clips:  # the resume file's tail: those not had yet
+                self.take_clip(clip)
+            self.truncate(last)
         elif kind == 'tail':  # a resumed scene's clips that were made already (resume.py)
             _, clips, t0_ns, first_frame, ids = message
             if self.clock is None:
@@ -230,7 +238,9 @@ class _Streamer:
                                                  self.yield_ms)
 
     def take_clip(self, clip: ClipValues) -> None:
-        """Buffer a clip from the scene process; queue its trajectories."""
+        """Buffer a clip from the scene process; queue its trajectories (once a clip)."""
+        if clip.index <= self.last_clip:
+            return  # had already (a resume file's tail repeats what the stream may have)
         if self.clock is None:
             # The first clip's first frame is due start_delay_s from now; it is frame 0 of a
             # new scene, or a later one of a resumed scene (the grid goes on from there).
@@ -323,7 +333,8 @@ class _Streamer:
         self.buffer = deque(c for c in self.buffer if c.index <= last or c.start < self.next_frame)
         kept = {c.index for c in self.buffer}
         self.pending = deque(p for p in self.pending if p[5] in kept)
-        self.last_clip = max(kept, default=self.last_clip)
+        # the next clip to take is last + 1 (or after a later one that already plays)
+        self.last_clip = max([last] + list(kept))
         self._count_sent()
 
     def drain(self) -> None:
@@ -468,20 +479,19 @@ def _run(conn, receiver: Optional[ClipReceiver], streamer: _Streamer) -> None:
                 try:
                     message = conn.recv()
                     if message[0] == 'pipe':  # a new scene process: its pipe's end follows
-                        new = ClipReceiver(Connection(recv_handle(conn), writable=False))
+                        handle = recv_handle(conn)
                 except (EOFError, OSError):  # the node died: play what is buffered, then end
                     ready_from.remove(conn)
                     streamer.drain()
                     continue
-                if message[0] == 'pipe':
-                    if receiver in ready_from:
-                        ready_from.remove(receiver)
+                if message[0] == 'pipe':  # what is left in the old pipe: in the file's tail
                     if receiver is not None:
                         receiver.close()
-                    receiver = new
+                        if receiver in ready_from:
+                            ready_from.remove(receiver)
+                    receiver = ClipReceiver(Connection(handle, writable=False))
                     ready_from.append(receiver)
-                    streamer.truncate(int(message[1]))
-                elif not streamer.take(message):
+                if not streamer.take(message):
                     return
             else:
                 for clip in receiver.read(until_ns=receive_until):
@@ -526,7 +536,7 @@ class StreamProcess:
     """Handle of the stream child (see the module docstring)."""
 
     def __init__(self, namespace: str, name: str, fps: float, clips=None, priority: int = 0,
-                 settings: Optional[StreamSettings] = None, start_delay_s: float = 0.2,
+                 settings: Optional[StreamSettings] = None, start_delay_s: float = START_DELAY_S,
                  start_timeout_s: float = 60.0):
         """
         Start the child; ``clips`` is the receiving end of a clip pipe (core/processes.py).
@@ -547,6 +557,7 @@ class StreamProcess:
             if clips is not None:
                 clips.close()
         self.pid = value['pid']
+        self.identity = process_identity(self.pid)  # (pid, start ticks): the resume file's
         self.fifo_refused: Optional[str] = value['fifo_refused']
 
     def _send(self, message) -> None:
@@ -582,22 +593,24 @@ class StreamProcess:
         follow on the same grid. ``ids`` ({id: virtual}, the resumed characters) get their
         publishers at once. Ignored by a stream that has a clip already.
         """
-        self._send(('tail', [ClipValues(c.index, c.start, c.frames, c.values, c.virtual)
-                             for c in clips], int(t0_ns), int(first_frame),
+        self._send(('tail', list(clips), int(t0_ns), int(first_frame),
                     {str(c): bool(v) for c, v in ids.items()}))
 
-    def take_pipe(self, receiver, last: int) -> None:
+    def take_pipe(self, receiver, last: int, clips: Sequence = ()) -> None:
         """
         Read clips from ``receiver`` (a new clip pipe's end) from now on.
 
-        The buffered clips after clip ``last`` that have not started are forgotten. For a
-        new scene process in place of a dead one (the stream goes on: no new process,
-        nothing for the subscribers to discover). This process's copy of ``receiver`` is
-        closed. StreamProcessError if the stream is gone.
+        For a new scene process in place of a dead one, going on from the resume file's
+        scene at the end of clip ``last`` (the stream goes on: no new process, nothing for
+        the subscribers to discover). ``clips``: the file's tail (ClipValues); the stream
+        takes those it has not had (the dead process wrote one to the file but did not send
+        it, or the stream had not read it), then forgets its clips after ``last`` that have
+        not started (sent but not in the file: a write that failed). This process's copy of
+        ``receiver`` is closed. StreamProcessError if the stream is gone.
         """
         try:
             with self._lock:
-                self.conn.send(('pipe', int(last)))
+                self.conn.send(('pipe', int(last), list(clips)))
                 send_handle(self.conn, receiver.fileno(), self.pid)
         except (OSError, BrokenPipeError) as exc:
             raise StreamProcessError(f'the stream process stopped ({exc})') from exc

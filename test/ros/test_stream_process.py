@@ -19,7 +19,6 @@ import subprocess
 import sys
 import time
 
-from mcis_ros.core.interaction.resume import TailClip
 from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues, forkserver_pid, \
     warm_forkserver
@@ -272,7 +271,7 @@ def test_a_drained_stream_plays_its_buffer_and_ends_and_a_tail_goes_on_on_its_gr
         assert probe.spin_until(lambda: a.t0_ns is not None, 20.0)
         t0 = a.t0_ns
         a.drain()
-        tail = [TailClip(2, 2 * FRAMES, FRAMES, values[2], real)]
+        tail = [ClipValues(2, 2 * FRAMES, FRAMES, values[2], real)]
         b.play_tail(tail, t0, 2 * FRAMES, real)
         assert probe.spin_until(lambda: sub.get_publisher_count() == 2, 30.0)
         senders[1].send(ClipValues(3, 3 * FRAMES, FRAMES, values[3], real))
@@ -336,3 +335,48 @@ def test_a_tail_due_already_goes_on_later_by_whole_frames(probe):
     assert (first - old_t0) % step == 0  # on the old grid's phase
     assert [_stamp(m) - first for m in states[:FRAMES]] == \
         [int(round(f * 1e9 / FPS)) for f in range(FRAMES)]
+
+
+def test_a_new_clip_pipe_takes_the_files_clips_the_stream_lacks_and_drops_those_it_lacks(probe):
+    """
+    A dead scene process replaced under the running stream (take_pipe): nothing lost twice.
+
+    The resume file's tail gives the stream the clip it lacks (2: written, never sent) and
+    not one it has (1, whatever the file says); a clip it had but the file lacks (3', sent
+    after a write that failed) is dropped before it starts, and the new process's 3'' plays.
+    """
+    rng = np.random.default_rng(6)
+    states = []
+    sub = probe.node.create_subscription(JointState, topics.character('a', 'joint_states'),
+                                         states.append, qos.stream(depth=100))
+    real = {'a': False}
+    values = [_clip(('a',), rng) for _ in range(6)]  # 0, 1, 2, 1 (the file's), 3', 3''
+    pipes = [clip_pipe() for _ in range(3)]
+    # Frame 0 due 10 s after the first clip: the handovers below are over long before.
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_new_pipe', FPS, pipes[0][0],
+                           start_delay_s=10.0)
+    senders = [ClipSender(p[1]) for p in pipes]
+    period = 1e9 / FPS
+    try:
+        for k in (0, 1):
+            senders[0].send(ClipValues(k, k * FRAMES, FRAMES, values[k], real))
+        assert probe.spin_until(lambda: stream.roots_sent == 2, 20.0)
+        file_tail = [ClipValues(1, FRAMES, FRAMES, values[3], real),
+                     ClipValues(2, 2 * FRAMES, FRAMES, values[2], real)]
+        stream.take_pipe(pipes[1][0], 2, file_tail)
+        senders[1].send(ClipValues(3, 3 * FRAMES, FRAMES, values[4], real))
+        assert probe.spin_until(lambda: stream.roots_sent == 4, 20.0)
+        stream.take_pipe(pipes[2][0], 2, [])  # the file ends at clip 2: 3' goes
+        senders[2].send(ClipValues(3, 3 * FRAMES, FRAMES, values[5], real))
+        assert probe.spin_until(lambda: sub.get_publisher_count() == 1, 30.0)
+        t0 = stream.t0_ns
+        assert probe.spin_until(lambda: len(states) >= 4 * FRAMES, 40.0), len(states)
+    finally:
+        stream.close()
+        for sender in senders:
+            sender.close()
+    expected = [values[0], values[1], values[2], values[5]]
+    for f, msg in enumerate(states[:4 * FRAMES]):
+        assert _stamp(msg) == t0 + int(round(f * period)), f
+        np.testing.assert_array_equal(np.array(msg.position),
+                                      expected[f // FRAMES]['a'][f % FRAMES])

@@ -52,7 +52,7 @@ import numpy as np
 
 _STEP_KEYS = ('clip_index', 'start_frame', 'groups', 'clusters', 'virtual', 'model_seconds',
               'regrouped', 'ignored_decisions', 'undecided_clusters')
-RESUME_RING = 8  # clips whose end state the child keeps for ``checkpoint``
+RESUME_RING = 8  # recent clips the child keeps for the resume file's tail
 # What a fork server for scene processes imports once (processes.warm_forkserver): torch and
 # the modules the child's start needs (onnxruntime is imported by the backend if installed).
 PRELOAD = ('torch', 'onnxruntime', 'mcis_ros.core.interaction.factory',
@@ -250,20 +250,15 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
 
     output = _ClipOutput(clips)
     writer = _Writer()
-    # The scene's state at the end of each recent clip (the newest goes to the resume file).
-    states: Dict[int, Tuple[ResumeState, Dict[str, np.ndarray]]] = {}
 
     def _clip_values(result, checkpoint=None):
         # checkpoint: (path, playing clip, stream grid t0_ns, stream identity) or None
         out = output.clip_values(scene, result, send=checkpoint is None)
-        index = int(result.clip_index)
-        state, last = scene.resume_state(), dict(output.last)
-        states[index] = (state, last)
-        for old in [k for k in states if k <= index - RESUME_RING]:
-            del states[old]
-        if checkpoint is not None:
+        if checkpoint is not None:  # the scene as this clip ends, with the tail
+            index = int(result.clip_index)
             path, playing, t0_ns, stream = checkpoint
-            arrays = dict(state.arrays, **{f'joints/{c}': v for c, v in last.items()})
+            state = scene.resume_state()
+            arrays = dict(state.arrays, **{f'joints/{c}': v for c, v in output.last.items()})
             tail = [output.sent[k] for k in sorted(output.sent) if playing <= k <= index]
             clip = output.sent[index]
             # (none of these arrays changes after this: the thread writes them as they are)
@@ -274,7 +269,6 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
         return out
 
     def reset(n, checkpoint=None):
-        states.clear()
         output.sent.clear()
         return _clip_values(scene.reset(n), checkpoint)
 
@@ -288,7 +282,6 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
     def restore(path, max_age_s):
         state = resume.load(Path(path), max_age_s)
         scene.restore(state)
-        states.clear()
         output.sent.clear()
         output.last = {k[len('joints/'):]: np.asarray(v, dtype=np.float64)
                        for k, v in state.arrays.items()

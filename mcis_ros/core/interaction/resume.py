@@ -44,8 +44,9 @@ import math
 import os
 from pathlib import Path
 import time
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
+from mcis_ros.core.processes import ClipValues
 import numpy as np
 
 FORMAT = 'mcis-resume'
@@ -162,16 +163,6 @@ def discard(path: Optional[Path]) -> None:
         pass
 
 
-class TailClip(NamedTuple):
-    """One generated clip of a resume file's tail (the scene child's ClipValues' fields)."""
-
-    index: int                       # the clip index
-    start: int                       # its first global frame
-    frames: int                      # its length
-    values: Dict[str, np.ndarray]    # id -> (frames, 69) joint values
-    virtual: Dict[str, bool]         # id -> virtual flag, the same ids
-
-
 def with_tail(state: ResumeState, clips: Sequence, t0_ns: Optional[int],
               stream: Optional[Sequence[int]] = None) -> ResumeState:
     """
@@ -195,7 +186,7 @@ def with_tail(state: ResumeState, clips: Sequence, t0_ns: Optional[int],
     return ResumeState(meta, arrays)
 
 
-def tail_clips(state: ResumeState, fps: float, from_ns: int) -> List[TailClip]:
+def tail_clips(state: ResumeState, fps: float, from_ns: int) -> List[ClipValues]:
     """
     Return the tail's frames due from ``from_ns`` on the saved frame grid, as whole clips.
 
@@ -224,12 +215,12 @@ def tail_clips(state: ResumeState, fps: float, from_ns: int) -> List[TailClip]:
                                   f'{frames} frames')
             cut = max(0, first - start)
             if cut < frames:
-                out.append(TailClip(index, start + cut, frames - cut,
-                                    {c: np.asarray(v[cut:], dtype=np.float64)
-                                     for c, v in values.items()}, virtual))
+                out.append(ClipValues(index, start + cut, frames - cut,
+                                      {c: np.asarray(v[cut:], dtype=np.float64)
+                                       for c, v in values.items()}, virtual))
+    except ResumeError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, ResumeError):
-            raise
         raise ResumeError(f'a tail that does not parse ({type(exc).__name__}: {exc})') from None
     if frame != int(state.meta.get('frame', -1)):
         raise ResumeError(f'the tail ends at frame {frame}, the state is at '
