@@ -22,9 +22,24 @@ started one after the other, each publishing as soon as its publisher exists (un
 after it matched the subscriber, 15 s at most: a trial not matched by then is ``lost``); per
 trial the record has the seconds from the publisher's creation to the subscriber's first
 message of it.
+
+What a new process costs the processes already running (``--joins``; the stall of a dead
+node's restart, docs/reliability.md): a publisher process publishes a small message every
+1/30 s on one topic, as the stream does its joint states, and one a second on another (its
+``clip_roots``); a subscriber process takes the first (a controller); then ``--joins``
+processes are started one after the other, each subscribing to the second topic and killed
+(SIGKILL) after ``JOIN_S`` seconds, the next one 0.25 s later (a planner killed and
+restarted). Per join the record has the longest wait between two
+messages at the subscriber and the publisher's longest ``publish()`` call while the joiner
+lived. A publisher's first message to a new participant opens that participant's
+shared-memory port, and Fast DDS checks the port's health first, in the publishing thread,
+waiting up to a third of the port's ``healthy_check_timeout_ms`` (1000 ms by default: up to
+333 ms) for its listener to show life (eProsima/Fast-DDS#6535): every other publisher of
+the process waits too.
+
 Twice: with Fast DDS's default participant profile and with the graph's
-(``config/fastdds.xml``, on the subscriber and the publishers), in a ROS domain of their own
-so that nothing else in the graph is involved. Only Fast DDS (``RMW_IMPLEMENTATION`` unset or
+(``config/fastdds.xml``, on every process), in a ROS domain of their own so that nothing else
+in the graph is involved. Only Fast DDS (``RMW_IMPLEMENTATION`` unset or
 ``rmw_fastrtps_cpp``).
 """
 
@@ -41,6 +56,8 @@ import numpy as np
 
 PUBLISH_S = 15.0  # a publisher gives up after this long unmatched (the trial is then lost)
 AFTER_MATCH_S = 0.5  # and publishes this long after it matched the subscriber
+JOIN_S = 3.0  # a joiner subscribes this long (matched within it: the first 1 s message)
+FRAME_S = 1.0 / 30.0  # the stall publisher's frame period (the stream's at 30 Hz)
 
 _SUBSCRIBER = r"""
 import json, sys, time
@@ -82,6 +99,139 @@ while time.time() < end:
 """
 
 
+# The stream stand-in: 'mcis_stall_frames' every FRAME_S, 'mcis_stall_clips' every 1 s; on
+# stdin EOF it prints [(wall time, publish() seconds)] of every call that took over 2 ms.
+_STALL_PUBLISHER = r"""
+import json, sys, threading, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('mcis_stall_publisher')
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+frames = node.create_publisher(String, 'mcis_stall_frames', qos)
+clips = node.create_publisher(String, 'mcis_stall_clips', qos)
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+slow, n, period = [], 0, float(sys.argv[1])
+print('ready', flush=True)
+due = time.monotonic()
+while not stop.is_set():
+    for pub, every in ((frames, 1), (clips, int(round(1.0 / period)))):
+        if n % every == 0:
+            t = time.monotonic()
+            pub.publish(String(data=str(n)))
+            took = time.monotonic() - t
+            if took > 0.002:
+                slow.append((time.time(), took))
+    n += 1
+    due += period
+    time.sleep(max(0.0, due - time.monotonic()))
+print(json.dumps(slow), flush=True)
+"""
+
+# The controller stand-in: takes the frames; on stdin EOF prints their wall arrival times.
+_STALL_SUBSCRIBER = r"""
+import json, sys, threading, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('mcis_stall_subscriber')
+times = []
+node.create_subscription(String, 'mcis_stall_frames', lambda m: times.append(time.time()),
+                         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+print('ready', flush=True)
+while not stop.is_set():
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(json.dumps(times), flush=True)
+"""
+
+# A restarted node's stand-in: subscribes to the clips for argv[1] seconds.
+_JOINER = r"""
+import sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('mcis_stall_joiner')
+node.create_subscription(String, 'mcis_stall_clips', lambda m: None,
+                         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+def _start_ready(script: str, env: Dict[str, str], *args: str) -> subprocess.Popen:
+    """Start ``script`` with a stdin pipe; return once it printed 'ready'."""
+    proc = subprocess.Popen([sys.executable, '-c', script, *args], env=env, text=True,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    if proc.stdout.readline().strip() != 'ready':
+        proc.kill()
+        proc.wait()
+        raise RuntimeError('a process of mcis bench discovery did not start')
+    return proc
+
+
+def _finish(proc: subprocess.Popen):
+    """Close ``proc``'s stdin (its stop) and return the JSON it prints last."""
+    try:
+        out, _ = proc.communicate(input='', timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _stalls(env: Dict[str, str], joins: int) -> List[Dict[str, float]]:
+    """Run the stall measurement (module docstring); per join its longest gap and call."""
+    pub = _start_ready(_STALL_PUBLISHER, env, repr(FRAME_S))
+    try:
+        sub = _start_ready(_STALL_SUBSCRIBER, env)
+    except RuntimeError:
+        _finish(pub)
+        raise
+    windows = []
+    try:
+        time.sleep(2.0)  # both matched and running, as the graph is before a restart
+        for _ in range(joins):
+            # started as the runner restarts a node, and killed (SIGKILL) as the faults bench
+            # kills one: its successor is likely to get its participant id and shared-memory
+            # port again, while the others still hold the dead one's
+            start = time.time()
+            joiner = subprocess.Popen([sys.executable, '-c', _JOINER, str(10 * JOIN_S)],
+                                      env=env)
+            time.sleep(JOIN_S)
+            joiner.kill()
+            joiner.wait()
+            windows.append((start, time.time()))
+            time.sleep(0.25)
+    finally:
+        times = np.array(_finish(sub), dtype=np.float64)
+        slow = _finish(pub)
+    out = []
+    for start, end in windows:
+        inside = times[(times >= start) & (times <= end + 0.2)]
+        before = times[times < start][-1:]
+        t = np.concatenate([before, inside])
+        calls = [took for at, took in slow if start <= at <= end + 0.2]
+        out.append({'gap_s': round(float(np.diff(t).max()), 3) if len(t) > 1 else None,
+                    'publish_s_max': round(max(calls, default=0.0), 3)})
+    return out
+
+
+def _stall_summary(rows: List[Dict[str, float]]) -> Dict[str, object]:
+    gaps = [r['gap_s'] for r in rows if r['gap_s'] is not None]
+    return {'gap_s': gaps, 'publish_s_max': [r['publish_s_max'] for r in rows],
+            'gap_s_max': max(gaps, default=None),
+            'joins_over_0_1_s': sum(g > 0.1 for g in gaps),
+            'frame_s': round(FRAME_S, 4)}
+
+
 def _trials(env: Dict[str, str], trials: int) -> List[Optional[float]]:
     """Run one subscriber and ``trials`` publishers in turn; the latency of each (None: lost)."""
     sub = subprocess.Popen([sys.executable, '-c', _SUBSCRIBER,
@@ -111,7 +261,7 @@ def _summary(latencies: List[Optional[float]]) -> Dict[str, object]:
             'max_s': round(float(got.max()), 3) if got.size else None}
 
 
-def discovery_bench(trials: int, domain: int) -> Dict[str, object]:
+def discovery_bench(trials: int, domain: int, joins: int = 0) -> Dict[str, object]:
     """Return the record of ``mcis bench discovery`` (see the module docstring)."""
     from mcis_ros.ros.qos import PROFILES_VARIABLES, transport_environment
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
@@ -120,8 +270,12 @@ def discovery_bench(trials: int, domain: int) -> Dict[str, object]:
     base['ROS_DOMAIN_ID'] = str(domain)
     with tempfile.TemporaryDirectory(prefix='mcis_discovery_') as home:
         base['ROS_HOME'] = str(Path(home))  # no logs of these processes elsewhere
-        default = _trials(base, trials)
-        shipped = _trials(transport_environment(base), trials)
-    return {'trials': trials, 'domain': domain, 'publish_s': PUBLISH_S,
-            'default_profile': _summary(default),
-            'graph_profile': dict(_summary(shipped), file='config/fastdds.xml')}
+        graph = transport_environment(base)
+        default = _summary(_trials(base, trials)) if trials else {}
+        shipped = _summary(_trials(graph, trials)) if trials else {}
+        if joins:
+            default['stall'] = _stall_summary(_stalls(base, joins))
+            shipped['stall'] = _stall_summary(_stalls(graph, joins))
+    return {'trials': trials, 'joins': joins, 'domain': domain, 'publish_s': PUBLISH_S,
+            'join_s': JOIN_S, 'default_profile': default,
+            'graph_profile': dict(shipped, file='config/fastdds.xml')}

@@ -35,7 +35,14 @@ c0's joint states and the scene states. Per kill the record has:
   state after the kill against the last one of an earlier clip from before it;
   ``partners_kept``: its pairs against those of the clip just before it, when that one was
   seen before the kill (else None: the planner may re-group at any clip);
-  ``clip_before``, ``clip_after``: the clip counter on both sides.
+  ``clip_before``, ``clip_after``: the clip counter on both sides;
+- where a gap was made: ``gap_stamps_s``, the frames' own stamps (their due times) across
+  it (the gap itself: no frame was due or published in it, the stream was held or dry;
+  1/fps: the frames were published on time and arrived late), ``late_s``, the delivery
+  latency (receive - stamp) of the frame after it, and ``underruns`` / ``late_frames``, what
+  the stream's counters (the synthesis node's ``/diagnostics``) grew by from the kill to the
+  next one (None across a restart of the node or of its stream process); ``gap_at_s``: when
+  the gap began, seconds after the kill.
 
 Targets (issue 15): a dead clustering, planner or visualizer node never disturbs the stream
 (``gap_s`` <= 0.1 s); after a dead child or synthesis node the same characters and partners go
@@ -113,10 +120,11 @@ class _Killer:
 
     def __init__(self, runner: scene_runner.SceneRunner, watch: _Watch, warmup_s: float,
                  period_s: float, rounds: int):
-        self.runner, self.watch = runner, watch
+        self.runner, self.watch, self.period_s = runner, watch, period_s
         self.schedule = [(warmup_s + i * period_s, t) for i, t in
                          enumerate(list(TARGETS) * rounds)]
         self.kills: List[Dict[str, object]] = []
+        self.final: Optional[Dict[str, Optional[int]]] = None  # the counters at the end
         self.error: Optional[str] = None
 
     def _pid(self, target: str) -> Optional[int]:
@@ -145,10 +153,29 @@ class _Killer:
                 t, t_ns = time.monotonic(), time.time_ns()
                 os.kill(pid, signal.SIGKILL)
                 self.kills.append({'target': target, 'pid': pid, 't': t, 't_ns': t_ns,
-                                   'at_s': round(self.runner.elapsed(), 2)})
+                                   'at_s': round(self.runner.elapsed(), 2),
+                                   'counters': self._counters()})
+            # the counters one period after the last kill, as the next kill would read them
+            end = self.schedule[-1][0] + min(self.period_s, SETTLE_S - 1.0) \
+                if self.schedule else 0.0
+            while self.runner.elapsed() < end:
+                if self.runner.stop_event.wait(0.1):
+                    return
+            self.final = self._counters()
         except Exception as exc:  # noqa: B902 - a bench that cannot go on says why and stops
             self.error = f'{type(exc).__name__}: {exc}'
             self.runner.stop('fault injection failed')
+
+    def _counters(self) -> Dict[str, Optional[int]]:
+        """Return the stream's underruns and late frames now, and whose they are (pids)."""
+        status = self.runner.synthesis_status()
+        out: Dict[str, Optional[int]] = {'pid': self.runner.node_pids().get('synthesis')}
+        for key in ('stream_pid', 'underruns', 'late_frames'):
+            try:
+                out[key] = int(status[key])
+            except (KeyError, TypeError, ValueError):
+                out[key] = None
+        return out
 
 
 def _biggest_gap(times: np.ndarray, t: float, until: float) -> Optional[Tuple[int, int]]:
@@ -162,16 +189,35 @@ def _biggest_gap(times: np.ndarray, t: float, until: float) -> Optional[Tuple[in
     return int(idx[g]), int(idx[g + 1])
 
 
-def _analyse(kill: Dict[str, object], until_ns: int, probe_ns: np.ndarray, joint: np.ndarray,
-             states: List[Tuple[float, int, List[str], List[Tuple[str, ...]]]]
+def _grown(before: Dict[str, Optional[int]], after: Optional[Dict[str, Optional[int]]]
+           ) -> Dict[str, Optional[int]]:
+    """Return how much each counter grew (None: unknown, or another node or stream)."""
+    same = after is not None and all(
+        before.get(k) is not None and before.get(k) == after.get(k) for k in ('pid', 'stream_pid'))
+    return {key: after[key] - before[key] if same and before.get(key) is not None and
+            after.get(key) is not None else None for key in ('underruns', 'late_frames')}
+
+
+def _analyse(kill: Dict[str, object], until_ns: int, probe: np.ndarray, joint: np.ndarray,
+             states: List[Tuple[float, int, List[str], List[Tuple[str, ...]]]],
+             counters_after: Optional[Dict[str, Optional[int]]] = None
              ) -> Dict[str, object]:
-    """Return the measures of one kill (see the module docstring)."""
+    """
+    Return the measures of one kill (see the module docstring).
+
+    ``probe``: the probe's rows (stamp, receive, callback; ns), in callback order.
+    """
     out = {k: kill[k] for k in ('target', 'at_s')}
+    probe_ns = probe[:, 2]
     gap = _biggest_gap(probe_ns, int(kill['t_ns']), until_ns)
     if gap is None:
         return dict(out, gap_s=None, back_s=None, jump_m=None)
     a, b = gap
     out['gap_s'] = round(float(probe_ns[b] - probe_ns[a]) / 1e9, 3)
+    out['gap_at_s'] = round(float(probe_ns[a] - int(kill['t_ns'])) / 1e9, 3)
+    out['gap_stamps_s'] = round(float(probe[b, 0] - probe[a, 0]) / 1e9, 3)
+    out['late_s'] = round(float(probe[b, 1] - probe[b, 0]) / 1e9, 3)
+    out.update(_grown(kill.get('counters') or {}, counters_after))
     if kill['target'] in SYNTHESIS_TARGETS:
         out['back_s'] = round(float(probe_ns[b] - int(kill['t_ns'])) / 1e9, 3)
     t = float(kill['t'])
@@ -244,19 +290,21 @@ def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
         raise BenchError(f'the fault injection failed: {killer.error}')
     if runner.t0 is None:
         raise BenchError(f'the graph did not stream: {summary.get("error")}')
-    probe_ns = np.sort(rows[:, 2]) if rows is not None and len(rows) else np.zeros(0, np.int64)
+    probe = rows[np.argsort(rows[:, 2], kind='stable')] if rows is not None and len(rows) \
+        else np.zeros((0, 3), np.int64)
     record = _record(seed, characters, rounds, period_s, warmup_s, fps, killer, watch, summary,
-                     probe_ns)
+                     probe)
     record['policy'] = policy
     return record
 
 
 def _record(seed, characters, rounds, period_s, warmup_s, fps, killer: _Killer, watch: _Watch,
-            summary, probe_ns: np.ndarray) -> Dict[str, object]:
+            summary, probe: np.ndarray) -> Dict[str, object]:
     joint = np.array(watch.joint, dtype=np.float64).reshape(-1, 4)
     ends = [int(k['t_ns']) for k in killer.kills[1:]] + [2 ** 62]
-    kills = [_analyse(k, until, probe_ns, joint, watch.states)
-             for k, until in zip(killer.kills, ends)]
+    after = [k.get('counters') for k in killer.kills[1:]] + [killer.final]
+    kills = [_analyse(k, until, probe, joint, watch.states, counters)
+             for k, until, counters in zip(killer.kills, ends, after)]
     # c0's frame-to-frame pelvis step away from the faults (5 s after each kill left out)
     steps = np.linalg.norm(np.diff(joint[:, 1:], axis=0), axis=-1) if len(joint) > 1 else []
     calm = np.ones(len(steps), bool)

@@ -203,14 +203,33 @@ def register(sub) -> None:
         'discovery', help="how soon a new process's publisher reaches a running subscriber",
         description='Start a subscriber process, then --trials publisher processes one after '
                     "the other; per trial the seconds from the publisher's creation to the "
-                    "first message at the subscriber, with Fast DDS's default participant "
+                    'first message at the subscriber. Then a publisher at 30 Hz with a '
+                    'subscriber, and --joins processes that subscribe to it one after the '
+                    "other; per join the subscriber's longest wait and the publisher's "
+                    "longest publish() call. Both with Fast DDS's default participant "
                     "profile and with the graph's (config/fastdds.xml), in ROS domain "
                     '--domain (mcis_ros/bench/discovery.py; docs/reliability.md).')
-    di.add_argument('--trials', type=positive_int, default=10, help='publishers (default 10)')
+    di.add_argument('--trials', type=non_negative_int, default=10,
+                    help='publishers (default 10)')
+    di.add_argument('--joins', type=non_negative_int, default=10,
+                    help='processes that join a running publisher, for the stall they cause '
+                         'it (default 10; 0: not measured)')
     di.add_argument('--domain', type=non_negative_int, default=77,
                     help='ROS domain of the measurement (default 77; keep it free)')
     di.add_argument('--json', action='store_true')
     di.set_defaults(func=_bench_discovery)
+    en = bsub.add_parser(
+        'endpoints', help='resident memory kept per endpoint made and destroyed',
+        description="In a fresh process (the graph's participant profile, ROS domain "
+                    '--domain), make and destroy --count subscriptions on one topic, on new '
+                    'topics and publishers on new topics, and report the resident memory '
+                    'kept per endpoint (KiB; mcis_ros/bench/endpoints.py; docs/reliability.md).')
+    en.add_argument('--count', type=positive_int, default=5000,
+                    help='endpoints of each kind (default 5000)')
+    en.add_argument('--domain', type=non_negative_int, default=76,
+                    help='ROS domain of the measurement (default 76; keep it free)')
+    en.add_argument('--json', action='store_true')
+    en.set_defaults(func=_bench_endpoints)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -409,12 +428,23 @@ def _bench_faults(args) -> int:
 
 
 def _bench_discovery(args) -> int:
-    if args.trials > 100:
-        raise CliError(f'--trials {args.trials}: at most 100')
+    if args.trials > 100 or args.joins > 100:
+        raise CliError(f'--trials {args.trials}, --joins {args.joins}: at most 100 each')
+    if not args.trials and not args.joins:
+        raise CliError('--trials 0 --joins 0: nothing to measure')
     if args.domain > 232:
         raise CliError(f'--domain {args.domain}: ROS domains go up to 232')
     from mcis_ros.bench.discovery import discovery_bench
-    return _emit(discovery_bench(args.trials, args.domain), args.json)
+    return _emit(discovery_bench(args.trials, args.domain, args.joins), args.json)
+
+
+def _bench_endpoints(args) -> int:
+    if args.count > 100_000:
+        raise CliError(f'--count {args.count}: at most 100000')
+    if args.domain > 232:
+        raise CliError(f'--domain {args.domain}: ROS domains go up to 232')
+    from mcis_ros.bench.endpoints import endpoints_bench
+    return _emit(endpoints_bench(args.count, args.domain), args.json)
 
 
 def _bench_churn(args) -> int:

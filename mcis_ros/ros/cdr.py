@@ -52,6 +52,46 @@ def fields(cls) -> List[Tuple[str, str]]:
     return list(cls.get_fields_and_field_types().items())
 
 
+class ChunkCache:
+    """
+    The bytes of constant runs (:meth:`CdrWriter.chunk`), kept while they are used.
+
+    Two generations: a lookup finds the current one, then the previous one (and moves the
+    entry up); :meth:`tick` (once per message) makes the current generation the previous one
+    every ``generation`` messages and drops the older one. An entry unused for two
+    generations is gone, so the cache holds what recent messages used, whatever came and
+    went before (characters that left, groups re-formed: docs/reliability.md, "Churn").
+    """
+
+    def __init__(self, generation: int = 30):
+        if generation < 1:
+            raise ValueError(f'generation {generation}: at least 1 message')
+        self.generation = int(generation)
+        self._new: dict = {}
+        self._old: dict = {}
+        self._ticks = 0
+
+    def get(self, key):
+        data = self._new.get(key)
+        if data is None:
+            data = self._old.pop(key, None)
+            if data is not None:
+                self._new[key] = data
+        return data
+
+    def __setitem__(self, key, data: bytes) -> None:
+        self._new[key] = data
+
+    def __len__(self) -> int:
+        return len(self._new) + len(self._old)
+
+    def tick(self) -> None:
+        """Count one message; start a new generation every ``generation`` of them."""
+        self._ticks += 1
+        if self._ticks >= self.generation:
+            self._old, self._new, self._ticks = self._new, {}, 0
+
+
 class CdrWriter:
     """Appends CDR-encoded values to one buffer; :meth:`data` returns the message bytes."""
 
@@ -110,7 +150,7 @@ class CdrWriter:
             for v in values:
                 self.value(inner, v)
 
-    def chunk(self, key, cache: dict, write: Callable[..., None], *args) -> None:
+    def chunk(self, key, cache, write: Callable[..., None], *args) -> None:
         """
         Append what ``write(writer, *args)`` appends, through ``cache``.
 

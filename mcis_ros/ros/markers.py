@@ -35,7 +35,7 @@ from mcis_ros.core.motion.kinematics import forward_kinematics_batch
 from mcis_ros.core.motion.skeleton import NUM_JOINTS
 from mcis_ros.core.motion.urdf import joint_positions_to_pose, NUM_JOINT_STATES
 from mcis_ros.ros import conversions as conv
-from mcis_ros.ros.cdr import CdrWriter, encoded_string, fields as cdr_fields
+from mcis_ros.ros.cdr import CdrWriter, ChunkCache, encoded_string, fields as cdr_fields
 from mcis_ros.viz import marker_layout as layout
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
@@ -206,9 +206,10 @@ class _Spec(NamedTuple):
 _DEFAULT = Marker()
 _VARYING = ('header', 'pose', 'lifetime', 'points', 'colors')  # written on every update
 _NO_POINTS, _NO_COLOURS = np.zeros((0, 3)), np.zeros((0, 4))
-# constant runs kept: one update of 64 characters uses about 800 (4 per marker); partner tags
-# and group colours change with every re-grouping, so the cache is emptied past this
-_CACHE_MAX = 8_000
+# Constant runs are kept for the updates of this many messages at least (one update of 64
+# characters uses about 800, 4 per marker; partner tags and group colours change with every
+# re-grouping, and ids come and go): cdr.ChunkCache.
+_CACHE_GENERATION = 30
 
 
 def _plan() -> List[Tuple[str, object]]:
@@ -272,7 +273,7 @@ class MarkerBuilder:
         self._drawn: Set[Key] = set()
         self._started = False
         self._checked = False
-        self._cache: dict = {}
+        self._cache = ChunkCache(_CACHE_GENERATION)
         self.fallback: Optional[str] = None  # why serialize() stays plain, once it must
 
     def build(self, view: SceneView, cfg: VisualizerConfig, stamp_ns: int) -> MarkerArray:
@@ -391,8 +392,7 @@ class MarkerBuilder:
         sec, nsec = divmod(int(stamp_ns), conv.NS_PER_S)
         life = self._lifetime()
         frame = encoded_string(self.frame_id)
-        if len(self._cache) > _CACHE_MAX:  # texts and colours of groups that came and went
-            self._cache.clear()
+        self._cache.tick()
         for s in specs:
             add = s.action == Marker.ADD
             const = (s.action, s.ns, s.mid, s.mtype, s.scale, s.rgba, s.text)

@@ -220,6 +220,43 @@ def test_serialized_empty_scene_and_deletions():
     assert deleted == {('bones', 1), ('joints', 1), ('labels', 1)}
 
 
+def test_chunk_cache_keeps_what_recent_messages_used():
+    from mcis_ros.ros.cdr import ChunkCache
+    cache = ChunkCache(generation=2)
+    cache['a'], cache['b'] = b'1', b'2'
+    cache.tick()
+    cache.tick()  # a new generation: both are the previous one now
+    assert cache.get('a') == b'1' and len(cache) == 2  # 'a' moves up, 'b' stays behind
+    cache.tick()
+    cache.tick()  # 'b', unused for a whole generation, is dropped
+    assert cache.get('b') is None and cache.get('a') == b'1' and len(cache) == 1
+    with pytest.raises(ValueError, match='generation 0'):
+        ChunkCache(0)
+
+
+def test_serialized_markers_keep_a_bounded_cache_while_ids_come_and_go():
+    # 400 updates, a new pair of ids every 4: the cache holds what recent updates used, not
+    # every id that was ever drawn, and the bytes stay those of the plain array.
+    fast, plain = MarkerBuilder(lifetime_s=1.0), MarkerBuilder(lifetime_s=1.0)
+    cfg, sizes = VisualizerConfig(), []
+    for tick in range(400):
+        n = tick // 4
+        a, b = f'p{n}', f'q{n}'
+        view = SceneView(
+            ids=['c0', a, b], joints_m=np.stack([_standing(0.0, 0.0), _standing(1.0, 0.0),
+                                                 _standing(1.0, 1.2)]),
+            virtual=[False, False, True], slots={'c0': 0, a: 1, b: 2},
+            partners={a: b, b: a}, clusters={n: ('c0', a, b)})
+        out = fast.serialize(view, cfg, tick)
+        if tick % 50 == 0:
+            assert _read(out) == _read(plain.build(view, cfg, tick)), tick
+        else:
+            plain.build(view, cfg, tick)  # the same deletions from here on
+        sizes.append(len(fast._cache))
+    assert fast.fallback is None
+    assert max(sizes[200:]) <= max(sizes[:100]) * 1.5, (max(sizes[:100]), max(sizes[200:]))
+
+
 def test_cdr_writer_generic_fields_match_rclpy():
     from geometry_msgs.msg import Point, Polygon
     from mcis_ros.ros.cdr import CdrWriter

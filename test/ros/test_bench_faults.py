@@ -34,9 +34,15 @@ def _stream(t0: float, t1: float, gap: tuple = None):
     return t
 
 
+def _rows(callback_ns: np.ndarray, stamp_ns: np.ndarray = None) -> np.ndarray:
+    """Return probe rows (stamp, receive, callback) for callbacks at ``callback_ns``."""
+    stamp = callback_ns - 2_000_000 if stamp_ns is None else stamp_ns
+    return np.stack([stamp, callback_ns - 1_000_000, callback_ns], axis=1).astype(np.int64)
+
+
 def test_a_resume_is_measured_from_the_kill_with_the_scene_on_both_sides():
     t = _stream(0.0, 20.0, gap=(10.02, 12.5))
-    probe_ns = (t * NS).astype(np.int64) + 5 * NS  # the probe's epoch clock: other offset
+    probe_ns = _rows((t * NS).astype(np.int64) + 5 * NS)  # the probe's epoch clock
     joint = np.stack([t, t * 0.1, np.zeros_like(t), np.zeros_like(t)], axis=1)
     joint[t >= 12.5, 1] += 0.3  # the resumed stream starts 0.3 m on
     pairs = [('c0', 'c1'), ('c2', 'c3')]
@@ -67,15 +73,44 @@ def test_a_resume_is_measured_from_the_kill_with_the_scene_on_both_sides():
 
 def test_a_dead_node_beside_the_synthesis_node_is_measured_by_the_stream_gap_only():
     t = _stream(0.0, 20.0, gap=(10.5, 10.7))
-    probe_ns = (t * NS).astype(np.int64)
+    probe_ns = _rows((t * NS).astype(np.int64))
     joint = np.stack([t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)], axis=1)
-    kill = {'target': 'planner', 'at_s': 10.0, 't': 10.0, 't_ns': 10 * NS}
-    out = _analyse(kill, 15 * NS, probe_ns, joint, [])
+    kill = {'target': 'planner', 'at_s': 10.0, 't': 10.0, 't_ns': 10 * NS,
+            'counters': {'pid': 7, 'stream_pid': 9, 'underruns': 3, 'late_frames': 10}}
+    out = _analyse(kill, 15 * NS, probe_ns, joint, [],
+                   {'pid': 7, 'stream_pid': 9, 'underruns': 9, 'late_frames': 10})
     assert out['gap_s'] == pytest.approx(0.2 + 1 / 30, abs=0.035)
     assert 'back_s' not in out and 'ids_kept' not in out
+    # No frame was due in the gap (the stream was dry: 6 underruns), none arrived late.
+    assert out['gap_stamps_s'] == pytest.approx(out['gap_s'], abs=1e-3)
+    assert out['late_s'] == pytest.approx(0.001)
+    assert out['underruns'] == 6 and out['late_frames'] == 0
+    assert out['gap_at_s'] == pytest.approx(0.5, abs=0.035)
+    # Counters of another synthesis node or stream process (restarted in between, counting
+    # from 0 again) are not compared.
+    for other in ({'pid': 8, 'stream_pid': 9}, {'pid': 7, 'stream_pid': 10}):
+        out = _analyse(kill, 15 * NS, probe_ns, joint, [],
+                       dict(other, underruns=0, late_frames=0))
+        assert out['underruns'] is None and out['late_frames'] is None
     # Nothing after the kill (the window ends first): no measure rather than a wrong one.
     out = _analyse(kill, 10 * NS, probe_ns, joint, [])
     assert out['gap_s'] is None
+
+
+def test_a_gap_in_delivery_is_told_from_a_gap_in_publishing():
+    # Frames published on time (stamps every 1/30 s) and held 0.3 s on the way at 10.5 s.
+    stamp = (_stream(0.0, 20.0) * NS).astype(np.int64)
+    callback = stamp + 2_000_000
+    held = (stamp >= int(10.5 * NS)) & (stamp < int(10.8 * NS))
+    callback[held] = int(10.8 * NS) + np.arange(held.sum()) * 100_000
+    t = callback / NS
+    joint = np.stack([t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)], axis=1)
+    kill = {'target': 'visualizer', 'at_s': 10.0, 't': 10.0, 't_ns': 10 * NS}
+    out = _analyse(kill, 15 * NS, _rows(callback, stamp), joint, [])
+    assert out['gap_s'] == pytest.approx(0.3 + 1 / 30, abs=0.035)
+    assert out['gap_stamps_s'] == pytest.approx(1 / 30, abs=1e-3)
+    assert out['late_s'] == pytest.approx(0.3 - 1 / 30, abs=0.035)
+    assert out['underruns'] is None  # no counters read at that kill
 
 
 def test_a_period_too_short_for_a_restart_is_refused():

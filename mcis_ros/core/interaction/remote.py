@@ -312,11 +312,15 @@ def _serve(conn, model: str, scene_cfg: Dict[str, Any], seed: int, steps: int,
             conn.send(('ok', None))
             return
         try:
-            conn.send(('ok', handlers[method](*args)))
+            reply = ('ok', handlers[method](*args))
         except (SceneError, ValueError) as exc:
-            conn.send(('refused', str(exc)))
+            reply = ('refused', str(exc))
         except Exception as exc:  # noqa: B902 - report, keep serving
-            conn.send(('error', f'{type(exc).__name__}: {exc}'))
+            reply = ('error', f'{type(exc).__name__}: {exc}')
+        try:
+            conn.send(reply)
+        except OSError:  # the node is gone (killed while this call ran): end quietly
+            return
 
 
 class SceneProcess:
