@@ -25,6 +25,9 @@ freed memory the allocator keeps is not counted), for:
 - ``subscription_same_name``: every subscription on one topic;
 - ``subscription_new_names``: each on a topic never used before in the process (an id that
   joins once: what churn does);
+- ``subscription_new_names_latched_events``: the same as the visualizer makes a
+  character's ``robot_description`` subscription (transient local, reliable, the QoS event
+  callbacks of a per-character subscription);
 - ``publisher_new_names``: the same with publishers.
 
 Each made and destroyed as the nodes of the graph do it (``registry.forget_destroyed`` after
@@ -45,6 +48,7 @@ import ctypes, json, sys
 import psutil
 import rclpy
 from std_msgs.msg import String
+from mcis_ros.ros import qos
 from mcis_ros.ros.registry import forget_destroyed
 
 count, warmup = int(sys.argv[1]), int(sys.argv[2])
@@ -66,6 +70,12 @@ def sub_new():
         String, f'fresh_{next(names)}', lambda m: None, 1))
 
 
+def sub_latched():
+    node.destroy_subscription(node.create_subscription(
+        String, f'fresh_{next(names)}', lambda m: None, qos.latched(),
+        event_callbacks=qos.quiet_subscription()))
+
+
 def pub_new():
     node.destroy_publisher(node.create_publisher(String, f'fresh_{next(names)}', 1))
 
@@ -77,6 +87,7 @@ def rss_kib():
 
 out = {}
 for key, make in (('subscription_same_name', sub_same), ('subscription_new_names', sub_new),
+                  ('subscription_new_names_latched_events', sub_latched),
                   ('publisher_new_names', pub_new)):
     for _ in range(warmup):
         make()

@@ -27,7 +27,8 @@ def test_a_short_run_measures_every_kind_of_endpoint():
     out = endpoints_bench(20, 75)
     assert out['count'] == 20 and out['domain'] == 75
     assert set(out['kib_per_endpoint']) == {
-        'subscription_same_name', 'subscription_new_names', 'publisher_new_names'}
+        'subscription_same_name', 'subscription_new_names',
+        'subscription_new_names_latched_events', 'publisher_new_names'}
     assert all(math.isfinite(v) for v in out['kib_per_endpoint'].values())
 
 
