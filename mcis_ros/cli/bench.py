@@ -27,7 +27,7 @@ from typing import Dict, Optional
 from mcis_ros.bench import STEPS_TABLE
 from mcis_ros.cli.common import (
     CliError, fifo_priority, non_negative_int, positive_float, positive_int, print_json,
-    scene_config, scene_setting, unit_fraction)
+    ros_domain, scene_config, scene_setting, unit_fraction)
 from mcis_ros.core import paths
 from mcis_ros.core.config import MODEL_BACKENDS, PLANNER_POLICIES, SPACINGS
 from mcis_ros.ros.sched_trace import perf_missing
@@ -214,10 +214,7 @@ def register(sub) -> None:
     di.add_argument('--joins', type=non_negative_int, default=10,
                     help='processes that join a running publisher, for the stall they cause '
                          'it (default 10; 0: not measured)')
-    di.add_argument('--domain', type=non_negative_int, default=77,
-                    help='ROS domain of the measurement (default 77; keep it free)')
-    di.add_argument('--json', action='store_true')
-    di.set_defaults(func=_bench_discovery)
+    _domain_and_json(di, 77, _bench_discovery)
     en = bsub.add_parser(
         'endpoints', help='resident memory kept per endpoint made and destroyed',
         description="In a fresh process (the graph's participant profile, ROS domain "
@@ -226,10 +223,7 @@ def register(sub) -> None:
                     'kept per endpoint (KiB; mcis_ros/bench/endpoints.py; docs/reliability.md).')
     en.add_argument('--count', type=positive_int, default=5000,
                     help='endpoints of each kind (default 5000)')
-    en.add_argument('--domain', type=non_negative_int, default=76,
-                    help='ROS domain of the measurement (default 76; keep it free)')
-    en.add_argument('--json', action='store_true')
-    en.set_defaults(func=_bench_endpoints)
+    _domain_and_json(en, 76, _bench_endpoints)
     pl = bsub.add_parser(
         'planner', help='time of one planner decision per cluster',
         description='Time LearnedPlanner.decide (observation + MLP) for one 4-cluster, '
@@ -354,6 +348,14 @@ def _priority_args(parser, stream: Optional[int], probe: int) -> None:
                              f'{probe}; 0: no second probe)')
 
 
+def _domain_and_json(parser, domain: int, func) -> None:
+    """Add --domain (a ROS domain of the measurement's own) and --json; run ``func``."""
+    parser.add_argument('--domain', type=ros_domain, default=domain,
+                        help=f'ROS domain of the measurement (default {domain}; keep it free)')
+    parser.add_argument('--json', action='store_true')
+    parser.set_defaults(func=func)
+
+
 def _emit(out: Dict[str, object], pretty: bool) -> int:
     """Print a benchmark's record with the machine it ran on (its speed included)."""
     from mcis_ros.bench.timing import machine
@@ -432,8 +434,6 @@ def _bench_discovery(args) -> int:
         raise CliError(f'--trials {args.trials}, --joins {args.joins}: at most 100 each')
     if not args.trials and not args.joins:
         raise CliError('--trials 0 --joins 0: nothing to measure')
-    if args.domain > 232:
-        raise CliError(f'--domain {args.domain}: ROS domains go up to 232')
     from mcis_ros.bench.discovery import discovery_bench
     return _emit(discovery_bench(args.trials, args.domain, args.joins), args.json)
 
@@ -441,8 +441,6 @@ def _bench_discovery(args) -> int:
 def _bench_endpoints(args) -> int:
     if args.count > 100_000:
         raise CliError(f'--count {args.count}: at most 100000')
-    if args.domain > 232:
-        raise CliError(f'--domain {args.domain}: ROS domains go up to 232')
     from mcis_ros.bench.endpoints import endpoints_bench
     return _emit(endpoints_bench(args.count, args.domain), args.json)
 

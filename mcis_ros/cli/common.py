@@ -67,6 +67,11 @@ def non_negative_int(value: str) -> int:
     return _checked(value, int, lambda v: v >= 0, '>= 0')
 
 
+def ros_domain(value: str) -> int:
+    """Argparse type: a ROS domain id, 0 to 232."""
+    return _checked(value, int, lambda v: 0 <= v <= 232, 'a ROS domain id in [0, 232]')
+
+
 def fifo_priority(value: str) -> int:
     """Argparse type: a SCHED_FIFO priority, 0 (normal scheduling) to 99."""
     return _checked(value, int, lambda v: 0 <= v <= 99, 'in [0, 99]')

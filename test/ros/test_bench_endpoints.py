@@ -34,7 +34,7 @@ def test_a_short_run_measures_every_kind_of_endpoint():
 
 @pytest.mark.parametrize('argv, message', [
     (['--count', '0'], 'must be >= 1, got 0'),
-    (['--domain', '300'], '--domain 300: ROS domains go up to 232'),
+    (['--domain', '300'], 'must be a ROS domain id in [0, 232], got 300'),
     (['--count', '200000'], '--count 200000: at most 100000')])
 def test_bad_arguments_are_refused_by_name(capsys, argv, message):
     try:
