@@ -159,7 +159,9 @@ def test_resuming_off_writes_no_file_and_a_bad_file_is_not_resumed(start_node, p
     node = start_node('synthesis', _params(loop_model(), path))
     seen = len(states)
     assert probe.spin_until(lambda: len(states) > seen + 1, TIMEOUT_S), node.output()
-    assert states[seen]['clip'] <= 1
+    # A new scene (not the clip counter of the first state seen: the probe may match the
+    # new node's publisher only after its first clips, as under Fast DDS 2 in test-jazzy)
+    assert 'resumed at clip' not in node.output(), node.output()
     assert 'not resumed' in node.output() and 'not a safetensors file' in node.output()
     assert node.stop() == 0
 
