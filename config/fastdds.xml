@@ -13,18 +13,19 @@
   - the shared-memory transport's healthy_check_timeout_ms is 90 instead of 1000. A
     publisher's first message to a new process opens that process's shared-memory port and
     first waits, in the publishing thread, until the port's listener shows life, which an
-    idle listener does every third of the port's timeout (eProsima/Fast-DDS#6535): up to
-    333 ms by default, during which every publisher of the process waits, the stream's joint
-    states too. The port's owner sets it, so the profile must be on the process that starts.
-    `mcis bench discovery`, 30 joins (2-core VM, 297.0 GFLOP/s): a 30 Hz publisher's
-    longest wait at its subscriber while a subscriber of another of its topics is killed and
-    started again: 3 of 30 joins over 0.1 s (0.34-0.36 s) with Fast DDS's defaults, none
-    with this profile (at most 0.049 s). The transports are otherwise Fast DDS's built-in
+    idle listener does every third of the port's timeout (eProsima/Fast-DDS#6535): 333 ms
+    by default (and the whole timeout before it where the port is still a killed process's),
+    during which every publisher of the process waits, the stream's joint states too. The
+    port's owner sets it, so the profile must be on the process that starts.
+    `mcis bench discovery`, 25 joins (2-core VM, 283.0 GFLOP/s): a 30 Hz publisher's
+    longest wait at the latency probe while a subscriber of another of its topics is killed
+    and started again: 9 of 25 joins over 0.1 s (up to 1.34 s) with Fast DDS's defaults,
+    none with this profile (at most 0.041 s). The transports are otherwise Fast DDS's built-in
     ones (shared memory on the host, UDPv4 beyond), declared here because a built-in one
     cannot be given settings.
   Put your own processes on it too (set the variable for them): a running subscriber's
   announcement period is what a new publisher waits for, and a restart of a process of yours
-  without it can hold the graph's publishers for up to 333 ms.
+  without it can hold the graph's publishers for a third of a second or more.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>

@@ -24,18 +24,20 @@ trial the record has the seconds from the publisher's creation to the subscriber
 message of it.
 
 What a new process costs the processes already running (``--joins``; the stall of a dead
-node's restart, docs/reliability.md): a publisher process publishes a small message every
-1/30 s on one topic, as the stream does its joint states, and one a second on another (its
-``clip_roots``); a subscriber process takes the first (a controller); then ``--joins``
+node's restart, docs/reliability.md): a publisher process publishes a stamped joint state
+every 1/30 s, as the stream does, and a small message a second on another topic (its
+``clip_roots``); the graph's latency probe (``mcis_ros.ros.probe``, a subscriber process, as
+a controller is) takes the joint states; then ``--joins``
 processes are started one after the other, each subscribing to the second topic and killed
 (SIGKILL) after ``JOIN_S`` seconds, the next one 0.25 s later (a planner killed and
 restarted). Per join the record has the longest wait between two
-messages at the subscriber and the publisher's longest ``publish()`` call while the joiner
+joint states at the probe and the publisher's longest ``publish()`` call while the joiner
 lived. A publisher's first message to a new participant opens that participant's
 shared-memory port, and Fast DDS checks the port's health first, in the publishing thread,
 waiting up to a third of the port's ``healthy_check_timeout_ms`` (1000 ms by default: up to
-333 ms) for its listener to show life (eProsima/Fast-DDS#6535): every other publisher of
-the process waits too.
+333 ms, and the whole timeout before it where the port is still a killed process's) for its
+listener to show life (eProsima/Fast-DDS#6535): every other publisher of the process waits
+too.
 
 Twice: with Fast DDS's default participant profile and with the graph's
 (``config/fastdds.xml``, on every process), in a ROS domain of their own so that nothing else
@@ -99,67 +101,57 @@ while time.time() < end:
 """
 
 
-# The stream stand-in: 'mcis_stall_frames' every FRAME_S, 'mcis_stall_clips' every 1 s; on
-# stdin EOF it prints [(wall time, publish() seconds)] of every call that took over 2 ms.
+STALL_NAMESPACE = 'mcis_stall'  # the stall publisher's, as the graph's stream's ('mcis')
+
+# The stream stand-in: c0's joint states (stamped, as the stream stamps each frame) every
+# FRAME_S and 'clips' every 1 s; 'ready' once the probe takes the joint states; on stdin EOF
+# it prints [(wall time, publish() seconds)] of every call that took over 2 ms.
 _STALL_PUBLISHER = r"""
 import json, sys, threading, time
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from mcis_ros.ros import qos, topics
 rclpy.init()
-node = rclpy.create_node('mcis_stall_publisher')
-qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-frames = node.create_publisher(String, 'mcis_stall_frames', qos)
-clips = node.create_publisher(String, 'mcis_stall_clips', qos)
+node = rclpy.create_node('mcis_stall_publisher', namespace='/' + sys.argv[2])
+frames = node.create_publisher(JointState, topics.character('c0', 'joint_states'),
+                               qos.stream())
+clips = node.create_publisher(String, 'clips', qos.stream())
+end = time.monotonic() + 30.0
+while not frames.get_subscription_count() and time.monotonic() < end:
+    time.sleep(0.05)
 stop = threading.Event()
 threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
 slow, n, period = [], 0, float(sys.argv[1])
-print('ready', flush=True)
+every = int(round(1.0 / period))
+msg = JointState()
+print('ready' if frames.get_subscription_count() else 'unmatched', flush=True)
 due = time.monotonic()
 while not stop.is_set():
-    for pub, every in ((frames, 1), (clips, int(round(1.0 / period)))):
-        if n % every == 0:
-            t = time.monotonic()
-            pub.publish(String(data=str(n)))
-            took = time.monotonic() - t
-            if took > 0.002:
-                slow.append((time.time(), took))
+    msg.header.stamp = node.get_clock().now().to_msg()
+    sends = [(frames, msg)] + ([(clips, String(data=str(n)))] if n % every == 0 else [])
+    for pub, data in sends:
+        t = time.monotonic()
+        pub.publish(data)
+        took = time.monotonic() - t
+        if took > 0.002:
+            slow.append((time.time(), took))
     n += 1
     due += period
     time.sleep(max(0.0, due - time.monotonic()))
 print(json.dumps(slow), flush=True)
 """
 
-# The controller stand-in: takes the frames; on stdin EOF prints their wall arrival times.
-_STALL_SUBSCRIBER = r"""
-import json, sys, threading, time
-import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
-rclpy.init()
-node = rclpy.create_node('mcis_stall_subscriber')
-times = []
-node.create_subscription(String, 'mcis_stall_frames', lambda m: times.append(time.time()),
-                         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-stop = threading.Event()
-threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
-print('ready', flush=True)
-while not stop.is_set():
-    rclpy.spin_once(node, timeout_sec=0.05)
-print(json.dumps(times), flush=True)
-"""
-
-# A restarted node's stand-in: subscribes to the clips for argv[1] seconds.
+# A restarted node's stand-in: subscribes to the clips for argv[2] seconds.
 _JOINER = r"""
 import sys, time
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
+from mcis_ros.ros import qos
 rclpy.init()
-node = rclpy.create_node('mcis_stall_joiner')
-node.create_subscription(String, 'mcis_stall_clips', lambda m: None,
-                         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-end = time.monotonic() + float(sys.argv[1])
+node = rclpy.create_node('mcis_stall_joiner', namespace='/' + sys.argv[1])
+node.create_subscription(String, 'clips', lambda m: None, qos.stream())
+end = time.monotonic() + float(sys.argv[2])
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
 """
@@ -189,39 +181,47 @@ def _finish(proc: subprocess.Popen):
 
 def _stalls(env: Dict[str, str], joins: int) -> List[Dict[str, float]]:
     """Run the stall measurement (module docstring); per join its longest gap and call."""
-    pub = _start_ready(_STALL_PUBLISHER, env, repr(FRAME_S))
-    try:
-        sub = _start_ready(_STALL_SUBSCRIBER, env)
-    except RuntimeError:
-        _finish(pub)
-        raise
-    windows = []
-    try:
-        time.sleep(2.0)  # both matched and running, as the graph is before a restart
-        for _ in range(joins):
-            # started as the runner restarts a node, and killed (SIGKILL) as the faults bench
-            # kills one: its successor is likely to get its participant id and shared-memory
-            # port again, while the others still hold the dead one's
-            start = time.time()
-            joiner = subprocess.Popen([sys.executable, '-c', _JOINER, str(10 * JOIN_S)],
-                                      env=env)
-            time.sleep(JOIN_S)
-            joiner.kill()
-            joiner.wait()
-            windows.append((start, time.time()))
-            time.sleep(0.25)
-    finally:
-        times = np.array(_finish(sub), dtype=np.float64)
-        slow = _finish(pub)
-    out = []
+    with tempfile.TemporaryDirectory(prefix='mcis_stall_') as tmp:
+        out = Path(tmp) / 'probe.npy'
+        # the graph's latency probe (mcis_ros/ros/probe.py), with this measurement's env
+        probe = subprocess.Popen(
+            [sys.executable, '-m', 'mcis_ros.ros.probe', '--namespace', STALL_NAMESPACE,
+             '--ids', 'c0', '--out', str(out), '--max-seconds', str(joins * 10 + 120)],
+            env=env)
+        windows = []
+        try:
+            pub = _start_ready(_STALL_PUBLISHER, env, repr(FRAME_S), STALL_NAMESPACE)
+            try:
+                time.sleep(1.0)  # both running, as the graph is before a restart
+                for _ in range(joins):
+                    # started as the runner restarts a node, and killed (SIGKILL) as the
+                    # faults bench kills one: its successor is likely to get its
+                    # participant id and shared-memory port again, while the others still
+                    # hold the dead one's
+                    start = time.time()
+                    joiner = subprocess.Popen([sys.executable, '-c', _JOINER,
+                                               STALL_NAMESPACE, str(10 * JOIN_S)], env=env)
+                    time.sleep(JOIN_S)
+                    joiner.kill()
+                    joiner.wait()
+                    windows.append((start, time.time()))
+                    time.sleep(0.25)
+            finally:
+                slow = _finish(pub)
+        finally:
+            probe.terminate()  # it writes its rows as it stops
+            probe.wait(timeout=60)
+        rows = np.load(out) if out.is_file() else np.zeros((0, 3), np.int64)
+    times = np.sort(rows[:, 2]) / 1e9  # callback times (epoch s)
+    found = []
     for start, end in windows:
         inside = times[(times >= start) & (times <= end + 0.2)]
         before = times[times < start][-1:]
         t = np.concatenate([before, inside])
         calls = [took for at, took in slow if start <= at <= end + 0.2]
-        out.append({'gap_s': round(float(np.diff(t).max()), 3) if len(t) > 1 else None,
-                    'publish_s_max': round(max(calls, default=0.0), 3)})
-    return out
+        found.append({'gap_s': round(float(np.diff(t).max()), 3) if len(t) > 1 else None,
+                      'publish_s_max': round(max(calls, default=0.0), 3)})
+    return found
 
 
 def _stall_summary(rows: List[Dict[str, float]]) -> Dict[str, object]:
@@ -234,22 +234,14 @@ def _stall_summary(rows: List[Dict[str, float]]) -> Dict[str, object]:
 
 def _trials(env: Dict[str, str], trials: int) -> List[Optional[float]]:
     """Run one subscriber and ``trials`` publishers in turn; the latency of each (None: lost)."""
-    sub = subprocess.Popen([sys.executable, '-c', _SUBSCRIBER,
-                            str(trials * (PUBLISH_S + 5.0) + 10.0), str(trials)],
-                           env=env, stdout=subprocess.PIPE, text=True)
+    sub = _start_ready(_SUBSCRIBER, env, str(trials * (PUBLISH_S + 5.0) + 10.0), str(trials))
     try:
-        if sub.stdout.readline().strip() != 'ready':
-            raise RuntimeError('the discovery subscriber did not start')
         time.sleep(1.0)  # the subscriber is running, as a controller is before a restart
         for n in range(trials):
             subprocess.run([sys.executable, '-c', _PUBLISHER, str(n), str(PUBLISH_S),
                             str(AFTER_MATCH_S)], env=env, check=True, timeout=60)
-        out, _ = sub.communicate(timeout=60)
     finally:
-        if sub.poll() is None:
-            sub.kill()
-            sub.wait()
-    first = json.loads(out.strip().splitlines()[-1])
+        first = _finish(sub)  # it ends by itself once it has every trial
     return [None if str(n) not in first else round(float(first[str(n)]), 3)
             for n in range(trials)]
 

@@ -60,7 +60,7 @@ def quiet_subscription() -> SubscriptionEventCallbacks:
 # Transport settings the graph's processes get where the user set none: the participant profile
 # config/fastdds.xml (announcements every 0.25 s instead of 3 s, so that a restarted process
 # is matched within a fraction of a second, and a shared-memory port check of 30 ms at
-# most instead of 333 ms in the publishing thread when a process starts:
+# most instead of 333 ms or more in the publishing thread when a process starts:
 # docs/ros_interfaces.md, "DDS transport"), with Fast DDS's transports (shared memory on
 # the host, UDP beyond). Fast DDS 2 (Humble
 # to Jazzy) reads the profile from FASTRTPS_DEFAULT_PROFILES_FILE, Fast DDS 3 from
