@@ -219,9 +219,9 @@
     # draw an outline around each 4-cluster
     # accepts: true or false
     cluster_outlines: true
-    # motion of real characters: 'trajectory' (one message per clip, played by its stamps) or 'joint_states' (30 Hz)
-    # accepts: 'trajectory' or 'joint_states'; read-only while the node runs
-    source: 'trajectory'
-    # draw markers this long after a frame's due time (from the trajectory stamps), so that drawing never takes a core while the frame goes out to its subscribers; source trajectory only (0: a free-running timer; docs/performance.md)
+    # motion and skeletons: 'clip_motion' (the scene-wide clip_motion and skeletons messages, no subscription per character), 'trajectory' (each character's trajectory per clip and robot_description) or 'joint_states' (a real character's 30 Hz stream)
+    # accepts: 'clip_motion', 'trajectory' or 'joint_states'; read-only while the node runs
+    source: 'clip_motion'
+    # draw markers this long after a frame's due time (from the trajectory stamps), so that drawing never takes a core while the frame goes out to its subscribers; not with source joint_states (0: a free-running timer; docs/performance.md)
     # accepts: a number in [0, 100) ms
     frame_offset_ms: 8.0

@@ -18,8 +18,9 @@ The bad inputs of ``mcis bench robustness`` as ROS requests and texts, from seed
 Requests to the synthesis node's services (:func:`service_requests`), bad parameter values
 (:func:`parameter_inputs`), the texts of each JSON topic (:func:`topic_texts`), built from
 the plain values of :mod:`mcis_ros.core.interaction.fuzz` (the generator that the parser
-tests use too), and the serialized ``clip_roots`` messages the planner refuses
-(:func:`roots_inputs`: mutated bytes of a real one, and well-formed ones with bad content);
+tests use too), and the serialized ``clip_roots`` messages the planner refuses and
+``clip_motion`` messages the visualizer refuses (:func:`roots_inputs`,
+:func:`motion_inputs`: well-formed ones with bad content, then mutated bytes of a real one);
 :mod:`mcis_ros.bench.robustness` sends them to a live graph. Each
 generator is endless and takes its own ``random.Random``: a seed gives the same inputs.
 """
@@ -31,14 +32,19 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 
 from mcis_ros.core.interaction import fuzz
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
-from mcis_ros.core.interaction.wire import parse_decisions, parse_tracked
+from mcis_ros.core.interaction.ids import MAX_IDS
+from mcis_ros.core.interaction.wire import parse_decisions, parse_skeletons, parse_tracked
+from mcis_ros.core.motion.urdf import joint_state_names, NUM_JOINT_STATES
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.cdr import CdrWriter
+from mcis_ros.ros.clip_motion import clip_motion_bytes, clip_motion_from_cdr, \
+    DEPTH as MOTION_DEPTH
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
 from mcis_ros.ros.roots import clip_roots_bytes, clip_roots_from_cdr, MAX_CHARACTERS
 import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from std_msgs.msg import String
-from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
 REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
@@ -47,18 +53,23 @@ REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
                  'remove_bad_id', 'remove_virtual_id')
 VIRTUAL_KINDS = ('add_duplicate_virtual_id', 'remove_virtual_id')
 PARAM_KINDS = ('param_invalid_type', 'param_wrong_type', 'param_non_finite', 'param_huge',
-               'param_out_of_range')
+               'param_out_of_range', 'param_bad_choice', 'param_blank_string', 'param_several')
+SEVERAL = (2, 4)   # bad parameters in one 'param_several' request (the fewest, the most)
 # topic: (its parser, its QoS, its message type); the nodes that take it come from the graph.
 # std_msgs/String topics carry JSON texts (the parser takes the text); the others are sent
-# and read as serialized bytes (the parser takes those).
+# and read as serialized bytes (the parser takes those). The fuzzer's writers keep 8 samples
+# (a writer of depth 1 replaces a sample that a reader under load has not acknowledged yet:
+# lost on the way, it would show as unrefused).
 TOPICS: Dict[str, Tuple[Callable[[Any], Any], Callable[[], Any], type]] = {
     topics.SCENE_STATE: (SceneSnapshot.from_json, qos.events, String),
-    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched, String),
+    topics.CLUSTERS: (RebalancePlan.from_json, qos.latched_reader, String),
     topics.DECISIONS: (parse_decisions, qos.events, String),
-    topics.TRACKED: (parse_tracked, qos.latched, String),
-    topics.CLIP_ROOTS: (clip_roots_from_cdr, lambda: qos.events(2), MultiDOFJointTrajectory),
+    topics.TRACKED: (parse_tracked, qos.latched_reader, String),
+    topics.SKELETONS: (parse_skeletons, qos.latched_reader, String),
+    topics.CLIP_ROOTS: (clip_roots_from_cdr, lambda: qos.events(8), MultiDOFJointTrajectory),
+    topics.CLIP_MOTION: (clip_motion_from_cdr, lambda: qos.events(MOTION_DEPTH), JointTrajectory),
 }
-LATCHED = (topics.CLUSTERS, topics.TRACKED)
+LATCHED = (topics.CLUSTERS, topics.TRACKED, topics.SKELETONS)
 Request = Tuple[str, str, List[Parameter]]   # (kind, target, parameters)
 
 
@@ -230,10 +241,17 @@ def service_requests(rng: random.Random, scene: SceneIds) -> Iterator[Request]:
 
 
 class ParamInfo:
-    """A writable float or integer parameter of a node and its range (from its descriptor)."""
+    """
+    A writable parameter of a node: its type and what it takes.
 
-    def __init__(self, name: str, kind: type, lo: float, hi: float):
+    A number's range (from its descriptor); a string's choices and whether it may be blank
+    (from its field spec); a bool takes true and false.
+    """
+
+    def __init__(self, name: str, kind: type, lo: float = 0.0, hi: float = 0.0,
+                 choices: Tuple[str, ...] = (), non_empty: bool = False):
         self.name, self.kind, self.lo, self.hi = name, kind, lo, hi
+        self.choices, self.non_empty = tuple(choices), non_empty
 
 
 def _bounded(p: ParamInfo) -> Tuple[bool, bool]:
@@ -247,8 +265,20 @@ def applies(kind: str, p: ParamInfo) -> bool:
     if kind == 'param_non_finite':
         return p.kind is float
     if kind in ('param_huge', 'param_out_of_range'):
-        return p.kind is float or any(_bounded(p))
+        return p.kind in (float, int) and (p.kind is float or any(_bounded(p)))
+    if kind == 'param_bad_choice':
+        return p.kind is str and bool(p.choices)
+    if kind == 'param_blank_string':
+        return p.kind is str and p.non_empty and not p.choices
     return True
+
+
+def _bad_choice(rng: random.Random, choices: Tuple[str, ...]) -> str:
+    """Return a string close to one of ``choices`` and none of them."""
+    c = rng.choice(choices)
+    near = [c.upper(), c + ' ', ' ' + c, c[:-1], c + c, '', 'none_of_these', '\u00e9' + c,
+            'x' * 5000]
+    return rng.choice([v for v in near if v not in choices])
 
 
 def bad_parameter(rng: random.Random, p: ParamInfo, kind: str) -> ParameterValue:
@@ -257,12 +287,22 @@ def bad_parameter(rng: random.Random, p: ParamInfo, kind: str) -> ParameterValue
     if kind == 'param_invalid_type':
         return _value(rng.choice(INVALID_TYPES))
     if kind == 'param_wrong_type':
-        wrong = [(t.PARAMETER_NOT_SET, None), (t.PARAMETER_STRING, '1'), (t.PARAMETER_BOOL, True),
-                 (t.PARAMETER_BYTE_ARRAY, [b'\x01']), (t.PARAMETER_DOUBLE_ARRAY, [1.0]),
-                 (t.PARAMETER_STRING_ARRAY, ['1']), (t.PARAMETER_INTEGER_ARRAY, [1])]
+        wrong = [(t.PARAMETER_NOT_SET, None), (t.PARAMETER_BYTE_ARRAY, [b'\x01']),
+                 (t.PARAMETER_DOUBLE_ARRAY, [1.0]), (t.PARAMETER_STRING_ARRAY, ['1']),
+                 (t.PARAMETER_INTEGER_ARRAY, [1]), (t.PARAMETER_BOOL_ARRAY, [True])]
+        if p.kind is not str:
+            wrong.append((t.PARAMETER_STRING, 'true' if p.kind is bool else '1'))
+        if p.kind is not bool:
+            wrong.append((t.PARAMETER_BOOL, True))
+        if p.kind in (str, bool):
+            wrong += [(t.PARAMETER_INTEGER, 1), (t.PARAMETER_DOUBLE, 0.0)]
         if p.kind is int:
             wrong.append((t.PARAMETER_DOUBLE, float(max(p.lo, min(p.hi, 1))) + 0.5))
         return _value(*rng.choice(wrong))
+    if kind == 'param_bad_choice':
+        return _value(t.PARAMETER_STRING, _bad_choice(rng, p.choices))
+    if kind == 'param_blank_string':
+        return _value(t.PARAMETER_STRING, rng.choice(('', ' ', '\t', '   \n')))
     if kind == 'param_non_finite':
         return _value(t.PARAMETER_DOUBLE, rng.choice((math.inf, -math.inf, math.nan)))
     below, above = _bounded(p)
@@ -282,21 +322,33 @@ def bad_parameter(rng: random.Random, p: ParamInfo, kind: str) -> ParameterValue
 
 
 def parameter_inputs(rng: random.Random,
-                     params: List[ParamInfo]) -> Iterator[Tuple[str, bool, Parameter]]:
+                     params: List[ParamInfo]) -> Iterator[Tuple[str, bool, List[Parameter]]]:
     """
-    Yield (kind, atomically, parameter) of bad values for ``params`` (without end).
+    Yield (kind, atomically, parameters) of bad values for ``params`` (without end).
 
     The kinds in rounds (each once per round, in a shuffled order), each on a parameter it
-    applies to; one in four through ``set_parameters_atomically``.
+    applies to; one in four through ``set_parameters_atomically``. ``param_several``: from
+    :data:`SEVERAL` bad values of other kinds in one request, on distinct parameters.
     """
+    single = [k for k in PARAM_KINDS if k != 'param_several']
     while True:
         kinds = list(PARAM_KINDS)
         rng.shuffle(kinds)
         for kind in kinds:
+            atomic = rng.random() < 0.25
+            if kind == 'param_several':
+                picked = rng.sample(params, min(len(params), rng.randint(*SEVERAL)))
+                out = []
+                for p in picked:
+                    fits = [k for k in single if applies(k, p)]
+                    out.append(_param(p.name, bad_parameter(rng, p, rng.choice(fits))))
+                if len(out) >= 2:
+                    yield kind, atomic, out
+                continue
             fits = [p for p in params if applies(kind, p)]
             if fits:
                 p = rng.choice(fits)
-                yield kind, rng.random() < 0.25, _param(p.name, bad_parameter(rng, p, kind))
+                yield kind, atomic, [_param(p.name, bad_parameter(rng, p, kind))]
 
 
 def roots_inputs(rng: random.Random) -> Iterator[bytes]:
@@ -341,6 +393,11 @@ def roots_inputs(rng: random.Random) -> Iterator[bytes]:
         good[:at] + (MAX_CHARACTERS + 1).to_bytes(4, 'little') + good[at + 4:],
     ]
     yield from built
+    yield from _mutated(rng, good, clip_roots_from_cdr)
+
+
+def _mutated(rng: random.Random, good: bytes, parser: Callable[[bytes], Any]) -> Iterator[bytes]:
+    """Yield ``good`` truncated, overwritten, grown or noise, where ``parser`` refuses it."""
     while True:
         data = bytearray(good)
         how = rng.randrange(4)
@@ -355,16 +412,66 @@ def roots_inputs(rng: random.Random) -> Iterator[bytes]:
         else:
             data = bytearray(rng.randrange(256) for _ in range(rng.randint(0, 200)))
         try:
-            clip_roots_from_cdr(bytes(data))
+            parser(bytes(data))
         except ValueError:
             yield bytes(data)
+
+
+def _trajectory_bytes(names: List[str], rows: np.ndarray, times_ns: List[int]) -> bytes:
+    """Return a JointTrajectory's CDR bytes with any names, positions and times (bad ones too)."""
+    w = CdrWriter()
+    w.pack('iI', 4, 1, 0)
+    w.string('world')
+    w.uint32(len(names))
+    for name in names:
+        w.string(name)
+    w.points(rows, times_ns, 3)
+    return w.data()
+
+
+def motion_inputs(rng: random.Random) -> Iterator[bytes]:
+    """
+    Yield serialized ``clip_motion`` messages that the visualizer must refuse, in turn by kind.
+
+    Well-formed JointTrajectories with bad content (no names, names that are not 69 joints of
+    a valid id in order, an id twice, more ids than a message may hold, points without one
+    position per name, non-finite values, times not increasing, no points), then mutated
+    bytes of a real message (as :func:`roots_inputs`).
+    """
+    ids = ['c0', 'c1']
+    names = joint_state_names('c0/') + joint_state_names('c1/')
+    rows = np.zeros((30, 2 * NUM_JOINT_STATES))
+    times = [int(round(i * 1e9 / 30)) for i in range(30)]
+    good = clip_motion_bytes(ids, rows.reshape(30, 2, -1), 10 ** 9, 30.0, 'world')
+    nan, inf = rows.copy(), rows.copy()
+    nan[3, 5] = math.nan
+    inf[7, 70] = -math.inf
+    swapped = list(names)
+    swapped[3], swapped[4] = swapped[4], swapped[3]
+    at = good.index((2 * NUM_JOINT_STATES).to_bytes(4, 'little'), 12)  # the name count
+    yield from [
+        _trajectory_bytes([], rows[:, :0], times),
+        _trajectory_bytes(names[:100], rows[:, :100], times),
+        _trajectory_bytes(['7-x' + n[2:] for n in names[:69]] + names[69:], rows, times),
+        _trajectory_bytes(joint_state_names('/') + names[69:], rows, times),
+        _trajectory_bytes(swapped, rows, times),
+        _trajectory_bytes(names[:69] * 2, rows, times),
+        _trajectory_bytes(names, rows[:, :-1], times),
+        _trajectory_bytes(names, nan, times),
+        _trajectory_bytes(names, inf, times),
+        _trajectory_bytes(names, rows, times[::-1]),
+        _trajectory_bytes(names, rows[:0], []),
+        good[:at] + (NUM_JOINT_STATES * (MAX_IDS + 1)).to_bytes(4, 'little') + good[at + 4:],
+    ]
+    yield from _mutated(rng, good, clip_motion_from_cdr)
 
 
 def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:
     """
     Yield the texts to send on ``topic``: bad by construction, then generated ones it refuses.
 
-    (The serialized messages of :func:`roots_inputs` on a topic that is not a String one.)
+    (The serialized messages of :func:`roots_inputs` or :func:`motion_inputs` on a topic that
+    is not a String one.)
 
     First :data:`fuzz.LIMIT_TEXTS` (beyond the limits of every kind: sent whatever the parser
     says, so that a parser that takes one shows as an unrefused message), then the texts of
@@ -372,7 +479,7 @@ def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:
     """
     parser, _, kind = TOPICS[topic]
     if kind is not String:
-        yield from roots_inputs(rng)
+        yield from (motion_inputs if topic == topics.CLIP_MOTION else roots_inputs)(rng)
         return
     yield from fuzz.LIMIT_TEXTS
     for text in fuzz.fuzz_texts(rng):

@@ -60,6 +60,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 from mcis_ros.bench import BenchError
+from mcis_ros.bench.hog import cpu_hog
 from mcis_ros.bench.live import probe_rows, run_probed, start_probes
 from mcis_ros.core.processes import parent_pid
 from mcis_ros.ros import qos, topics
@@ -246,15 +247,24 @@ def _analyse(kill: Dict[str, object], until_ns: int, probe: np.ndarray, joint: n
 
 
 def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
-                 warmup_s: float, policy: str = 'keep') -> Dict[str, object]:
+                 warmup_s: float, policy: str = 'keep', hog: int = 0) -> Dict[str, object]:
     """
     Run the graph, kill its parts in turn (see the module docstring), return the record.
 
     ``policy``: the planner node's; with 'keep' (default) the planner never re-groups, so
-    ``partners_kept`` measures the restart alone.
+    ``partners_kept`` measures the restart alone. ``hog``: busy processes beside the graph
+    for the whole run (``mcis_ros/bench/hog.py``; 0: none).
     """
     if period_s < 10.0:
         raise BenchError(f'--period {period_s:g}: at least 10 s (a restart must settle)')
+    with cpu_hog(hog) as beside:
+        record = _faults(seed, characters, rounds, period_s, warmup_s, policy)
+    record['cpu_hog'] = {'processes': hog, 'matmul_gflop_per_s_2threads_beside_it': beside}
+    return record
+
+
+def _faults(seed: int, characters: int, rounds: int, period_s: float, warmup_s: float,
+            policy: str) -> Dict[str, object]:
     params_file, overrides, resolved = scene_runner.configure(
         namespace=NAMESPACE, characters=characters, seed=seed, policy=policy)
     fps = float(resolved['synthesis']['fps'])

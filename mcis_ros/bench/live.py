@@ -189,7 +189,7 @@ def live_bench(characters: int, duration_s: int, warmup_s: int, policy=None, mod
         if topic.endswith('/joint_states'):
             return topic.split('/')[-2] == 'c0'
         return not topic.endswith(('/trajectory', '/markers', '/robot_description',
-                                   '/clip_roots'))
+                                   '/clip_roots', '/clip_motion'))
 
     with tempfile.TemporaryDirectory(prefix='mcis_bench_') as tmp:
         overrides_file = scene_runner.write_overrides(overrides, namespace, Path(tmp), resolved)

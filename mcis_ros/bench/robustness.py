@@ -19,21 +19,25 @@ The scene runner (:mod:`mcis_ros.ros.runner`) starts and supervises the four nod
 scene`` does; a latency probe (:mod:`mcis_ros.ros.probe`, started as ``mcis bench live``
 starts it) takes c0's joint states. After the warm-up a fuzzer (a node of its own, in a
 private context) sends bad inputs (:mod:`mcis_ros.bench.bad_inputs`) at a steady rate on
-ten channels, each with a generator seeded from ``--seed`` and the channel's name, taken in
-turn:
+thirteen channels, each with a generator seeded from ``--seed`` and the channel's name, taken
+in turn:
 
-- the synthesis node's services (one request in flight): ``add_character`` with ids that are
+- the synthesis node's services (two channels: two requests in flight at a time, beside the
+  node's own parameter channel): ``add_character`` with ids that are
   not character ids, non-string ids, duplicates of real and of virtual ids, bad spawn poses
   (inf, nan, 1e308, beyond ``scene.spawn_radius_m``, incomplete, not numbers), value types that
   are no ``ParameterType`` and unknown parameters; ``remove_character`` with unknown, invalid
   and virtual ids;
 - ``set_parameters`` (and ``set_parameters_atomically``) of each node (one request in flight
-  per node) on its writable float and integer parameters: value types that are no
-  ``ParameterType``, wrong types, inf and nan, +-1e308 (an integer: +-2^63, where its range
-  ends on that side) and values beyond the descriptor's range;
+  per node) on its writable parameters: value types that are no ``ParameterType``, wrong
+  types; for numbers inf and nan, +-1e308 (an integer: +-2^63, where its range ends on that
+  side) and values beyond the descriptor's range; for strings a value near one of the
+  choices but none of them (``virtual``: ``'GHOST'``, ``'ghost '``, ``''`` ...), blanks where
+  one must not be blank; and 2-4 such values in one request (``param_several``);
 - each JSON topic the nodes take (``scene_state``, ``clusters``, ``decisions``,
-  ``characters/tracked``): ``[]``, ``1e999``, non-JSON and lists beyond the limits (a spoofed
-  tracked list of 3000 ids, 5000 groups, 5000 decisions), then the texts of
+  ``characters/tracked``, ``skeletons``): ``[]``, ``1e999``, non-JSON and lists beyond the
+  limits (a spoofed tracked list of 3000 ids, 5000 groups, 5000 decisions, 5000 skeletons),
+  then the texts of
   :func:`mcis_ros.core.interaction.fuzz.fuzz_texts` (the generator of
   ``test/core/test_wire.py``) that the topic's parser refuses; one per topic every 0.2 s
   (0.3 s on a latched one, and then only where no message of the graph's own follows it
@@ -44,7 +48,11 @@ turn:
   duplicate or empty ids, one point, non-finite poses, rotations that are no unit
   quaternions, points not increasing in time), then the bytes of a real one truncated,
   overwritten, grown or replaced by noise, where the planner's reader refuses them
-  (:func:`mcis_ros.bench.bad_inputs.roots_inputs`); one every 0.2 s.
+  (:func:`mcis_ros.bench.bad_inputs.roots_inputs`); one every 0.2 s;
+- ``clip_motion`` (``trajectory_msgs/JointTrajectory``, the same way): no names, names that
+  are not 69 joints of a valid id in order, an id twice, points without one position per
+  name, non-finite values, times not increasing, no points, more ids than a message may hold,
+  then mutated bytes of a real one (:func:`mcis_ros.bench.bad_inputs.motion_inputs`).
 
 Valid joins and leaves run meanwhile (the runner's join and leave events, every 20 s). The
 record counts per input kind what was sent, refused, taken (``unrefused``: a bad request
@@ -93,7 +101,8 @@ TOPIC_GAP_S = 0.2           # between two texts on one topic (a latched one: 0.3
 # valid join or leave (the synthesis node publishes the plan at once; the tracked list
 # changes at a clip within lookahead_clips + 1 clips).
 CLIP_MIDDLE_S = (0.35, 0.65)
-LATCHED_QUIET_S = {topics.CLUSTERS: (0.3, 1.5), topics.TRACKED: (0.3, 4.5)}
+LATCHED_QUIET_S = {topics.CLUSTERS: (0.3, 1.5), topics.TRACKED: (0.3, 4.5),
+                   topics.SKELETONS: (0.3, 1.5)}
 VALID_PERIOD_S = 20.0       # a valid join, and its leave half a period later
 EXAMPLES = 10               # unrefused inputs kept in the record
 CLEANUP = 'cleanup'         # not an input: the leave of a wrongly taken join
@@ -220,7 +229,9 @@ class _Fuzzer:
 
         def rng(channel: str) -> random.Random:
             return random.Random(f'{self.seed}:{channel}')
-        channels = [_Channel('services', service_requests(rng('services'), self.scene))]
+        # two service channels: two requests in flight to the synthesis node at a time
+        channels = [_Channel(name, service_requests(rng(name), self.scene))
+                    for name in ('services', 'services:2')]
         for n in scene_runner.NODES:
             if params[n]:
                 channels.append(_Channel(f'params:{n}', parameter_inputs(rng(n), params[n])))
@@ -293,9 +304,10 @@ class _Fuzzer:
         return future.result()
 
     def _writable(self, node, name: str) -> List[ParamInfo]:
-        """Return the node's writable float and integer parameters with their ranges."""
-        kinds = {k: leaf.kind for k, leaf in node_leaves(name).items()
-                 if leaf.kind in (float, int)}
+        """Return the node's writable parameters (numbers with their ranges, strings, bools)."""
+        leaves = node_leaves(name)
+        kinds = {k: leaf.kind for k, leaf in leaves.items()
+                 if leaf.kind in (float, int, str, bool)}
         client = node.create_client(DescribeParameters, f'{name}/describe_parameters')
         if not client.wait_for_service(timeout_sec=30.0):
             raise BenchError(f'service {client.srv_name} not available')
@@ -305,7 +317,11 @@ class _Fuzzer:
         for key, d in zip(names, described):
             if d.read_only:
                 continue
-            if kinds[key] is float and d.floating_point_range:
+            if kinds[key] in (str, bool):
+                spec = leaves[key].spec
+                out.append(ParamInfo(key, kinds[key], choices=spec.choices,
+                                     non_empty=spec.non_empty))
+            elif kinds[key] is float and d.floating_point_range:
                 r = d.floating_point_range[0]
                 out.append(ParamInfo(key, float, r.from_value, r.to_value))
             elif kinds[key] is float:
@@ -338,7 +354,7 @@ class _Fuzzer:
                 ch.pending = None
                 done = self.done_at.pop(id(future), now)
                 if kind != CLEANUP:
-                    group = 'services' if ch.name == 'services' else 'parameters'
+                    group = 'services' if ch.name.startswith('services') else 'parameters'
                     self.answer_ms[group].append((min(done, now) - t) * 1000.0)
                 self._answered(kind, what, future.result())
             elif now - t > ANSWER_TIMEOUT_S:
@@ -369,7 +385,10 @@ class _Fuzzer:
             results = [response.result]
         else:
             results = list(response.results)
-        ok = bool(results) and all(r.successful for r in results)
+        if kind.startswith('param_'):  # one result per parameter: any taken is unrefused
+            ok = any(r.successful for r in results)
+        else:
+            ok = bool(results) and all(r.successful for r in results)
         reason = '; '.join(r.reason for r in results)
         self.tally.answer(kind, ok, what, reason)
         if ok and kind.startswith('add') and reason.startswith('id='):
@@ -377,26 +396,26 @@ class _Fuzzer:
 
     def _send(self, ch: _Channel, now: float, services, setters, pubs) -> None:
         ch.last = now
-        if ch.name == 'services' and self.scene.cleanups:
+        if ch.name.startswith('services') and self.scene.cleanups:
             # not an input: a wrongly taken join leaves again (it was counted when taken)
             params = [id_param(self.scene.cleanups.pop(0))]
             ch.pending = (services['remove'].call_async(SetParameters.Request(parameters=params)),
                           now, CLEANUP, '')
             return
-        if ch.name == 'services':
+        if ch.name.startswith('services'):
             kind, target, params = next(ch.make)
             request = SetParameters.Request(parameters=params)
             ch.pending = (services[target].call_async(request), now, kind,
                           f'{target}_character({_describe(params)})')
         elif ch.name.startswith('params:'):
             node = ch.name[len('params:'):]
-            kind, atomic, param = next(ch.make)
+            kind, atomic, params = next(ch.make)
             if atomic:
                 future = setters[node][1].call_async(
-                    SetParametersAtomically.Request(parameters=[param]))
+                    SetParametersAtomically.Request(parameters=params))
             else:
-                future = setters[node][0].call_async(SetParameters.Request(parameters=[param]))
-            ch.pending = (future, now, kind, f'{node}: {_describe([param])}')
+                future = setters[node][0].call_async(SetParameters.Request(parameters=params))
+            ch.pending = (future, now, kind, f'{node}: {_describe(params)}')
         else:
             topic = ch.name[len('topic:'):]
             payload = next(ch.make)

@@ -170,6 +170,10 @@ def register(sub) -> None:
                     help="the planner node's policy (default keep: then a partner change "
                          "across a restart is the restart's, not a re-grouping the planner "
                          'decided; learned: the live default)')
+    fa.add_argument('--cpu-hog', type=non_negative_int, default=0, metavar='N',
+                    help='N busy processes beside the graph for the whole run, a slower or '
+                         'shared machine made on this one (default 0; at most 16; the '
+                         "record's cpu_hog has the 2-thread matmul beside them)")
     fa.add_argument('--json', action='store_true')
     fa.set_defaults(func=_bench_faults)
     ch = bsub.add_parser(
@@ -424,9 +428,11 @@ def _bench_robustness(args) -> int:
 def _bench_faults(args) -> int:
     if args.rounds > 20:
         raise CliError(f'--rounds {args.rounds}: at most 20')
+    if args.cpu_hog > 16:
+        raise CliError(f'--cpu-hog {args.cpu_hog}: at most 16')
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
-                              args.warmup, args.policy), args.json)
+                              args.warmup, args.policy, args.cpu_hog), args.json)
 
 
 def _bench_discovery(args) -> int:

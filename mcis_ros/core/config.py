@@ -767,13 +767,16 @@ class VisualizerConfig:
     labels: bool = param(True, 'draw name labels')
     partner_lines: bool = param(True, 'draw a line between partners')
     cluster_outlines: bool = param(True, 'draw an outline around each 4-cluster')
-    source: str = param('trajectory', "motion of real characters: 'trajectory' (one message per "
-                                      "clip, played by its stamps) or 'joint_states' (30 Hz)",
-                        choices=('trajectory', 'joint_states'), read_only=True)
+    source: str = param('clip_motion', "motion and skeletons: 'clip_motion' (the scene-wide "
+                                       'clip_motion and skeletons messages, no subscription per '
+                                       "character), 'trajectory' (each character's trajectory "
+                                       "per clip and robot_description) or 'joint_states' (a "
+                                       "real character's 30 Hz stream)",
+                        choices=('clip_motion', 'trajectory', 'joint_states'), read_only=True)
     frame_offset_ms: float = param(8.0, "draw markers this long after a frame's due time (from "
                                         'the trajectory stamps), so that drawing never takes a '
                                         'core while the frame goes out to its subscribers; '
-                                        'source trajectory only (0: a free-running timer; '
+                                        'not with source joint_states (0: a free-running timer; '
                                         'docs/performance.md)', ge=0.0, lt=100.0, note='ms')
 
     def __post_init__(self):

@@ -122,7 +122,8 @@ class PlannerNode(Node):
         self.decision_pub = self.create_publisher(String, topics.DECISIONS, qos.events())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(String, topics.SCENE_STATE, self._on_scene_state, qos.events())
-        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters,
+                                 qos.latched_reader())
         self.create_subscription(MultiDOFJointTrajectory, topics.CLIP_ROOTS, self._on_roots,
                                  qos.events(2), raw=True)
         self.wait_timer = self.create_timer(cfg.decision_wait_s, self._on_wait_over)

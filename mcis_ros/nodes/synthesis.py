@@ -22,11 +22,12 @@ generates each clip and sends its joint values straight to the stream process
 (mcis_ros/ros/stream.py, its own ROS node ``<name>_stream``) over a pipe this node creates,
 and the stream process publishes everything on the frame grid: every real character's
 ``sensor_msgs/JointState`` when its frame is due (a frame that is due but not generated is an
-underrun: counted, the schedule waits), the tracked list, each clip's root tracks and its
-trajectories. This
-node only gets each clip's metadata back; it publishes the latched per-character
-``robot_description``, the scene state and (as a fallback) the clusters, and answers the join
-and leave services, which take effect from the next generated clip.
+underrun: counted, the schedule waits), the tracked list, each clip's root tracks, its
+motion for the whole scene (``clip_motion``) and its trajectories. This node only gets each
+clip's metadata back; it publishes the latched per-character ``robot_description``, every
+character's skeleton in one latched ``skeletons`` message (the visualizer's:
+docs/ros_interfaces.md), the scene state and (as a fallback) the clusters, and answers the
+join and leave services, which take effect from the next generated clip.
 
 Faults (docs/ros_interfaces.md, "Faults"): after each clip, the scene process writes the
 resume file: the scene at the end of its newest clip and the tail, the clips from the playing
@@ -49,7 +50,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core import paths
 from mcis_ros.core.config import LiveConfig, SceneConfig
 from mcis_ros.core.errors import SceneError
-from mcis_ros.core.interaction import resume
+from mcis_ros.core.interaction import resume, wire
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan
 from mcis_ros.core.interaction.remote import (
     Checkpoint, PRELOAD as SCENE_PRELOAD, SceneProcessError)
@@ -124,6 +125,8 @@ class SynthesisNode(Node):
         # Before the children: the graph discovers these while the children start.
         self.state_pub = self.create_publisher(String, topics.SCENE_STATE, qos.events())
         self.cluster_pub = self.create_publisher(String, topics.CLUSTERS, qos.latched())
+        self.skeletons_pub = self.create_publisher(String, topics.SKELETONS, qos.latched())
+        self.skeletons_sent: Optional[frozenset] = None  # the ids of the last skeletons sent
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._start_children()
         self.w = int(self.scene.clip_cfg['clip_frames'])
@@ -159,7 +162,7 @@ class SynthesisNode(Node):
         self.running = True
 
         io_group = ReentrantCallbackGroup()
-        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched(),
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched_reader(),
                                  callback_group=io_group)
         self.create_subscription(String, topics.DECISIONS, self._on_decisions, qos.events(),
                                  callback_group=io_group)
@@ -497,7 +500,13 @@ class SynthesisNode(Node):
 
     def _sync_descriptions(self) -> None:
         """Keep descriptions of the characters of the clips from the playing one on."""
-        self.descriptions.sync(newest_keys(clip.virtual for clip in self.queued))
+        wanted = newest_keys(clip.virtual for clip in self.queued)
+        self.descriptions.sync(wanted)
+        ids = frozenset(c for c in wanted if c in self.skeletons)
+        if ids != self.skeletons_sent:
+            self.skeletons_pub.publish(conv.string(wire.skeletons_text(
+                {c: self.skeletons[c].offsets_m for c in sorted(ids)})))
+            self.skeletons_sent = ids
 
     def _retire(self) -> None:
         """Forget played clips; a character leaves when no clip from the playing one has it."""
@@ -539,9 +548,14 @@ class SynthesisNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_clusters(self, msg: String) -> None:
         plan = self.intake.parse(RebalancePlan.from_json, msg.data, 'clusters message')
-        if plan is not None:
+        if plan is None:
+            return
+        with self.decisions_lock:  # (its reader takes every message: an older one may follow)
+            current = self.cluster_plan
+            if current is not None and current.clip - 8 <= plan.clip < current.clip:
+                return
             self.cluster_plan = plan
-            self.plan_event.set()
+        self.plan_event.set()
 
     def _on_decisions(self, msg: String) -> None:
         parsed = self.intake.parse(conv.parse_decisions, msg.data, 'decisions message')

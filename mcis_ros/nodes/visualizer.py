@@ -16,15 +16,20 @@
 The visualizer node: every character as RViz markers on ``markers``, at ``rate_hz``.
 
 Inputs (docs/ros_interfaces.md): the latched tracked list of real characters, the latched
-``clusters`` plan (groups, hence partners and colours; clusters; and, as the members that are
-not tracked, the virtual characters), and per character its latched ``robot_description``
-(the skeleton, via ``urdf.skeleton_from_urdf``) and its motion: by default the
-``trajectory`` of each clip played by its stamps (one message per clip instead of 30 a
-second), or with ``source:=joint_states`` the stream of a real character. Per-character
-subscriptions are created and destroyed as characters come and go (a ``CharacterRegistry``,
-mcis_ros/ros/registry.py). The
-markers follow ``mcis_ros.viz.marker_layout``; anything that left gets a DELETE. Malformed
-messages are counted on ``/diagnostics`` and ignored.
+``clusters`` plan (groups, hence partners and colours; clusters; and, as the members that
+are not tracked, the virtual characters), and the characters' skeletons and motion. By
+default (``source:=clip_motion``) both come on two scene-wide topics, whoever comes and
+goes: the latched ``skeletons`` (every character's rest offsets) and each clip's
+``clip_motion`` (the joint values over the clip of 8 characters a message, played by their
+stamps). A subscription per character id would keep memory in the middleware for every id
+that ever came (Fast DDS keeps a payload pool entry per topic name: docs/reliability.md,
+"Churn"), so the default needs none. With ``source:=trajectory`` (each character's
+``trajectory`` per clip) or ``joint_states`` (the 30 Hz stream of a real character; virtual
+ones by their trajectories) it reads the per-character topics instead, and each character's
+latched ``robot_description`` (the skeleton, via ``urdf.skeleton_from_urdf``): subscriptions
+created and destroyed as characters come and go (a ``CharacterRegistry``,
+mcis_ros/ros/registry.py). The markers follow ``mcis_ros.viz.marker_layout``; anything that
+left gets a DELETE. Malformed messages are counted on ``/diagnostics`` and ignored.
 """
 
 from collections import deque
@@ -36,10 +41,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.core.config import VisualizerConfig
 from mcis_ros.core.frame_clock import FrameClock
 from mcis_ros.core.interaction.balance import RebalancePlan
-from mcis_ros.core.interaction.wire import parse_tracked
+from mcis_ros.core.interaction.wire import parse_skeletons, parse_tracked
 from mcis_ros.core.motion.urdf import joint_state_names, skeleton_from_urdf
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import markers, qos, topics
+from mcis_ros.ros.clip_motion import ClipMotionReader, DEPTH as MOTION_DEPTH
 from mcis_ros.ros.intake import Intake
 from mcis_ros.ros.params import ConfigParameters
 from mcis_ros.ros.registry import CharacterRegistry, forget_destroyed
@@ -56,6 +62,7 @@ from visualization_msgs.msg import MarkerArray
 LIFETIME_TICKS = 5
 MIN_LIFETIME_S = 1.0
 CLEAR_ACK_S = 1.0  # how long the last message (delete everything) may wait for subscribers
+RECENT_CLIPS = 3   # clip_motion: the clips kept for characters named after their clip came
 
 
 class _Character:
@@ -75,7 +82,10 @@ class _Character:
         self.subs = []
         self.description_sub = None
         quiet = qos.quiet_subscription()
-        self.from_tracks = virtual or node.source == 'trajectory'
+        self.from_tracks = virtual or node.source != 'joint_states'
+        if node.source == 'clip_motion':
+            self.offsets = node.skeletons.get(cid)
+            return  # the scene-wide messages feed it: no subscription of its own
         if self.from_tracks:
             motion = (JointTrajectory, 'trajectory', node._on_trajectory, qos.events(2))
         else:
@@ -140,8 +150,21 @@ class VisualizerNode(Node):
         self.builder = markers.MarkerBuilder(lifetime_s=self._lifetime(cfg))
         self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.stream())
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(String, topics.TRACKED, self._on_tracked, qos.latched())
-        self.create_subscription(String, topics.CLUSTERS, self._on_clusters, qos.latched())
+        self.create_subscription(String, topics.TRACKED, self._on_tracked, qos.latched_reader())
+        self.create_subscription(String, topics.CLUSTERS, self._on_clusters,
+                                 qos.latched_reader())
+        self.skeletons: Dict[str, np.ndarray] = {}  # source clip_motion: {id: (22, 3) offsets}
+        # source clip_motion: the messages of the last clips ({stamp: [ClipMotion]}), for
+        # characters that the tracked list or the plan names after their first clip came (the
+        # clip goes out ahead, the list as it plays)
+        self.recent: Dict[int, List] = {}
+        if self.source == 'clip_motion':
+            self.motion_reader = ClipMotionReader()
+            self.create_subscription(String, topics.SKELETONS, self._on_skeletons,
+                                     qos.latched_reader())
+            # (a clip comes in several messages, one right after the other: keep them all)
+            self.create_subscription(JointTrajectory, topics.CLIP_MOTION, self._on_clip_motion,
+                                     qos.events(MOTION_DEPTH), raw=True)
         self.timer = self.create_timer(1.0 / cfg.rate_hz, self._publish)
         self.create_timer(1.0, self._diagnostics)
 
@@ -187,8 +210,37 @@ class VisualizerNode(Node):
         for cid in removed:
             self.slots.pop(cid, None)
         for cid in added:
+            for stamp in sorted(self.recent):
+                for motion in self.recent[stamp]:
+                    self._take_motion(self.chars[cid], motion)
             used = set(self.slots.values())
             self.slots[cid] = next(i for i in range(len(used) + 1) if i not in used)
+
+    # ------------------------------------------------------------------ scene-wide
+    def _on_skeletons(self, msg: String) -> None:
+        skeletons = self.intake.parse(parse_skeletons, msg.data, 'skeletons message')
+        if skeletons is not None:
+            self.skeletons = skeletons
+            for cid, ch in self.chars.items():
+                ch.offsets = skeletons.get(cid, ch.offsets)
+
+    def _on_clip_motion(self, data: bytes) -> None:
+        motion = self.intake.parse(self.motion_reader.read, data, 'clip_motion message')
+        if motion is None:
+            return
+        self.recent.setdefault(motion.stamp_ns, []).append(motion)
+        for stamp in sorted(self.recent)[:-RECENT_CLIPS]:
+            del self.recent[stamp]
+        for cid, ch in self.chars.items():
+            self._take_motion(ch, motion)
+        self._frame_clock(motion.stamp_ns, motion.times_ns)
+
+    @staticmethod
+    def _take_motion(ch: _Character, motion) -> None:
+        """Add a character's track of a clip_motion message (if it is in the clip)."""
+        j = motion.index.get(ch.cid)
+        if j is not None:
+            ch.tracks.append(markers.Track(motion.stamp_ns, motion.times_ns, motion.values[j]))
 
     # ------------------------------------------------------------------ per character
     def _on_description(self, ch: _Character, msg: String) -> None:
@@ -216,8 +268,12 @@ class VisualizerNode(Node):
             self._bad(f'trajectory of {ch.cid}', exc)
             return
         ch.tracks.append(track)
-        if len(track.times_ns) > 1 and track.times_ns[1] > track.times_ns[0]:
-            self.clock = FrameClock(track.start_ns, int(track.times_ns[1] - track.times_ns[0]))
+        self._frame_clock(track.start_ns, track.times_ns)
+
+    def _frame_clock(self, start_ns: int, times_ns: np.ndarray) -> None:
+        """Take the stream's frame grid from a clip's stamps."""
+        if len(times_ns) > 1 and times_ns[1] > times_ns[0]:
+            self.clock = FrameClock(start_ns, int(times_ns[1] - times_ns[0]))
 
     # ------------------------------------------------------------------ output
     def _snapshot(self, now_ns: int) -> Tuple:

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-A little-endian plain-CDR writer, for messages whose big arrays come from numpy.
+A little-endian plain-CDR writer, and a strict reader, for messages whose big arrays are numpy's.
 
 rclpy converts a message field by field into C structures before it serializes it; for a
 MarkerArray of some 200 markers and 5000 points that is most of the visualizer's time. This
@@ -23,15 +23,21 @@ aligned to its size relative to the payload) straight into one buffer: point arr
 message instance, by the type's own field list (``get_fields_and_field_types``), so the same
 code follows the message definitions of the installed distribution. What a caller writes by
 hand must be checked against rclpy once (``mcis_ros.ros.markers`` does, field by field).
+
+:class:`CdrReader` reads received bytes back field by field (the raw subscriptions of
+``clip_roots`` and ``clip_motion``), every refusal a ``wire.MessageError`` of the message's
+kind: no rclpy message of thousands of elements is built.
 """
 
 import functools
 import struct
-from typing import Callable, List, Tuple
+from typing import Callable, List, Sequence, Tuple
 
+from mcis_ros.core.interaction.wire import MessageError
 import numpy as np
 
 ENCAPSULATION = b'\x00\x01\x00\x00'  # little-endian plain CDR
+NS_PER_S = 1_000_000_000
 
 _PRIMITIVES = {
     'boolean': ('?', 1), 'octet': ('B', 1), 'char': ('B', 1), 'byte': ('B', 1),
@@ -92,6 +98,11 @@ class ChunkCache:
             self._old, self._new, self._ticks = self._new, {}, 0
 
 
+def point_times_ns(frames: int, fps: float) -> List[int]:
+    """Return each point's time_from_start in ns (as conversions.joint_trajectory rounds it)."""
+    return [int(round(i * NS_PER_S / fps)) for i in range(frames)]
+
+
 class CdrWriter:
     """Appends CDR-encoded values to one buffer; :meth:`data` returns the message bytes."""
 
@@ -122,6 +133,21 @@ class CdrWriter:
         if array.size:
             self.align(size)
             self.buf += array.tobytes()
+
+    def points(self, rows, times_ns: Sequence[int], empty: int) -> None:
+        """
+        Append the points of a trajectory message (``JointTrajectory``, ``MultiDOF...``).
+
+        Point i: ``rows[i]`` as its first sequence of float64 records (positions: a 1-D row;
+        a MultiDOF point's transforms: an (N, 7) array), then ``empty`` empty sequences (the
+        velocities ... it leaves out), then ``time_from_start`` of ``times_ns[i]``.
+        """
+        self.uint32(len(times_ns))
+        for row, t_ns in zip(rows, times_ns):
+            self.structs(row, '<f8', 8)
+            for _ in range(empty):
+                self.uint32(0)
+            self.pack('iI', 4, t_ns // NS_PER_S, t_ns % NS_PER_S)
 
     def value(self, type_name: str, value) -> None:
         """Append one field's value of ROS type ``type_name`` (generic, field by field)."""
@@ -173,3 +199,48 @@ class CdrWriter:
 
     def data(self) -> bytes:
         return bytes(self.buf)
+
+
+class CdrReader:
+    """Reads plain CDR (XCDR1) fields in order, aligned from the payload's start."""
+
+    def __init__(self, data: bytes, kind: str):
+        self.kind = kind
+        if len(data) < 4 or data[:2] not in (b'\x00\x01', b'\x00\x00'):
+            raise self.bad('not plain CDR (encapsulation)', bytes(data[:2]).hex() or 'missing')
+        self.data = memoryview(data)
+        self.order = '<' if data[1] == 1 else '>'
+        self.at = 4
+
+    def bad(self, reason: str, detail: str = '') -> MessageError:
+        """Return the refusal of this message (raise it)."""
+        return MessageError(self.kind, reason, detail)
+
+    def _take(self, size: int, align: int) -> int:
+        self.at += -(self.at - 4) % align
+        start, self.at = self.at, self.at + size
+        if size < 0 or self.at > len(self.data):
+            raise self.bad('message truncated')
+        return start
+
+    def uint32(self) -> int:
+        start = self._take(4, 4)
+        return struct.unpack_from(self.order + 'I', self.data, start)[0]
+
+    def time_ns(self) -> int:
+        """Return a builtin_interfaces Time or Duration (int32 sec, uint32 nanosec) in ns."""
+        start = self._take(8, 4)
+        sec, nsec = struct.unpack_from(self.order + 'iI', self.data, start)
+        return sec * NS_PER_S + nsec
+
+    def string(self) -> str:
+        size = self.uint32()
+        start = self._take(size, 1)
+        raw = bytes(self.data[start:self.at])
+        if not raw or raw[-1] != 0:
+            raise self.bad('malformed string')
+        return raw[:-1].decode('utf-8', errors='replace')
+
+    def doubles(self, count: int) -> np.ndarray:
+        start = self._take(8 * count, 8 if count else 1)
+        return np.frombuffer(self.data, self.order + 'f8', count, start)

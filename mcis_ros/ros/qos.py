@@ -27,11 +27,27 @@ def stream(depth: int = 1) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def latched() -> QoSProfile:
-    """Return the profile of state that late joiners must get: transient local, depth 1."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+def latched(depth: int = 1) -> QoSProfile:
+    """
+    Return the profile of state that late joiners must get: transient local, depth 1.
+
+    A reader that must see every message of several writers (a bad one beside the graph's
+    own, which a depth-1 reader may drop unseen) takes a larger ``depth``.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def latched_reader() -> QoSProfile:
+    """
+    Return the profile of the nodes' readers of latched state: :func:`latched`, depth 8.
+
+    Every message in order: a depth-1 reader keeps the newest of two messages that arrive
+    together, so a bad message beside the graph's own could go unseen instead of being
+    counted (``mcis bench robustness`` lost 1 of 62 ``clusters`` texts so at the planner).
+    """
+    return latched(depth=8)
 
 
 def events(depth: int = 10) -> QoSProfile:

@@ -40,7 +40,7 @@ from mcis_ros.core.interaction.wire import MessageError
 from mcis_ros.core.motion.rotations import matrix_to_quat, quat_to_matrix
 from mcis_ros.core.motion.urdf import root_track, root_transform
 from mcis_ros.ros import conversions as conv
-from mcis_ros.ros.cdr import CdrWriter
+from mcis_ros.ros.cdr import CdrReader, CdrWriter, point_times_ns
 import numpy as np
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -61,11 +61,6 @@ def root_poses(values: np.ndarray) -> np.ndarray:
     return np.concatenate([translation, q[..., 1:], q[..., :1]], axis=-1)
 
 
-def _times_ns(frames: int, fps: float) -> List[int]:
-    """Return each point's time_from_start in ns (as conversions.joint_trajectory rounds it)."""
-    return [int(round(i * NS_PER_S / fps)) for i in range(frames)]
-
-
 def clip_roots_bytes(ids: Sequence[str], poses: np.ndarray, start_ns: int, fps: float,
                      frame_id: str) -> bytes:
     """Return the CDR bytes of the clip_roots message of (N, F, 7) root poses of ``ids``."""
@@ -78,12 +73,8 @@ def clip_roots_bytes(ids: Sequence[str], poses: np.ndarray, start_ns: int, fps: 
     w.uint32(len(ids))
     for cid in ids:
         w.string(cid)
-    w.uint32(poses.shape[1])
-    for i, t_ns in enumerate(_times_ns(poses.shape[1], fps)):
-        w.structs(poses[:, i, :], '<f8', 8)   # transforms: N x (Vector3, Quaternion)
-        w.uint32(0)                            # velocities
-        w.uint32(0)                            # accelerations
-        w.pack('iI', 4, t_ns // NS_PER_S, t_ns % NS_PER_S)
+    # transforms: N x (Vector3, Quaternion); no velocities, no accelerations
+    w.points(poses.transpose(1, 0, 2), point_times_ns(poses.shape[1], fps), 2)
     return w.data()
 
 
@@ -95,7 +86,7 @@ def clip_roots_message(ids: Sequence[str], poses: np.ndarray, start_ns: int, fps
     msg.header.frame_id = frame_id
     msg.joint_names = list(ids)
     poses = np.asarray(poses, dtype=np.float64)
-    for i, t_ns in enumerate(_times_ns(poses.shape[1], fps)):
+    for i, t_ns in enumerate(point_times_ns(poses.shape[1], fps)):
         msg.points.append(MultiDOFJointTrajectoryPoint(
             transforms=[Transform(translation=Vector3(x=p[0], y=p[1], z=p[2]),
                                   rotation=Quaternion(x=p[3], y=p[4], z=p[5], w=p[6]))
@@ -124,45 +115,6 @@ def _bad(reason: str, detail: str = '') -> MessageError:
     return MessageError(KIND, reason, detail)
 
 
-class _Reader:
-    """Reads plain CDR (XCDR1) fields in order, aligned from the payload's start."""
-
-    def __init__(self, data: bytes):
-        if len(data) < 4 or data[:2] not in (b'\x00\x01', b'\x00\x00'):
-            raise _bad('not plain CDR (encapsulation)', bytes(data[:2]).hex() or 'missing')
-        self.data = memoryview(data)
-        self.order = '<' if data[1] == 1 else '>'
-        self.at = 4
-
-    def _take(self, size: int, align: int) -> int:
-        self.at += -(self.at - 4) % align
-        start, self.at = self.at, self.at + size
-        if size < 0 or self.at > len(self.data):
-            raise _bad('message truncated')
-        return start
-
-    def uint32(self) -> int:
-        start = self._take(4, 4)
-        return int(np.frombuffer(self.data, self.order + 'u4', 1, start)[0])
-
-    def time_ns(self) -> int:
-        start = self._take(8, 4)
-        sec, nsec = np.frombuffer(self.data, self.order + 'i4', 2, start)
-        return int(sec) * NS_PER_S + int(np.uint32(nsec))
-
-    def string(self) -> str:
-        size = self.uint32()
-        start = self._take(size, 1)
-        raw = bytes(self.data[start:self.at])
-        if not raw or raw[-1] != 0:
-            raise _bad('malformed string')
-        return raw[:-1].decode('utf-8', errors='replace')
-
-    def doubles(self, count: int) -> np.ndarray:
-        start = self._take(8 * count, 8 if count else 1)
-        return np.frombuffer(self.data, self.order + 'f8', count, start)
-
-
 def clip_roots_from_cdr(data: bytes) -> ClipRoots:
     """
     Return a serialized clip_roots message's content; MessageError naming what is wrong.
@@ -171,7 +123,7 @@ def clip_roots_from_cdr(data: bytes) -> ClipRoots:
     some 4000 Transforms is built: at 136 characters about 2 ms with the tracks, against
     about 50 ms for rclpy's deserialization alone).
     """
-    r = _Reader(data)
+    r = CdrReader(data, KIND)
     stamp_ns = r.time_ns()
     r.string()  # frame_id
     n = r.uint32()

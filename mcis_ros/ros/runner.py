@@ -249,6 +249,10 @@ class SceneRunner:
         ``on_message(topic, type_name, data, t_ns)`` is called in the executor thread after
         the runner's own bookkeeping of each message; ``topic_filter(topic)`` False: the
         runner does not subscribe to that topic (fewer subscriptions load the graph less).
+        Without a filter it subscribes to every topic of the namespace where it records, and
+        only to what its bookkeeping reads where it does not (:meth:`bookkeeping_topic`): a
+        subscriber to each clip's trajectories and clip_motion is work for the stream and
+        the middleware that nothing uses.
         """
         self.namespace = namespace.strip('/')
         self.duration_s = duration_s
@@ -280,8 +284,15 @@ class SceneRunner:
         self.last_tracked: Optional[Tuple[float, List[str]]] = None  # (monotonic, ids)
         self.last_joint_state = 0.0
         self.on_message = on_message
-        self.topic_filter = topic_filter
+        self.topic_filter = topic_filter if topic_filter is not None or record is not None \
+            else self.bookkeeping_topic
         self.graph: Optional[GraphRecorder] = None  # while run() runs
+
+    def bookkeeping_topic(self, topic: str) -> bool:
+        """Return whether the runner reads ``topic`` (joint states, tracked list, diagnostics)."""
+        prefix = f'/{self.namespace}/characters/'
+        return topic == '/diagnostics' or topic == f'{prefix}tracked' or \
+            (topic.startswith(prefix) and topic.endswith('/joint_states'))
 
     # ------------------------------------------------------------ messages (executor thread)
     def elapsed(self) -> float:

@@ -28,10 +28,14 @@ resumed from a resume file) and publishes, in one thread:
 - each clip's root tracks (``clip_roots``, every character's pelvis pose over the clip in one
   ``MultiDOFJointTrajectory``, mcis_ros/ros/roots.py), as the clip arrives: what the planner
   decides on;
+- each clip's motion for the whole scene (``clip_motion``, every character's joint values in
+  ``JointTrajectory`` messages of 8 characters, mcis_ros/ros/clip_motion.py; only while it has
+  a subscriber), first of the clip's paced messages, a burst per message;
 - each clip's per-character ``JointTrajectory`` (``characters/<id>/trajectory``, virtual
-  ones on ``virtual/<id>/trajectory`` when ``publish_virtual``), stamped with the clip's first
-  due time, ``TRAJECTORY_BURST`` at a time with ``TRAJECTORY_PAUSE_NS`` between bursts and
-  only where the clock is open (held around each due frame for ``trajectory_quiet_ms``, each
+  ones on ``virtual/<id>/trajectory`` when ``publish_virtual``; only those that have a
+  subscriber when their turn comes), stamped with the clip's first due time,
+  ``TRAJECTORY_BURST`` at a time with ``TRAJECTORY_PAUSE_NS`` between bursts and only where
+  the clock is open (held around each due frame for ``trajectory_quiet_ms``, each
   hold counted as ``trajectory_holds``).
 
 Nothing else runs Python in that process, so a frame that is due never waits for the
@@ -66,6 +70,8 @@ from mcis_ros.core.motion.urdf import joint_state_names
 from mcis_ros.core.processes import ClipReceiver, ClipValues, ignore_interrupts, parent_pid, \
     process_identity, resume, set_fifo, start_child, stop_child
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.cdr import ChunkCache
+from mcis_ros.ros.clip_motion import clip_motion_bytes, split
 from mcis_ros.ros.registry import CharacterRegistry, newest_keys
 from mcis_ros.ros.roots import clip_roots_bytes, root_poses
 from mcis_ros.ros.serialized import CharacterMessages
@@ -163,7 +169,9 @@ class _Streamer:
         self.trajectories = CharacterRegistry(lambda cid, virtual: _Publisher(
             node, JointTrajectory, topics.character(cid, 'trajectory', virtual),
             qos.events(2), cid, self._fallback))
-        self.pending: Deque[Tuple] = deque()  # (id, virtual, values, start_ns, frame_id, clip)
+        # (id, virtual, values, start_ns, frame_id, clip); id None: a clip_motion message
+        # (values: its ids and the ClipValues)
+        self.pending: Deque[Tuple] = deque()
         self.burst_ns = 0                     # earliest start of the next burst
         self.playing = -1
         self.last_clip = -1                   # the newest clip received
@@ -189,6 +197,13 @@ class _Streamer:
         self.tracked_pub = node.create_publisher(String, topics.TRACKED, qos.latched())
         self.roots_pub = node.create_publisher(MultiDOFJointTrajectory, topics.CLIP_ROOTS,
                                                qos.events(2))
+        # (its readers keep every message of a clip: MOTION_DEPTH; the writer, which the
+        # readers acknowledge as they receive, keeps a few)
+        self.motion_pub = node.create_publisher(JointTrajectory, topics.CLIP_MOTION,
+                                                qos.events(8))
+        # the encoded joint names of the clip_motion messages of the last two clips (a tick
+        # a clip)
+        self.motion_names = ChunkCache(generation=1)
 
     # ------------------------------------------------------------------ inputs
     def take(self, message) -> bool:
@@ -257,6 +272,12 @@ class _Streamer:
         self._sync()
         start_ns = self.clock.due_ns(entry.start)
         self._publish_roots(clip, start_ns, settings.frame_id)
+        if clip.values and self.motion_pub.get_subscription_count() > 0:
+            # the scene's motion first, paced like the trajectories (a burst per message)
+            self.motion_names.tick()
+            for ids in split(clip.values):
+                self.pending.append((None, False, (ids, clip), start_ns, settings.frame_id,
+                                     entry.index))
         for cid, values in clip.values.items():
             if settings.publish_virtual or not entry.virtual[cid]:
                 self.pending.append((cid, entry.virtual[cid], values, start_ns,
@@ -418,12 +439,24 @@ class _Streamer:
             return self.burst_ns
         if due_ns is not None and due_ns - now_ns < max(self.clock.lead_ns, _RECEIVE_BEFORE_NS):
             return due_ns
-        for _ in range(min(TRAJECTORY_BURST, len(self.pending))):
+        sent = 0
+        while self.pending and sent < TRAJECTORY_BURST:
+            if self.pending[0][0] is None:  # a clip_motion message: a burst of its own
+                if sent:
+                    break
+                _, _, (ids, clip), start_ns, frame_id, _ = self.pending.popleft()
+                self.motion_pub.publish(clip_motion_bytes(
+                    ids, np.stack([clip.values[c] for c in ids], axis=1), start_ns, self.fps,
+                    frame_id, self.motion_names))
+                break
             cid, virtual, values, start_ns, frame_id, _ = self.pending.popleft()
             entry = self.trajectories.get(cid)
-            if entry is not None and self.trajectories.key(cid) == virtual:
+            # (a trajectory nobody takes is not sent: the visualizer takes clip_motion)
+            if entry is not None and self.trajectories.key(cid) == virtual and \
+                    entry.pub.get_subscription_count() > 0:
                 entry.pub.publish(entry.messages.joint_trajectory(values, start_ns, self.fps,
                                                                   frame_id))
+                sent += 1
         self._count_sent()
         self.burst_ns = time.time_ns() + TRAJECTORY_PAUSE_NS
         return self.burst_ns if self.pending else None

@@ -31,16 +31,20 @@ import random
 from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.balance import plan_rebalance, RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.fuzz import (
-    fuzz_texts, SAMPLE_DECISIONS, sample_plan, sample_snapshot)
+    fuzz_texts, SAMPLE_DECISIONS, sample_plan, SAMPLE_SKELETONS, sample_snapshot)
 from mcis_ros.core.interaction.ids import check_id, id_problem, MAX_ID_LENGTH
 from mcis_ros.core.interaction.wire import (
-    MAX_CLIP, MessageError, parse_decisions, parse_tracked, Rejections)
+    MAX_CLIP, MessageError, parse_decisions, parse_skeletons, parse_tracked, Rejections,
+    skeletons_text)
+from mcis_ros.core.motion.skeleton import default_offsets_m
+import numpy as np
 import pytest
 
 
 def _parsers():
     return {'scene_state': SceneSnapshot.from_json, 'clusters': RebalancePlan.from_json,
-            'decisions': parse_decisions, 'tracked': parse_tracked}
+            'decisions': parse_decisions, 'tracked': parse_tracked,
+            'skeletons': parse_skeletons}
 
 
 def test_ids_follow_the_ros_name_token_rule_with_a_reason():
@@ -68,6 +72,10 @@ def test_valid_messages_round_trip():
     assert RebalancePlan.from_json(plan.to_json()) == plan
     assert parse_decisions(SAMPLE_DECISIONS) == (5, {0: 1, 3: 2})
     assert parse_tracked('c0 late c2') == ['c0', 'late', 'c2']
+    skeletons = parse_skeletons(SAMPLE_SKELETONS)
+    assert sorted(skeletons) == ['c0', 'v1']
+    np.testing.assert_allclose(skeletons['v1'], default_offsets_m() * 0.9, atol=5e-5)
+    assert parse_skeletons(skeletons_text(skeletons)).keys() == skeletons.keys()
     assert parse_tracked('') == []
 
 
@@ -97,6 +105,16 @@ def test_valid_messages_round_trip():
      'tracked: ids: must have 1024 items at most'),
     ('tracked', 'c0 a-b', 'tracked: ids: not a valid id'),
     ('tracked', 'c0 c0', 'tracked: ids: an id twice'),
+    ('skeletons', '{"skeletons": []}', 'skeletons: skeletons: not an object'),
+    ('skeletons', '{"skeletons": {"a-b": []}}', 'skeletons: skeletons: not a valid id'),
+    ('skeletons', '{"skeletons": {"c0": [[0, 0, 0]]}}',
+     'skeletons: skeletons: offsets: must have 22'),
+    ('skeletons', json.dumps({'skeletons': {'c0': [[0, 0, 0]] * 21 + [[0, 1e308, 0]]}}),
+     'skeletons: skeletons: offset: not a number in [-10, 10]'),
+    ('skeletons', json.dumps({'skeletons': {'c0': [[0, 0, 0]] * 21 + [[0, True, 0]]}}),
+     'skeletons: skeletons: offset: not a number'),
+    ('skeletons', json.dumps({'skeletons': {'c0': [[0, 0, 0]] * 21 + [[0, 0]]}}),
+     'skeletons: skeletons: offset: must have 3'),
 ])
 def test_reported_crashes_are_refusals_with_the_reason(parser, text, reason):
     with pytest.raises(MessageError) as info:
@@ -176,6 +194,9 @@ def test_fuzzed_texts_are_parsed_or_refused_with_a_value_error():
             elif kind == 'decisions':
                 clip, decisions = value
                 assert 0 <= clip <= MAX_CLIP and set(decisions.values()) <= {0, 1, 2}
+            elif kind == 'skeletons':
+                assert all(id_problem(c) is None and o.shape == (22, 3) and
+                           np.abs(o).max() <= 10.0 for c, o in value.items())
             else:
                 assert all(id_problem(c) is None for c in value)
     # Every parser saw both outcomes: the generator reaches past the first checks.

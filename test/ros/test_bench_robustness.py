@@ -68,22 +68,38 @@ def test_the_same_seed_sends_the_same_requests_and_every_kind_each_round():
 
 def test_every_bad_parameter_is_outside_what_the_parameter_takes():
     params = [rb.ParamInfo('f', float, 0.0, 10.0), rb.ParamInfo('i', int, 1, 100),
-              rb.ParamInfo('seed', int, INT64_MIN, INT64_MAX)]
-    seen = set()
-    for kind, _, p in itertools.islice(rb.parameter_inputs(random.Random(3), params), 400):
+              rb.ParamInfo('seed', int, INT64_MIN, INT64_MAX),
+              rb.ParamInfo('virtual', str, choices=('ghost', 'hide', 'show')),
+              rb.ParamInfo('frame_id', str, non_empty=True), rb.ParamInfo('labels', bool)]
+    t = ParameterType
+    own = {float: t.PARAMETER_DOUBLE, int: t.PARAMETER_INTEGER, str: t.PARAMETER_STRING,
+           bool: t.PARAMETER_BOOL}
+    seen, several = set(), []
+    for kind, _, request in itertools.islice(rb.parameter_inputs(random.Random(3), params), 600):
         seen.add(kind)
-        v, info = p.value, next(q for q in params if q.name == p.name)
-        if v.type == ParameterType.PARAMETER_DOUBLE and info.kind is float:
-            assert not (info.lo <= v.double_value <= info.hi), (kind, v.double_value)
-        elif v.type == ParameterType.PARAMETER_INTEGER:
-            assert info.kind is int and not (info.lo <= v.integer_value <= info.hi), kind
-        elif v.type == ParameterType.PARAMETER_DOUBLE:
-            assert not float(v.double_value).is_integer() or not math.isfinite(v.double_value)
+        if kind == 'param_several':
+            several.append(len(request))
+            assert len({p.name for p in request}) == len(request)
         else:
-            assert kind in ('param_invalid_type', 'param_wrong_type'), kind
-        if p.name == 'seed':  # no range: only values of the wrong type
-            assert kind in ('param_invalid_type', 'param_wrong_type'), kind
+            assert len(request) == 1
+        for p in request:
+            v, info = p.value, next(q for q in params if q.name == p.name)
+            if v.type == t.PARAMETER_DOUBLE and info.kind is float:
+                assert not (info.lo <= v.double_value <= info.hi), (kind, v.double_value)
+            elif v.type == t.PARAMETER_INTEGER and info.kind in (int, float):
+                assert info.kind is int and not (info.lo <= v.integer_value <= info.hi), kind
+            elif v.type == t.PARAMETER_DOUBLE and info.kind is int:
+                assert not float(v.double_value).is_integer() or \
+                    not math.isfinite(v.double_value)
+            elif v.type == t.PARAMETER_STRING and info.kind is str:
+                assert v.string_value not in info.choices if info.choices else \
+                    not v.string_value.strip(), (kind, v.string_value)
+            else:  # a value of another type than the parameter's, or of no type
+                assert v.type != own[info.kind], (kind, p.name, v.type)
+            if p.name in ('seed', 'labels'):  # no range, no choices: only the type is wrong
+                assert v.type != own[info.kind], kind
     assert seen == set(rb.PARAM_KINDS), seen
+    assert set(several) <= set(range(rb.SEVERAL[0], rb.SEVERAL[1] + 1)) and len(several) > 10
 
 
 def test_every_text_sent_is_refused_by_the_topics_parser():

@@ -24,6 +24,7 @@ from mcis_ros.core.processes import clip_pipe, ClipSender, ClipValues, forkserve
     warm_forkserver
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.clip_motion import clip_motion_from_cdr
 from mcis_ros.ros.roots import clip_roots_from_cdr, root_poses
 from mcis_ros.ros.stream import StreamProcess, StreamSettings
 import numpy as np
@@ -52,6 +53,7 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
                                qos.events(10)) for c in ('a', 'b', 'v', 'w')}
     tracked = probe.collect(String, topics.TRACKED, qos.latched())
     roots = probe.collect(MultiDOFJointTrajectory, topics.CLIP_ROOTS, qos.events(10))
+    motion = probe.collect(JointTrajectory, topics.CLIP_MOTION, qos.events(10))
     receiver, sender = clip_pipe()
     clips = ClipSender(sender)
     # Frame 0 due 3 s after the first clip: time for discovery, so that no frame is lost.
@@ -127,6 +129,15 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
         assert r.ids == list(clip) and abs(r.fps - FPS) < 1e-6
         np.testing.assert_allclose(r.poses, root_poses(np.stack([clip[c] for c in r.ids])),
                                    atol=1e-12)
+    # One clip_motion per clip with characters (it has a subscriber: the probe), every one of
+    # them whatever publish_virtual, stamped as its trajectories, the clip's values as given.
+    scene = [clip_motion_from_cdr(serialize_message(m)) for m in motion]
+    assert [starts[m.stamp_ns] for m in scene][-2:] == [1, 2]
+    for m in scene:
+        clip = values[starts[m.stamp_ns]]
+        assert m.ids == list(clip) and m.frame_id == 'world'
+        assert m.times_ns[1] == int(round(period))
+        np.testing.assert_array_equal(m.values, np.stack([clip[c] for c in m.ids]))
 
 
 def test_bad_priority_is_refused_or_applied(probe):

@@ -15,18 +15,22 @@
 """
 The visualizer node over real DDS, fed by a probe that plays synthesis and clustering.
 
-Real characters c0, c1, c2 (c2's first robot_description is malformed) and a virtual v0; the
-plan pairs c0 with c1 and c2 with v0 in one cluster. Then c1 and v0 leave.
+Per-character inputs (``source:=joint_states``): real characters c0, c1, c2 (c2's first
+robot_description is malformed) and a virtual v0; the plan pairs c0 with c1 and c2 with v0 in
+one cluster. Then c1 and v0 leave. The default (``source:=clip_motion``): the same scene from
+the scene-wide skeletons and clip_motion messages, with no subscription per character.
 """
 
 import signal
 
 from mcis_ros.core.interaction.balance import RebalancePlan
+from mcis_ros.core.interaction.wire import skeletons_text
 from mcis_ros.core.motion.skeleton import default_offsets_m, Skeleton
 from mcis_ros.core.motion.urdf import character_urdf, joint_state_names, NUM_JOINT_STATES, \
     pose_to_joint_positions
 from mcis_ros.ros import conversions as conv
 from mcis_ros.ros import qos, topics
+from mcis_ros.ros.clip_motion import clip_motion_bytes
 from mcis_ros.viz import marker_layout as layout
 import numpy as np
 import pytest
@@ -161,7 +165,6 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
 
     # A good URDF for c2: it appears, in its group's colour, different from c0's.
     feed.urdf('c2')
-    feed.bad_next.add('c1')
     assert probe.spin_until(lambda: drawn_now('c0', 'c1', 'c2', 'v0'), TIMEOUT_S), \
         node.output()
     bones = _drawn(arrays[-1])
@@ -169,8 +172,13 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
     assert {c: m.id for c, m in bones.items() if c != 'c2'} == slots      # ids are stable
     partners = next(m for m in arrays[-1].markers if m.ns == 'partners')
     assert len(partners.points) == 4
-    assert probe.spin_until(lambda: int(diag('bad_messages')) >= 3, TIMEOUT_S), diags
-    assert 'c1' in _drawn(arrays[-1])                  # the bad joint state was ignored
+
+    def bad_counted():  # c1's joint states bad until one is counted (a depth-1 reader under
+        feed.bad_next.add('c1')  # load keeps the newest of two: a single one could be lost)
+        return int(diag('bad_messages')) >= 3
+    assert probe.spin_until(bad_counted, TIMEOUT_S), diags
+    feed.bad_next.discard('c1')
+    assert 'c1' in _drawn(arrays[-1])                  # the bad joint states were ignored
 
     # A parsed description is unsubscribed (latched, fixed per id); the motion stays.
     descriptions = [topics.character('c1', 'robot_description'),
@@ -213,6 +221,80 @@ def test_markers_follow_characters_groups_and_leaves(start_node, probe):
     # its last message, sent on SIGINT while the context is still valid, deletes everything
     assert probe.spin_until(lambda: [m.action for m in arrays[-1].markers] ==
                             [Marker.DELETEALL], TIMEOUT_S), arrays[-1]
+
+
+def test_clip_motion_draws_every_character_without_subscriptions_of_its_own(start_node, probe):
+    node = start_node('visualizer', {'rate_hz': 10.0})
+    arrays = probe.collect(MarkerArray, topics.MARKERS, qos.stream())
+    diags = probe.watch_diagnostics()
+    n = probe.node
+    tracked = n.create_publisher(String, topics.TRACKED, qos.latched())
+    clusters = n.create_publisher(String, topics.CLUSTERS, qos.latched())
+    skeletons = n.create_publisher(String, topics.SKELETONS, qos.latched())
+    motion = n.create_publisher(JointTrajectory, topics.CLIP_MOTION, qos.events(32))
+    assert probe.spin_until(lambda: motion.get_subscription_count() >= 1 and
+                            skeletons.get_subscription_count() >= 1, TIMEOUT_S), node.output()
+
+    def diag(key, default='0'):
+        return diags.get('mcis: visualizer', {}).get(key, default)
+
+    def clip(ids, start_ns):
+        values = np.stack([np.repeat(_values(c)[None], 30, axis=0) for c in ids], axis=1)
+        motion.publish(clip_motion_bytes(ids, values, start_ns, 30.0, 'world'))
+
+    def drawn_now(*ids):
+        return bool(arrays) and set(_drawn(arrays[-1])) == set(ids)
+
+    everyone = ('c0', 'c1', 'c2', 'v0')
+    skeletons.publish(String(data=skeletons_text({c: SKELETON.offsets_m for c in everyone})))
+    # c2's clip comes before the tracked list names it (the stream sends clips ahead): kept
+    now = n.get_clock().now().nanoseconds
+    clip(list(everyone), now - 50_000_000)
+    tracked.publish(String(data='c0 c1'))
+    plan = RebalancePlan(clip=3, groups=[('c0', 'c1'), ('c2', 'v0')],
+                         clusters={3: ('c0', 'c1', 'c2', 'v0')}, next_cluster_id=4)
+    clusters.publish(String(data=plan.to_json()))
+    tracked.publish(String(data='c0 c1 c2'))
+    assert probe.spin_until(lambda: drawn_now(*everyone), TIMEOUT_S), \
+        (node.output(), [_drawn(a).keys() for a in arrays[-3:]])
+    bones = _drawn(arrays[-1])
+    assert {m.ns for c, m in bones.items() if c != 'v0'} == {'bones'}
+    assert bones['v0'].ns == 'virtual_bones'
+    assert _rgba(bones['c0']) == _rgba(bones['c1']) != _rgba(bones['c2'])
+    slots = {c: m.id for c, m in bones.items()}
+    joints = {m.id: m for m in arrays[-1].markers if m.ns == 'joints'}
+    pelvis = joints[slots['c1']].points[0]   # motion (x, z) = (1.2, 1.0): ROS (1.0, 1.2)
+    assert (pelvis.x, pelvis.y, pelvis.z) == pytest.approx((1.0, 1.2, PELVIS_HEIGHT_M))
+    assert diag('subscriptions') == '0', diags
+    for cid in everyone:
+        assert n.count_subscribers(f'/mcis/{topics.character(cid, "trajectory")}') == 0
+
+    # Bad scene-wide messages are counted and change nothing.
+    bad = int(diag('bad_messages'))
+    skeletons.publish(String(data='{"skeletons": {"c0": [[0, 0, 0]]}}'))
+    motion.publish(clip_motion_bytes(['c0'], np.full((30, 1, 69), 1.0), now, 30.0, 'world')[:-9])
+    assert probe.spin_until(lambda: int(diag('bad_messages')) >= bad + 2, TIMEOUT_S), diags
+    assert diag('dropped: skeletons: skeletons: offsets: must have 22') == '1', diags
+    assert diag('dropped: clip_motion: message truncated') == '1', diags
+    seen = len(arrays)
+    assert probe.spin_until(lambda: len(arrays) > seen + 2 and drawn_now(*everyone), TIMEOUT_S)
+
+    # c1 leaves (its group with it): deleted; c0's next clip moves it.
+    clusters.publish(String(data=RebalancePlan(clip=4, groups=[('c0', 'c2')], clusters={},
+                                               next_cluster_id=4).to_json()))
+    tracked.publish(String(data='c0 c2'))
+    later = n.get_clock().now().nanoseconds
+    values = np.stack([np.repeat(_values(c)[None], 30, axis=0) for c in ('c0', 'c2')], axis=1)
+    values[:, 0, 0] += 0.5   # c0's pelvis_tx: +0.5 m along ROS x
+    motion.publish(clip_motion_bytes(['c0', 'c2'], values, later, 30.0, 'world'))
+    assert probe.spin_until(lambda: drawn_now('c0', 'c2'), TIMEOUT_S), node.output()
+
+    def c0_pelvis_x():
+        joints = {m.id: m for m in arrays[-1].markers if m.ns == 'joints'}
+        return joints[slots['c0']].points[0].x if slots['c0'] in joints else None
+    assert probe.spin_until(lambda: c0_pelvis_x() == pytest.approx(1.5), TIMEOUT_S), \
+        c0_pelvis_x()
+    assert node.stop() == 0
 
 
 def test_sigterm_clears_the_markers_and_exits_cleanly(start_node, probe):

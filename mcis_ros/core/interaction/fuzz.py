@@ -34,6 +34,8 @@ from mcis_ros.core.config import SceneConfig
 from mcis_ros.core.interaction.balance import (
     CharacterState, plan_rebalance, RebalancePlan, SceneSnapshot)
 from mcis_ros.core.interaction.ids import MAX_ID_LENGTH
+from mcis_ros.core.interaction.wire import skeletons_text
+from mcis_ros.core.motion.skeleton import default_offsets_m
 
 # The ids reported in issue 15 (each made the synthesis node's worker stop), then the rest of
 # what the id rule refuses: not ROS name tokens, empty, too long.
@@ -51,6 +53,7 @@ RAW_TEXTS = ('[' * 100_000, '{"a":' * 100_000, ']' * 10, 'NaN', 'Infinity', '-In
              '{"clip": NaN}', '1e999', '9' * 5000, '', ' ', 'null', 'true', '"x"', '{', '{}',
              '\x00', '\ud800', 'c0 ' * 5000, ' '.join(['c0'] * 3))
 SAMPLE_DECISIONS = json.dumps({'clip': 5, 'policy': 'keep', 'decisions': {'0': 1, '3': 2}})
+SAMPLE_SKELETONS = skeletons_text({'c0': default_offsets_m(), 'v1': default_offsets_m() * 0.9})
 
 
 def sample_snapshot(clip: int = 5) -> SceneSnapshot:
@@ -120,11 +123,12 @@ def fuzz_texts(rng: random.Random, n: Optional[int] = None) -> Iterator[str]:
     """
     Yield the fixed :data:`RAW_TEXTS`, then ``n`` generated texts (None: without end).
 
-    In turn: random JSON, a mutated valid message (snapshot, plan or decisions), a valid message
+    In turn: random JSON, a mutated valid message (snapshot, plan, decisions or skeletons), a
+    valid message
     cut short or with one character changed, and nesting up to 3000 deep.
     """
     valid = [json.loads(sample_snapshot().to_json()), json.loads(sample_plan().to_json()),
-             json.loads(SAMPLE_DECISIONS)]
+             json.loads(SAMPLE_DECISIONS), json.loads(SAMPLE_SKELETONS)]
     yield from RAW_TEXTS
     i = 0
     while n is None or i < n:
@@ -155,8 +159,11 @@ def _limit_texts() -> Tuple[str, ...]:
     plan = json.loads(sample_plan().to_json())
     plan['groups'] = [['c0', 'c1']] * 5000
     decisions = {'clip': 5, 'decisions': {str(i): 0 for i in range(5000)}}
+    one = json.loads(SAMPLE_SKELETONS)['skeletons']['c0']
+    skeletons = {'skeletons': {f'c{i}': one for i in range(5000)}}
     return ('[]', '1e999', '{"clip": 1e999}', '{not json', SPOOFED_TRACKED, json.dumps(snap),
-            json.dumps(plan), json.dumps(decisions), json.dumps(list(range(100_000))))
+            json.dumps(plan), json.dumps(decisions), json.dumps(skeletons),
+            json.dumps(list(range(100_000))))
 
 
 # The first texts the fuzz bench sends on every topic (then those of fuzz_texts)

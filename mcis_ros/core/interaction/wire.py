@@ -16,7 +16,8 @@
 Strict readers of the graph's text messages: one parser per message kind, all checks here.
 
 Every message a node receives is parsed by its kind's parser before anything uses it: the
-decisions (:func:`parse_decisions`), the tracked list (:func:`parse_tracked`), and through the
+decisions (:func:`parse_decisions`), the tracked list (:func:`parse_tracked`), the skeletons
+(:func:`parse_skeletons`), and through the
 readers of this module the scene snapshot and the rebalance plan (``balance.SceneSnapshot``,
 ``balance.RebalancePlan``). A parser returns a valid object or raises :class:`MessageError`
 (a ValueError) with the reason, and nothing else: a JSON object at the top, integers that
@@ -33,10 +34,13 @@ import re
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from mcis_ros.core.interaction.ids import id_problem, MAX_IDS, MAX_REAL_CHARACTERS
+from mcis_ros.core.motion.skeleton import NUM_JOINTS
+import numpy as np
 
 MAX_CLIP = 2 ** 31 - 1          # clip indices, cluster ids and ranks are in [0, MAX_CLIP]
 MAX_COORDINATE_M = 1.0e6        # |x|, |z| of a position in a message (m)
 MAX_TEXT = 4_000_000            # characters of one message
+MAX_OFFSET_M = 10.0             # |x|, |y|, |z| of a bone offset in a skeletons message (m)
 MAX_REASONS = 32                # distinct reasons counted per node (the rest: 'other')
 _INT_KEY = re.compile(r'0|[1-9][0-9]{0,9}')
 
@@ -188,6 +192,32 @@ def parse_tracked(text: Any) -> List[str]:
     if len(text) > MAX_REAL_CHARACTERS * 80:
         raise r.fail('too long')
     return list(r.ids(text.split(), 'ids', MAX_REAL_CHARACTERS))
+
+
+def skeletons_text(offsets: Mapping[str, np.ndarray]) -> str:
+    """
+    Return the skeletons message of ``{id: (22, 3) rest offsets}`` (m, the motion frame).
+
+    ``{"skeletons": {"<id>": [[x, y, z], ...]}}``, each offset to 0.1 mm (the URDF's
+    precision); :func:`parse_skeletons` reads it.
+    """
+    return json.dumps({'skeletons': {
+        cid: np.round(np.asarray(o, dtype=np.float64), 4).tolist()
+        for cid, o in offsets.items()}}, separators=(',', ':'))
+
+
+def parse_skeletons(text: Any) -> Dict[str, np.ndarray]:
+    """Return ``{id: (22, 3) offsets}`` of a skeletons message; MessageError if it is bad."""
+    r = Reader('skeletons')
+    d = load_object(r.kind, text)
+    out = {}
+    for cid, rows in r.obj(r.field(d, 'skeletons'), 'skeletons').items():
+        r.char_id(cid, 'skeletons')
+        rows = r.seq(rows, 'skeletons: offsets', length=NUM_JOINTS)
+        out[cid] = np.array([[r.number(v, 'skeletons: offset', MAX_OFFSET_M)
+                              for v in r.seq(row, 'skeletons: offset', length=3)]
+                             for row in rows])
+    return out
 
 
 class Rejections:
