@@ -428,8 +428,9 @@ def _bench_robustness(args) -> int:
 def _bench_faults(args) -> int:
     if args.rounds > 20:
         raise CliError(f'--rounds {args.rounds}: at most 20')
-    if args.cpu_hog > 16:
-        raise CliError(f'--cpu-hog {args.cpu_hog}: at most 16')
+    from mcis_ros.bench.hog import MAX_PROCESSES
+    if args.cpu_hog > MAX_PROCESSES:
+        raise CliError(f'--cpu-hog {args.cpu_hog}: at most {MAX_PROCESSES}')
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
                               args.warmup, args.policy, args.cpu_hog), args.json)

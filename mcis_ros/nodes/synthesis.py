@@ -158,6 +158,7 @@ class SynthesisNode(Node):
         # raised 'dictionary changed size during iteration' and stopped the node).
         self.decisions_lock = threading.Lock()
         self.plan_event = threading.Event()
+        self.plan_lock = threading.Lock()      # cluster_plan, set by concurrent callbacks
         self.decision_event = threading.Event()
         self.running = True
 
@@ -550,7 +551,7 @@ class SynthesisNode(Node):
         plan = self.intake.parse(RebalancePlan.from_json, msg.data, 'clusters message')
         if plan is None:
             return
-        with self.decisions_lock:  # (its reader takes every message: an older one may follow)
+        with self.plan_lock:  # (its reader takes every message: an older one may follow)
             current = self.cluster_plan
             if current is not None and current.clip - 8 <= plan.clip < current.clip:
                 return

@@ -231,8 +231,10 @@ class VisualizerNode(Node):
         self.recent.setdefault(motion.stamp_ns, []).append(motion)
         for stamp in sorted(self.recent)[:-RECENT_CLIPS]:
             del self.recent[stamp]
-        for cid, ch in self.chars.items():
-            self._take_motion(ch, motion)
+        for cid in motion.ids:  # the message's 8 characters, not every character
+            ch = self.chars.get(cid)
+            if ch is not None:
+                self._take_motion(ch, motion)
         self._frame_clock(motion.stamp_ns, motion.times_ns)
 
     @staticmethod

@@ -29,7 +29,7 @@ def stream(depth: int = 1) -> QoSProfile:
 
 def latched(depth: int = 1) -> QoSProfile:
     """
-    Return the profile of state that late joiners must get: transient local, depth 1.
+    Return the profile of state that late joiners must get: transient local, ``depth`` 1.
 
     A reader that must see every message of several writers (a bad one beside the graph's
     own, which a depth-1 reader may drop unseen) takes a larger ``depth``.

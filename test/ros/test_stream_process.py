@@ -75,7 +75,10 @@ def test_frames_trajectories_stamps_values_tracked_and_retired_publishers(probe)
         # host's: the upper bound only guards against a clock that ignores the delay)
         assert t0 is not None and 2.9e9 < t0 - sent < 3e9 + 30e9
         clips.send(ClipValues(1, FRAMES, FRAMES, values[1], real_v))
-        assert probe.spin_until(lambda: tracks['v'], 10.0)
+        # clip 1's trajectory of v, before the settings change below (clip 0's may come too:
+        # a trajectory goes out once its publisher has matched the probe)
+        clip1_ns = t0 + int(round(FRAMES * period))
+        assert probe.spin_until(lambda: any(_stamp(m) == clip1_ns for m in tracks['v']), 10.0)
         # A settings change: later clips' virtual characters get no trajectory.
         stream.configure(StreamSettings(publish_virtual=False))
         probe.spin_for(0.3)
