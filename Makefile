@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export PYTHONUNBUFFERED := 1
 
-.PHONY: setup demo test ros-test test-jazzy lint bench clean
+.PHONY: setup demo test test-hog ros-test test-jazzy lint bench clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,10 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest test
+
+# The tests beside two busy processes (mcis_ros/bench/hog.py): no test may need the cores.
+test-hog: setup
+	$(PY) -m mcis_ros.bench.hog 2 $(PY) -m pytest test
 
 # Builds with colcon and runs the launch test, a `ros2 launch` smoke test and colcon test's
 # linters (test/ros_tools/run.sh) where ros_overlay is beside the repo. It sets the venv up

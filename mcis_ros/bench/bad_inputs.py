@@ -20,7 +20,9 @@ Requests to the synthesis node's services (:func:`service_requests`), bad parame
 the plain values of :mod:`mcis_ros.core.interaction.fuzz` (the generator that the parser
 tests use too), and the serialized ``clip_roots`` messages the planner refuses and
 ``clip_motion`` messages the visualizer refuses (:func:`roots_inputs`,
-:func:`motion_inputs`: well-formed ones with bad content, then mutated bytes of a real one);
+:func:`motion_inputs`: well-formed ones with bad content, then mutated bytes of a real one),
+and, where the visualizer is run with another ``source``, one character's ``joint_states`` or
+``trajectory`` with bad content (:func:`character_inputs`);
 :mod:`mcis_ros.bench.robustness` sends them to a live graph. Each
 generator is endless and takes its own ``random.Random``: a seed gives the same inputs.
 """
@@ -30,6 +32,7 @@ import random
 import time
 from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 
+from builtin_interfaces.msg import Duration
 from mcis_ros.core.interaction import fuzz
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.ids import MAX_IDS
@@ -39,12 +42,16 @@ from mcis_ros.ros import qos, topics
 from mcis_ros.ros.cdr import CdrWriter
 from mcis_ros.ros.clip_motion import clip_motion_bytes, clip_motion_from_cdr, \
     DEPTH as MOTION_DEPTH
+from mcis_ros.ros.markers import joint_state_values, trajectory_track
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
 from mcis_ros.ros.roots import clip_roots_bytes, clip_roots_from_cdr, MAX_CHARACTERS
 import numpy as np
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint, \
+    MultiDOFJointTrajectory
 
 INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
 REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
@@ -71,6 +78,47 @@ TOPICS: Dict[str, Tuple[Callable[[Any], Any], Callable[[], Any], type]] = {
 }
 LATCHED = (topics.CLUSTERS, topics.TRACKED, topics.SKELETONS)
 Request = Tuple[str, str, List[Parameter]]   # (kind, target, parameters)
+# The visualizer's ``source`` (VisualizerConfig): with one but the default it subscribes to
+# each character's topic of that name, and the bench fuzzes that topic of one character (not
+# c0: the probe counts c0's joint states).
+SOURCES = ('clip_motion', 'trajectory', 'joint_states')
+FUZZED_CHARACTER = 'c1'
+
+
+def _character_names() -> List[str]:
+    return joint_state_names(f'{FUZZED_CHARACTER}/')
+
+
+def _joint_state_check(data: bytes) -> Any:
+    """Read a JointState's bytes as the visualizer reads them (ValueError: it drops it)."""
+    return joint_state_values(deserialize_message(data, JointState), _character_names())
+
+
+def _trajectory_check(data: bytes) -> Any:
+    """Read a JointTrajectory's bytes as the visualizer reads them (ValueError: dropped)."""
+    return trajectory_track(deserialize_message(data, JointTrajectory), _character_names())
+
+
+def fuzzed_topics(source: str = 'clip_motion'
+                  ) -> Dict[str, Tuple[Callable[[Any], Any], Callable[[], Any], type]]:
+    """
+    Return the topics the bench sends bad messages on, as :data:`TOPICS`, for a ``source``.
+
+    ``trajectory`` or ``joint_states``: that topic of :data:`FUZZED_CHARACTER` instead of
+    ``clip_motion`` and ``skeletons`` (the visualizer's only, which it then does not read).
+    """
+    if source not in SOURCES:
+        raise ValueError(f'visualizer source {source!r}: one of {", ".join(SOURCES)}')
+    out = dict(TOPICS)
+    if source != 'clip_motion':
+        del out[topics.CLIP_MOTION], out[topics.SKELETONS]
+    if source == 'trajectory':
+        out[topics.character(FUZZED_CHARACTER, 'trajectory')] = (
+            _trajectory_check, lambda: qos.events(8), JointTrajectory)
+    elif source == 'joint_states':
+        out[topics.character(FUZZED_CHARACTER, 'joint_states')] = (
+            _joint_state_check, lambda: qos.stream(8), JointState)
+    return out
 
 
 def message_kind(topic: str) -> str:
@@ -78,9 +126,9 @@ def message_kind(topic: str) -> str:
     return 'msg_' + topic.rsplit('/', 1)[-1]
 
 
-def all_kinds() -> Tuple[str, ...]:
+def all_kinds(source: str = 'clip_motion') -> Tuple[str, ...]:
     """Return every input kind the bench sends (the keys of the record's ``kinds``)."""
-    return REQUEST_KINDS + PARAM_KINDS + tuple(message_kind(t) for t in TOPICS)
+    return REQUEST_KINDS + PARAM_KINDS + tuple(message_kind(t) for t in fuzzed_topics(source))
 
 
 # ---------------------------------------------------------------------- the inputs
@@ -466,6 +514,69 @@ def motion_inputs(rng: random.Random) -> Iterator[bytes]:
     yield from _mutated(rng, good, clip_motion_from_cdr)
 
 
+def character_inputs(rng: random.Random, leaf: str) -> Iterator[bytes]:
+    """
+    Yield serialized ``joint_states`` or ``trajectory`` messages of one character, all bad.
+
+    Endless, in turn by kind, with the joint, the count and the value drawn from ``rng``: a
+    JointState with too few or too many positions, names that are not the character's (one
+    replaced, another character's, one twice, none), a non-finite position; a
+    JointTrajectory with another character's or a permuted name, no points, a point without
+    69 positions, a non-finite value, times that go back. Each is built as a message and
+    serialized (the visualizer's subscriptions are typed; the middleware reads the bytes).
+    """
+    names = _character_names()
+    other = joint_state_names('c2/')
+    n = NUM_JOINT_STATES
+    while True:
+        j = rng.randrange(n)
+        bad = rng.choice((math.nan, math.inf, -math.inf))
+        if leaf == 'joint_states':
+            values = [rng.uniform(-1.0, 1.0) for _ in range(n)]
+            wrong = list(names)
+            wrong[j] = rng.choice(('', 'pelvis_tx', other[j], names[(j + 1) % n]))
+            poisoned = list(values)
+            poisoned[j] = bad
+            count = rng.choice((0, 1, n - 1, n + 1, 2 * n))
+            for msg_names, positions in (
+                    (names[:count] if count <= n else names, values[:count] if count <= n
+                     else values + values[:count - n]),
+                    (wrong, values), (other, values), ([], values), (names, poisoned)):
+                msg = JointState(name=msg_names, position=positions)
+                msg.header.frame_id = 'world'
+                yield serialize_message(msg)
+        else:
+            rows = np.array([[rng.uniform(-1.0, 1.0) for _ in range(n)] for _ in range(30)])
+            times = [int(round(i * 1e9 / 30)) for i in range(30)]
+            poisoned = rows.copy()
+            poisoned[rng.randrange(30), j] = bad
+            back = list(times)
+            k = rng.randrange(1, 30)
+            back[k] = back[k - 1] - rng.randint(1, 10 ** 7)
+            swapped = list(names)
+            swapped[j], swapped[(j + 1) % n] = swapped[(j + 1) % n], swapped[j]
+            short = rng.choice((0, 1, n - 1, n + 1))
+            ragged = [list(r) for r in rows]
+            ragged[rng.randrange(30)] = [0.0] * short
+            yield from [_trajectory_bytes(other, rows, times),
+                        _trajectory_bytes(swapped, rows, times),
+                        _trajectory_bytes(names, rows[:0], []),
+                        _trajectory_bytes(names, poisoned, times),
+                        _trajectory_bytes(names, rows, back),
+                        _ragged_trajectory_bytes(names, ragged, times)]
+
+
+def _ragged_trajectory_bytes(names: List[str], rows: List[List[float]],
+                             times_ns: List[int]) -> bytes:
+    """Return a JointTrajectory's bytes whose points may hold any number of positions."""
+    msg = JointTrajectory(joint_names=names)
+    msg.header.frame_id = 'world'
+    for row, t in zip(rows, times_ns):
+        msg.points.append(JointTrajectoryPoint(
+            positions=row, time_from_start=Duration(sec=t // 10 ** 9, nanosec=t % 10 ** 9)))
+    return serialize_message(msg)
+
+
 def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:
     """
     Yield the texts to send on ``topic``: bad by construction, then generated ones it refuses.
@@ -477,6 +588,10 @@ def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:
     says, so that a parser that takes one shows as an unrefused message), then the texts of
     :func:`fuzz.fuzz_texts` that the topic's parser refuses and a ROS string carries as they are.
     """
+    leaf = topic.rsplit('/', 1)[-1]
+    if topic == topics.character(FUZZED_CHARACTER, leaf):
+        yield from character_inputs(rng, leaf)
+        return
     parser, _, kind = TOPICS[topic]
     if kind is not String:
         yield from (motion_inputs if topic == topics.CLIP_MOTION else roots_inputs)(rng)

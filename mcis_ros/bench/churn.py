@@ -34,8 +34,10 @@ at the end of the churn and after the settle, and every ``RSS_EVERY_S`` seconds;
 at the baseline and after the settle: the namespace's topics, the ``characters/<id>/...``
 topics, and each node's publishers and subscriptions. ``targets_met``: 0 underruns, the graph
 back to the baseline, every process's memory after the settle within ``RSS_TOLERANCE`` of the
-baseline (and, in a run of ``LONG_RUN_S`` or more, the growth from the first minute of the
-churn to its last minute under ``LONG_GROWTH``).
+baseline (and, in a run of ``LONG_RUN_S`` or more, the growth of every process of the graph
+from the first minute of the churn to its last minute under ``LONG_GROWTH``; the
+:data:`MEASURERS` are reported, not held to it: the probe keeps every message's times and
+this process its records, and its graph recorder a subscription per topic name).
 """
 
 import os
@@ -72,6 +74,8 @@ LONG_GROWTH = 0.05         # its growth, last minute against first minute of the
 # 16 MiB, whichever is larger; leaks show in the long run, where the first minute is past them.
 RSS_TOLERANCE = (0.08, 16 * 2 ** 20)
 OWN_NODES = ('mcis_churn', 'mcis_latency_probe')
+# The processes that measure (not the graph): their memory grows with what they record.
+MEASURERS = ('probe', 'bench (runner + client)')
 
 
 def _param(name: str, value) -> Parameter:
@@ -324,6 +328,12 @@ def _int(values: Dict[str, object], key: str) -> Optional[int]:
         return None
 
 
+def long_growth_met(growth: Dict[str, Optional[float]]) -> bool:
+    """Return whether every process of the graph (not the MEASURERS) grew under LONG_GROWTH."""
+    graph = {n: g for n, g in growth.items() if n not in MEASURERS}
+    return bool(graph) and all(g is not None and g < LONG_GROWTH for g in graph.values())
+
+
 def _growth(series: List[Tuple[float, Dict[str, Optional[int]]]], start_s: float,
             end_s: float) -> Dict[str, Optional[float]]:
     """Return each process's median memory of the churn's last minute over its first minute."""
@@ -378,8 +388,7 @@ def _record(seed, characters, rate_hz, duration_s, warmup_s, settle_s, runner, c
         'restarts': sum(restarts.values()) == 0,
     }
     if end - start >= LONG_RUN_S:
-        targets['long_rss_growth'] = all(g is not None and g < LONG_GROWTH
-                                         for g in growth.values())
+        targets['long_rss_growth'] = long_growth_met(growth)
     targets['all'] = all(targets.values())
 
     def q(ms, p):
@@ -423,7 +432,8 @@ def _record(seed, characters, rate_hz, duration_s, warmup_s, settle_s, runner, c
         'restarts_by_node': restarts,
         'load_average_1m': [round(loads[0][0], 2), round(loads[1][0], 2)],
         'targets': {'underruns': 0, 'rss_tolerance': 'max(8 %, 16 MiB) after the settle',
-                    'long_rss_growth': LONG_GROWTH},
+                    'long_rss_growth': LONG_GROWTH,
+                    'long_rss_growth_of': sorted(n for n in growth if n not in MEASURERS)},
         'targets_met': targets,
         'graph_ok': bool(summary['ok']), 'graph_error': summary.get('error'),
     }

@@ -20,13 +20,17 @@ Python without end, so the graph's processes get the cores' time only in turn wi
 2-thread matmul is measured beside the hog once it runs (what the machine then gives a
 2-thread job: the figure to read the bench's timings against) and the hog ends with the
 block, killed.
+
+As a command, ``python -m mcis_ros.bench.hog N COMMAND...`` runs COMMAND beside N such
+processes and exits with its exit status (``make test-hog``: the test suite beside two, so
+that no test depends on having the cores to itself; issue 15, item 5).
 """
 
 from contextlib import contextmanager
 import subprocess
 import sys
 import time
-from typing import Iterator, Optional
+from typing import Iterator, List, Optional, Sequence
 
 MAX_PROCESSES = 16
 _SPIN = 'while True:\n    pass\n'
@@ -52,3 +56,29 @@ def cpu_hog(processes: int) -> Iterator[Optional[float]]:
             proc.kill()
         for proc in procs:
             proc.wait()
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run a command beside a CPU hog (see the module docstring); return its exit status."""
+    args: List[str] = list(sys.argv[1:] if argv is None else argv)
+    usage = 'usage: python -m mcis_ros.bench.hog N COMMAND [ARG ...]'
+    if len(args) < 2 or not args[0].isdigit():
+        print(f'{usage}\n  N: busy processes, 0 to {MAX_PROCESSES}', file=sys.stderr)
+        return 2
+    processes = int(args[0])
+    if processes > MAX_PROCESSES:
+        print(f'{usage}\n  N = {processes}: 0 to {MAX_PROCESSES}', file=sys.stderr)
+        return 2
+    with cpu_hog(processes) as rate:
+        beside = f'{rate:.1f}' if rate is not None else 'not measured (no hog)'
+        print(f'hog: {processes} busy processes; 2-thread fp32 matmul beside them: {beside} '
+              'GFLOP/s', file=sys.stderr, flush=True)
+        try:
+            return subprocess.call(args[1:])
+        except OSError as exc:
+            print(f'hog: cannot run {args[1]!r}: {exc}', file=sys.stderr)
+            return 127
+
+
+if __name__ == '__main__':
+    sys.exit(main())

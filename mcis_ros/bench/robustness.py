@@ -19,8 +19,8 @@ The scene runner (:mod:`mcis_ros.ros.runner`) starts and supervises the four nod
 scene`` does; a latency probe (:mod:`mcis_ros.ros.probe`, started as ``mcis bench live``
 starts it) takes c0's joint states. After the warm-up a fuzzer (a node of its own, in a
 private context) sends bad inputs (:mod:`mcis_ros.bench.bad_inputs`) at a steady rate on
-thirteen channels, each with a generator seeded from ``--seed`` and the channel's name, taken
-in turn:
+thirteen channels (twelve with ``--source trajectory`` or ``joint_states``), each with a
+generator seeded from ``--seed`` and the channel's name, taken in turn:
 
 - the synthesis node's services (two channels: two requests in flight at a time, beside the
   node's own parameter channel): ``add_character`` with ids that are
@@ -52,7 +52,14 @@ in turn:
 - ``clip_motion`` (``trajectory_msgs/JointTrajectory``, the same way): no names, names that
   are not 69 joints of a valid id in order, an id twice, points without one position per
   name, non-finite values, times not increasing, no points, more ids than a message may hold,
-  then mutated bytes of a real one (:func:`mcis_ros.bench.bad_inputs.motion_inputs`).
+  then mutated bytes of a real one (:func:`mcis_ros.bench.bad_inputs.motion_inputs`);
+- with ``--source trajectory`` or ``joint_states`` (the visualizer's ``source``: it then
+  subscribes to that topic of each character, and not to ``clip_motion`` and ``skeletons``,
+  which are not sent then), c1's ``trajectory`` or ``joint_states``: too
+  few or too many positions, names that are not c1's, non-finite values, no points, times
+  that go back (:func:`mcis_ros.bench.bad_inputs.character_inputs`; serialized messages,
+  since the visualizer's subscriptions are typed); a joint state only 2-10 ms after one of
+  the stream's (:data:`FRAME_AFTER_S`).
 
 Valid joins and leaves run meanwhile (the runner's join and leave events, every 20 s). The
 record counts per input kind what was sent, refused, taken (``unrefused``: a bad request
@@ -75,8 +82,8 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray
 from mcis_ros.bench import BenchError
 from mcis_ros.bench.bad_inputs import (
-    all_kinds, id_param, LATCHED, message_kind, parameter_inputs, ParamInfo, SceneIds,
-    service_requests, topic_texts, TOPICS)
+    all_kinds, fuzzed_topics, id_param, LATCHED, message_kind, parameter_inputs, ParamInfo,
+    SceneIds, service_requests, SOURCES, topic_texts)
 from mcis_ros.bench.live import pct, probe_rows, run_probed, start_probes
 from mcis_ros.ros import runner as scene_runner
 from mcis_ros.ros import topics
@@ -103,6 +110,9 @@ TOPIC_GAP_S = 0.2           # between two texts on one topic (a latched one: 0.3
 CLIP_MIDDLE_S = (0.35, 0.65)
 LATCHED_QUIET_S = {topics.CLUSTERS: (0.3, 1.5), topics.TRACKED: (0.3, 4.5),
                    topics.SKELETONS: (0.3, 1.5)}
+# A character's joint states (source joint_states): sent just after one of the stream's, so
+# that the visualizer's depth-1 reader takes it before the next frame replaces it.
+FRAME_AFTER_S = (0.002, 0.010)
 VALID_PERIOD_S = 20.0       # a valid join, and its leave half a period later
 EXAMPLES = 10               # unrefused inputs kept in the record
 CLEANUP = 'cleanup'         # not an input: the leave of a wrongly taken join
@@ -112,11 +122,11 @@ CLEANUP = 'cleanup'         # not an input: the leave of a wrongly taken join
 class _Tally:
     """Inputs by kind: sent, refused, unrefused (taken), unanswered; examples of the taken."""
 
-    def __init__(self):
+    def __init__(self, source: str = 'clip_motion'):
         # a text's fate is in the drop counters of the nodes that take it (dropped_messages)
         self.kinds = {k: dict.fromkeys(('sent',) if k.startswith('msg_') else
                                        ('sent', 'refused', 'unrefused', 'unanswered'), 0)
-                      for k in all_kinds()}
+                      for k in all_kinds(source)}
         self.examples: List[Dict[str, str]] = []
 
     def answer(self, kind: str, ok: Optional[bool], what: str, reason: str = '') -> None:
@@ -155,15 +165,16 @@ class _Fuzzer:
 
     def __init__(self, seed: int, rate_hz: float, window: Tuple[float, float],
                  runner: scene_runner.SceneRunner, diags: '_Diagnostics',
-                 spawn_radius_m: float):
+                 spawn_radius_m: float, source: str = 'clip_motion'):
         self.seed = seed
+        self.topics = fuzzed_topics(source)
         self.rate_hz = rate_hz
         self.window = window          # (start, stop) in runner seconds: inputs are sent inside
         self.runner = runner
         self.diags = diags
         self.scene = SceneIds()
         self.scene.spawn_radius_m = spawn_radius_m
-        self.tally = _Tally()
+        self.tally = _Tally(source)
         self.expected: Dict[str, int] = {}     # node: messages it should have dropped
         self.expected_kinds: Dict[str, Dict[str, int]] = {}   # node: {message kind: count}
         self.base_kinds: Dict[str, Dict[str, int]] = {}
@@ -197,11 +208,11 @@ class _Fuzzer:
             self._fuzz(node)
 
     def _fuzz(self, node) -> None:
-        for topic, (_, profile, kind) in TOPICS.items():
+        for topic, (_, profile, kind) in self.topics.items():
             node.create_subscription(kind, topic, self._watcher(topic), profile(),
                                      raw=kind is not String)
         pubs = {t: node.create_publisher(kind, t, profile())
-                for t, (_, profile, kind) in TOPICS.items()}
+                for t, (_, profile, kind) in self.topics.items()}
         services = {'add': node.create_client(SetParameters, topics.ADD_CHARACTER),
                     'remove': node.create_client(SetParameters, topics.REMOVE_CHARACTER)}
         setters = {n: (node.create_client(SetParameters, f'{n}/set_parameters'),
@@ -235,7 +246,7 @@ class _Fuzzer:
         for n in scene_runner.NODES:
             if params[n]:
                 channels.append(_Channel(f'params:{n}', parameter_inputs(rng(n), params[n])))
-        for t in TOPICS:
+        for t in self.topics:
             channels.append(_Channel(f'topic:{t}', topic_texts(rng(t), t),
                                      TOPIC_GAP_S * (1.5 if t in LATCHED else 1.0)))
         start = time.monotonic()
@@ -279,7 +290,7 @@ class _Fuzzer:
 
     # -------------------------------------------------------------- setup
     def _watcher(self, topic: str) -> Callable[[Any], None]:
-        parser, _, kind = TOPICS[topic]
+        parser, _, kind = self.topics[topic]
 
         def on_message(msg) -> None:  # a String, or the bytes of another message
             try:
@@ -336,7 +347,7 @@ class _Fuzzer:
 
     def _subscribers(self, node) -> None:
         """Find which of the four nodes take each topic (the graph's subscriptions)."""
-        for topic in TOPICS:
+        for topic in self.topics:
             full = f'/{NAMESPACE}/{topic}'
             names = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(full)
                             if i.node_name in scene_runner.NODES
@@ -375,6 +386,10 @@ class _Fuzzer:
             if topic == topics.CLUSTERS:
                 since = now - self.last_real.get(topics.SCENE_STATE, -math.inf)
                 if not CLIP_MIDDLE_S[0] <= since <= CLIP_MIDDLE_S[1]:
+                    return False
+            if topic.endswith('/joint_states'):
+                since = now - self.last_real.get(topic, -math.inf)
+                if not FRAME_AFTER_S[0] <= since <= FRAME_AFTER_S[1]:
                     return False
         return True
 
@@ -419,7 +434,8 @@ class _Fuzzer:
         else:
             topic = ch.name[len('topic:'):]
             payload = next(ch.make)
-            pubs[topic].publish(String(data=payload) if TOPICS[topic][2] is String else payload)
+            pubs[topic].publish(String(data=payload) if self.topics[topic][2] is String
+                                else payload)
             for n in self.subscribers[topic]:
                 self.expected[n] += 1
                 by_kind = self.expected_kinds.setdefault(n, {})
@@ -531,13 +547,19 @@ def rate_windows(rows: np.ndarray, t0: float, window: Tuple[float, float]) -> np
 
 
 def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
-                     rate_hz: float) -> Dict[str, object]:
+                     rate_hz: float, source: str = 'clip_motion') -> Dict[str, object]:
     """Run the graph, fuzz it (see the module docstring) and return the record."""
     if duration_s - warmup_s < SETTLE_S + 5.0:
         raise BenchError(f'--duration {duration_s}: leaves less than {SETTLE_S + 5.0:g} s '
                          f'after --warmup {warmup_s}')
+    if source not in SOURCES:
+        raise BenchError(f'--source {source!r}: one of {", ".join(SOURCES)}')
+    if source != 'clip_motion' and characters < 2:
+        raise BenchError(f'--source {source} fuzzes the {source} of c1: needs --characters '
+                         f'2 or more, got {characters}')
     params_file, overrides, resolved = scene_runner.configure(
-        namespace=NAMESPACE, characters=characters, seed=seed)
+        namespace=NAMESPACE, characters=characters, seed=seed,
+        parameters=[('visualizer', 'source', source)])
     fps = float(resolved['synthesis']['fps'])
     window = (float(warmup_s), float(duration_s) - SETTLE_S)
     diags = _Diagnostics()
@@ -566,7 +588,7 @@ def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
             events, None, 300.0, 3, fps, on_message=on_message, topic_filter=accept)
         holder['runner'] = runner
         fuzzer = _Fuzzer(seed, rate_hz, window, runner, diags,
-                         float(resolved['synthesis']['scene.spawn_radius_m']))
+                         float(resolved['synthesis']['scene.spawn_radius_m']), source)
         thread = threading.Thread(target=fuzzer.run, name='mcis-fuzz', daemon=True)
         probes = start_probes(NAMESPACE, ['c0'], Path(tmp), duration_s, 0)
         thread.start()
@@ -577,13 +599,14 @@ def robustness_bench(seed: int, duration_s: int, warmup_s: int, characters: int,
         raise BenchError(f'the fuzzer failed: {fuzzer.error}')
     if runner.t0 is None:
         raise BenchError(f'the graph did not stream: {summary.get("error")}')
-    return _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer, diags, summary,
+    return _record(seed, duration_s, warmup_s, characters, rate_hz, source, fuzzer, diags,
+                   summary,
                    rate_windows(rows if rows is not None else np.zeros((0, 3), np.int64),
                                 runner.t0, (warmup_s, duration_s)),
                    (load_start, os.getloadavg()))
 
 
-def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
+def _record(seed, duration_s, warmup_s, characters, rate_hz, source, fuzzer: _Fuzzer,
             diags: _Diagnostics, summary, windows: np.ndarray, loads) -> Dict[str, object]:
     """Return the bench record from what the run kept."""
     crashes_by_node = {}
@@ -606,7 +629,7 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
                                              | set(fuzzer.counted_kinds.get(n, {})))}}
              for n in scene_runner.NODES}
     missed = sum(max(0, d['expected'] - (d['counted'] or 0)) for d in drops.values())
-    for topic in TOPICS:
+    for topic in fuzzer.topics:
         kinds[message_kind(topic)]['taken_by'] = fuzzer.subscribers.get(topic, [])
     valid = summary['events']
     seen = {c for _, ids in summary['tracked'] for c in ids}
@@ -628,7 +651,7 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, fuzzer: _Fuzzer,
     fuzz_s = fuzzer.sent_s[1] - fuzzer.sent_s[0]
     return {
         'seed': seed, 'characters': characters, 'duration_s': duration_s,
-        'warmup_s': warmup_s, 'rate_hz': rate_hz,
+        'warmup_s': warmup_s, 'rate_hz': rate_hz, 'visualizer_source': source,
         'fuzz_s': round(fuzz_s, 1), 'inputs': inputs,
         'inputs_per_s': round(inputs / fuzz_s, 1) if fuzz_s > 0 else None,
         'kinds': kinds,

@@ -142,6 +142,10 @@ def register(sub) -> None:
                     help='real characters (default 7: an odd count keeps a virtual one)')
     rb.add_argument('--rate', type=positive_float, default=25.0,
                     help='bad inputs per second, at most (default 25)')
+    rb.add_argument('--source', choices=('clip_motion', 'trajectory', 'joint_states'),
+                    default='clip_motion',
+                    help='the source of the visualizer (default clip_motion); trajectory '
+                         'or joint_states: also bad messages on that topic of c1')
     rb.add_argument('--json', action='store_true')
     rb.set_defaults(func=_bench_robustness)
     fa = bsub.add_parser(
@@ -422,7 +426,7 @@ def _bench_robustness(args) -> int:
         raise CliError(f'--duration {args.duration}: at most 3600 s')
     from mcis_ros.bench.robustness import robustness_bench
     return _emit(robustness_bench(args.seed, args.duration, args.warmup, args.characters,
-                                  args.rate), args.json)
+                                  args.rate, args.source), args.json)
 
 
 def _bench_faults(args) -> int:

@@ -583,20 +583,26 @@ class SynthesisNode(Node):
         refused = self._capacity()
         if refused:
             return conv.reply(response, False, refused)
-
-        def add() -> str:
-            return self.scene.add_character(
-                *conv.spawn_request(conv.parameter_values(request.parameters)))
-        return self._change(response, add, 'joins')
+        try:  # the request's own checks, before the scene's lock (held while a clip is made)
+            cid, pose = conv.spawn_request(conv.parameter_values(request.parameters))
+        except ValueError as exc:
+            return conv.reply(response, False, str(exc))
+        return self._change(response, lambda: self.scene.add_character(cid, pose), 'joins')
 
     def _on_remove(self, request, response):
-        def remove() -> str:
+        try:
             cid = conv.remove_request(conv.parameter_values(request.parameters))
-            return self.scene.remove_character(cid) or cid
-        return self._change(response, remove, 'leaves')
+        except ValueError as exc:
+            return conv.reply(response, False, str(exc))
+        return self._change(response, lambda: self.scene.remove_character(cid) or cid, 'leaves')
 
     def _change(self, response, change, verb: str):
-        """Join or leave (``change()`` returns the id), rebalance; answer the service call."""
+        """
+        Join or leave (``change()`` returns the id), rebalance; answer the service call.
+
+        The scene's checks (a taken or unknown id, a full scene, a pose beyond the spawn
+        radius) run under its lock, so their refusals wait for the clip in progress.
+        """
         try:
             with self.lock:
                 cid = change()

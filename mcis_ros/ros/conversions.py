@@ -201,11 +201,16 @@ def reply(response, ok: bool, reason: str):
 
 
 def remove_request(values: Dict[str, object]) -> str:
-    """Return the id of a remove_character request; raises ValueError with the reason."""
+    """
+    Return the id of a remove_character request; raises ValueError with the reason.
+
+    An id that breaks the id rule is refused here (no character can have it); whether the
+    id is a real character's is the scene's check.
+    """
     cid = values.get('id')
     if set(values) != {'id'} or not isinstance(cid, str):
         raise ValueError('remove_character needs one string parameter id')
-    return cid
+    return check_id(cid)
 
 
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,

@@ -14,7 +14,9 @@
 
 """The benches' CPU hog: its busy processes run while the block does, and end with it."""
 
-from mcis_ros.bench.hog import cpu_hog, MAX_PROCESSES
+import sys
+
+from mcis_ros.bench.hog import cpu_hog, main, MAX_PROCESSES
 import psutil
 import pytest
 
@@ -42,3 +44,16 @@ def test_no_hog_and_bad_sizes():
         with pytest.raises(ValueError, match='0 to 16'):
             with cpu_hog(bad):
                 pass
+
+
+def test_the_command_runs_beside_the_hog_and_gives_its_exit_status(capsys):
+    check = ('import psutil, sys; p = psutil.Process().parent(); '
+             'n = sum("while " + "True" in " ".join(c.cmdline()) for c in p.children()); '
+             'sys.exit(10 + n)')
+    assert main(['2', sys.executable, '-c', check]) == 12  # its status; both spinners ran
+    assert 'GFLOP/s' in capsys.readouterr().err
+    assert not _spinners()
+    assert main(['0', sys.executable, '-c', check]) == 10
+    for bad in ([], ['2'], ['x', 'true'], [str(MAX_PROCESSES + 1), 'true']):
+        assert main(bad) == 2, bad
+    assert main(['0', '/nonexistent/command']) == 127

@@ -17,7 +17,7 @@
 import json
 
 from conftest import run_bench
-from mcis_ros.bench.churn import _growth
+from mcis_ros.bench.churn import _growth, long_growth_met, MEASURERS
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -32,6 +32,14 @@ def test_growth_is_the_last_minutes_median_over_the_first_minutes():
     assert growth['b'] == 0.0
     assert growth['gone'] is None  # a process that went has no growth, not a made-up one
     json.dumps(growth)
+
+
+def test_the_long_run_target_holds_the_graph_and_reports_the_measurers():
+    graph = {'synthesis': 0.043, 'visualizer': 0.008, 'synthesis/stream': 0.039}
+    assert long_growth_met(dict(graph, **dict.fromkeys(MEASURERS, 0.15)))
+    assert not long_growth_met(dict(graph, visualizer=0.058))
+    assert not long_growth_met(dict(graph, planner=None))  # a node that went: not met
+    assert not long_growth_met(dict.fromkeys(MEASURERS, 0.0))  # no graph process: not met
 
 
 def test_a_short_churn_answers_every_pair_and_leaves_the_graph_as_it_was(ros_domain):

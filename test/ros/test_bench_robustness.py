@@ -21,7 +21,8 @@ characters, about 500 bad inputs in 20 s, one valid join and leave): no node cra
 restarted, every bad request was refused and every bad message counted as dropped by every
 node that takes it, every kind was sent, and the valid join and leave were taken. The
 stream's rate is the host's: the record has it (``mcis bench robustness`` reports it against
-its target), this test does not assert it.
+its target), this test does not assert it. With the visualizer on each character's
+``trajectory`` (``--source trajectory``), c1's bad trajectories are all counted as dropped.
 """
 
 import itertools
@@ -31,10 +32,14 @@ import random
 
 from conftest import run_bench
 from mcis_ros.bench import bad_inputs as rb
+from mcis_ros.core.motion.urdf import joint_state_names, NUM_JOINT_STATES
 from mcis_ros.ros.params import INT64_MAX, INT64_MIN
 import pytest
 from rcl_interfaces.msg import ParameterType
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 KINDS = rb.all_kinds()
 
@@ -114,6 +119,42 @@ def test_every_text_sent_is_refused_by_the_topics_parser():
                 parser(text)
 
 
+def test_every_character_message_sent_is_refused_and_the_streams_own_is_taken():
+    assert rb.fuzzed_topics('clip_motion') == rb.TOPICS
+    with pytest.raises(ValueError, match='visualizer source'):
+        rb.fuzzed_topics('markers')
+    good = {'joint_states': JointState(name=joint_state_names('c1/'),
+                                       position=[0.1] * NUM_JOINT_STATES),
+            'trajectory': JointTrajectory(joint_names=joint_state_names('c1/'), points=[
+                JointTrajectoryPoint(positions=[0.1] * NUM_JOINT_STATES)] * 3)}
+    for source in ('trajectory', 'joint_states'):
+        extra = set(rb.fuzzed_topics(source)) - set(rb.TOPICS)
+        assert extra == {f'characters/c1/{source}'}, extra
+        # the visualizer reads neither scene-wide topic then: nobody to refuse them
+        assert set(rb.TOPICS) - set(rb.fuzzed_topics(source)) == {'clip_motion', 'skeletons'}
+        topic = extra.pop()
+        parser, _, kind = rb.fuzzed_topics(source)[topic]
+        assert rb.message_kind(topic) in rb.all_kinds(source)
+        assert rb.message_kind(topic) not in rb.all_kinds()
+        parser(serialize_message(good[source]))  # a message as the stream sends it: taken
+        sent = list(itertools.islice(rb.topic_texts(random.Random(source), topic), 300))
+        assert len(set(sent)) > 250, len(set(sent))
+        reasons = set()
+        for data in sent:
+            deserialize_message(data, kind)  # well-formed: the middleware reads it
+            with pytest.raises(ValueError) as exc:
+                parser(data)
+            reasons.add(str(exc.value).split(',')[0][:30])
+        assert len(reasons) >= 3, reasons  # every check of the reader
+
+
+def _missed(d):
+    """Return {node: {kind: counts}} of the message kinds a node counted fewer of than sent."""
+    return {n: {k: c for k, c in v['by_kind'].items() if c['counted'] < c['expected']}
+            for n, v in d['dropped_messages'].items()
+            if v['counted'] is None or v['counted'] < v['expected']}
+
+
 def test_a_short_fuzz_run_crashes_nothing_and_every_bad_input_is_refused(ros_domain):
     proc = run_bench('robustness', '--characters', '5', '--duration', '36', '--warmup', '8',
                      '--rate', '25', '--seed', '15', '--json', timeout=300)
@@ -122,7 +163,7 @@ def test_a_short_fuzz_run_crashes_nothing_and_every_bad_input_is_refused(ros_dom
     assert d['seed'] == 15 and d['machine']['matmul_gflop_per_s_2threads'] > 0
     assert d['crashes'] == 0, (d['crashes_by_node'], proc.stderr[-4000:])
     assert d['restarts'] == 0, d['restarts_by_node']
-    assert d['unrefused'] == 0, (d['unrefused_examples'], d['dropped_messages'])
+    assert d['unrefused'] == 0, (d['unrefused_examples'], _missed(d))
     assert d['unanswered'] == 0, d['kinds']
     not_sent = [k for k in KINDS if d['kinds'][k]['sent'] == 0]
     assert not not_sent, d['kinds']
@@ -157,3 +198,19 @@ def test_every_clip_roots_message_is_one_the_planner_refuses_and_a_seed_repeats_
     assert {'character ids must be non-empty and unique', 'root poses must be finite',
             'root rotations must be unit quaternions', 'need 1 to 4096 character ids',
             'need 2 to 600 points', 'points must be increasing in time_from_start'} <= reasons
+
+
+def test_a_short_fuzz_run_with_the_visualizer_on_each_characters_trajectory(ros_domain):
+    proc = run_bench('robustness', '--characters', '3', '--duration', '30', '--warmup', '8',
+                     '--rate', '25', '--seed', '16', '--source', 'trajectory', '--json',
+                     timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    d = json.loads(proc.stdout)
+    assert d['visualizer_source'] == 'trajectory'
+    assert d['crashes'] == 0 and d['restarts'] == 0, (d['crashes_by_node'], proc.stderr[-4000:])
+    assert d['unrefused'] == 0, (d['unrefused_examples'], _missed(d))
+    assert d['kinds']['msg_trajectory']['sent'] > 10, d['kinds']['msg_trajectory']
+    assert d['kinds']['msg_trajectory']['taken_by'] == ['visualizer']
+    seen = d['dropped_messages']['visualizer']['by_kind']['trajectory']
+    assert seen['expected'] == d['kinds']['msg_trajectory']['sent'], seen
+    assert seen['counted'] >= seen['expected'], seen

@@ -154,6 +154,27 @@ def test_bad_priority_is_refused_or_applied(probe):
         stream.close()
 
 
+def test_the_stream_node_takes_nothing_from_ros(probe):
+    # No parameter services and no subscriptions: no ROS input reaches the stream process
+    # (issue 15: every boundary is validated; this one has none).
+    stream = StreamProcess(probe.node.get_namespace(), 'stream_no_inputs', FPS)
+    try:
+        ns = probe.node.get_namespace()
+        assert probe.spin_until(
+            lambda: 'stream_no_inputs' in probe.node.get_node_names(), 20.0)
+        # publishers show up once discovered: the node's own list is complete when they do
+        assert probe.spin_until(lambda: any(
+            n.endswith('/characters/tracked') for n, _ in
+            probe.node.get_publisher_names_and_types_by_node('stream_no_inputs', ns)), 20.0)
+        services = probe.node.get_service_names_and_types_by_node('stream_no_inputs', ns)
+        # rclpy's own type description service at most (Iron and later; its request is
+        # rcl's to check), no parameter services
+        assert [n.rsplit('/', 1)[-1] for n, _ in services] in ([], ['get_type_description'])
+        assert probe.node.get_subscriber_names_and_types_by_node('stream_no_inputs', ns) == []
+    finally:
+        stream.close()
+
+
 def _state(pid: int) -> str:
     with open(f'/proc/{pid}/stat') as f:
         return f.read().rsplit(')', 1)[1].split()[0]

@@ -145,7 +145,8 @@ def test_join_leave_and_bad_inputs_while_streaming(start_node, probe):
     assert ok, reason
     ok, reason = add()
     assert not ok and 'full' in reason, reason
-    for params, why in (({'id': 'nobody'}, 'unknown id'), ({}, 'needs one string')):
+    for params, why in (({'id': 'nobody'}, 'unknown id'), ({}, 'needs one string'),
+                        ({'id': 'a-b'}, 'ASCII')):  # no character has it: refused unlocked
         ok, reason = remove(**params)
         assert not ok and why in reason, (params, reason)
 
