@@ -190,6 +190,7 @@ class _Fuzzer:
         self.error: Optional[str] = None
         self.done_at: Dict[int, float] = {}    # id(future): when its answer came
         self.answer_ms: Dict[str, List[float]] = {'services': [], 'parameters': []}
+        self.kind_ms: Dict[str, List[float]] = {}   # service requests: input kind: answer ms
 
     # -------------------------------------------------------------- the thread
     def run(self) -> None:
@@ -367,6 +368,8 @@ class _Fuzzer:
                 if kind != CLEANUP:
                     group = 'services' if ch.name.startswith('services') else 'parameters'
                     self.answer_ms[group].append((min(done, now) - t) * 1000.0)
+                    if group == 'services':
+                        self.kind_ms.setdefault(kind, []).append((min(done, now) - t) * 1000.0)
                 self._answered(kind, what, future.result())
             elif now - t > ANSWER_TIMEOUT_S:
                 ch.pending = None
@@ -667,6 +670,10 @@ def _record(seed, duration_s, warmup_s, characters, rate_hz, source, fuzzer: _Fu
         'answer_ms': {group: {'p50': pct(np.array(ms), 50), 'p99': pct(np.array(ms), 99),
                               'max': round(max(ms), 1) if ms else None}
                       for group, ms in fuzzer.answer_ms.items()},
+        # per request kind: those refused by their shape do not wait for the scene's lock
+        'answer_ms_by_kind': {kind: {'p50': pct(np.array(ms), 50), 'p99': pct(np.array(ms), 99),
+                                     'max': round(max(ms), 1)}
+                              for kind, ms in sorted(fuzzer.kind_ms.items())},
         'valid_requests': {
             'sent': len(valid), 'ok': sum(1 for e in valid if e['accepted']),
             'failed': sum(1 for e in valid if not e['accepted']),

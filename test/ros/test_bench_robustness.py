@@ -167,6 +167,7 @@ def test_a_short_fuzz_run_crashes_nothing_and_every_bad_input_is_refused(ros_dom
     assert d['unanswered'] == 0, d['kinds']
     not_sent = [k for k in KINDS if d['kinds'][k]['sent'] == 0]
     assert not not_sent, d['kinds']
+    assert set(d['answer_ms_by_kind']) == set(rb.REQUEST_KINDS), d['answer_ms_by_kind']
     assert d['inputs'] >= 300, d['inputs']
     for kind in KINDS:
         row = d['kinds'][kind]
