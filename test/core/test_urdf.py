@@ -19,6 +19,7 @@ The XML is walked with ``xml.etree`` from the fixed frame: each joint applies it
 (xyz, then fixed-axis roll-pitch-yaw) and then its motion about / along its axis.
 """
 
+import re
 import xml.etree.ElementTree as ET
 
 from mcis_ros.core import paths
@@ -30,7 +31,7 @@ from mcis_ros.core.motion.rotations import euler_to_matrix
 from mcis_ros.core.motion.skeleton import default_offsets_m, JOINT_NAMES, NUM_JOINTS, Skeleton
 from mcis_ros.core.motion.urdf import (
     BALL_ORDERS, character_urdf, joint_state_names, NUM_JOINT_STATES, pose_to_joint_positions,
-    positions_to_joint_positions, unwrap_continuous)
+    positions_to_joint_positions, skeleton_from_urdf, unwrap_continuous)
 import numpy as np
 import pytest
 
@@ -193,6 +194,33 @@ def test_bad_arguments_raise():
         character_urdf('a/', sk, color=(1.0, 0.0, 0.0))
     with pytest.raises(ValueError):
         pose_to_joint_positions(sk, np.zeros((2, 3)), np.zeros((3, NUM_JOINTS, 3, 3)))
+
+
+def test_a_robot_description_that_is_no_character_urdf_is_refused_naming_the_problem():
+    # What the visualizer reads from each character's latched robot_description: a text
+    # that is no skeleton of the id raises ValueError (dropped and counted), never another
+    # error (which would end the callback) and never offsets that are not finite.
+    good = character_urdf('c1/', Skeleton(default_offsets_m()))
+    skeleton_from_urdf(good, prefix='c1/')
+    # the origin of the joint into the left hip's first link: a bone offset that is read
+    block = re.search(r'<child link="c1/left_hip_x_link" />\s*<origin xyz="[^"]*"', good).group(0)
+
+    def with_origin(xyz: str) -> str:
+        return good.replace(block, re.sub(r'xyz="[^"]*"', f'xyz="{xyz}"', block))
+    for text, why in (
+            ('', 'not a URDF document'), ('<robot', 'not a URDF document'),
+            ('{"json": 1}', 'not a URDF document'), ('<robot name="x"/>', 'has no link'),
+            (good.replace('c1/', 'c2/'), 'has no link'),
+            (with_origin('0.1 0.2'), 'three finite numbers'),
+            (with_origin('0.1 0.2 0.3 0.4'), 'three finite numbers'),
+            (with_origin('nan 0 0'), 'three finite numbers'),
+            (with_origin('0 inf 0'), 'three finite numbers'),
+            (with_origin('0 0 1e308'), 'three finite numbers'),
+            (with_origin('a b c'), 'three finite numbers')):
+        with pytest.raises(ValueError, match=why):
+            skeleton_from_urdf(text, prefix='c1/')
+    assert skeleton_from_urdf(with_origin('0.1 0.2 0.3'), prefix='c1/').offsets_m[1] == \
+        pytest.approx([0.2, 0.3, 0.1])  # REP-103 (x, y, z) -> the motion frame (y, z, x)
 
 
 def test_pelvis_track_is_the_pelvis_and_heading_of_the_posed_joints(take):

@@ -23,7 +23,8 @@ non-finite and huge values. Over
 real DDS: a ``set_parameters`` request with a value type that is no ``ParameterType`` is
 refused with a reason and the node keeps answering (it exited with code 2 before), and
 malformed messages on every JSON topic are dropped and counted by reason on ``/diagnostics``
-while the nodes keep running.
+while the nodes keep running; bytes that are no message of a typed subscription's type never
+reach the node (the middleware drops them) and the node runs on.
 """
 
 import json
@@ -215,3 +216,25 @@ def test_malformed_messages_are_dropped_and_counted_by_reason(start_node, probe)
     assert visualizer['subscriptions'] == '0'
     for node in nodes:
         assert node.stop() == 0
+
+
+def test_bytes_that_are_no_message_never_reach_a_typed_subscription(start_node, probe):
+    # A String whose length field runs past the bytes (and a sample shorter than its CDR
+    # header): rmw cannot deserialize them, logs it and drops them; the node's callback never
+    # sees them, so they are not counted, and the next text is taken as always.
+    node = start_node('clustering')
+    diags = probe.watch_diagnostics()
+    pub = probe.node.create_publisher(String, topics.SCENE_STATE, qos.events())
+    assert probe.spin_until(lambda: pub.get_subscription_count() >= 1, TIMEOUT_S)
+    header = bytes([0, 1, 0, 0])  # CDR, little endian
+    for data in (header + (2 ** 31).to_bytes(4, 'little') + b'{}', header[:2],
+                 header + (100).to_bytes(4, 'little') + b'short'):
+        pub.publish(data)
+    pub.publish(String(data='[]'))  # a text the node refuses: counted once
+    assert probe.spin_until(
+        lambda: diags.get('mcis: clustering', {}).get('bad_messages') == '1', TIMEOUT_S), diags
+    probe.spin_for(1.5)  # a later diagnostics round: still one
+    assert diags['mcis: clustering']['bad_messages'] == '1', diags
+    assert diags['mcis: clustering']['dropped: scene_state: not a JSON object'] == '1'
+    assert node.running, node.output()
+    assert node.stop() == 0

@@ -62,6 +62,7 @@ At gimbal lock ``rotations.matrix_to_euler`` gives the first angle the whole rot
 the shared axis and the last angle zero; the pose is still reproduced exactly.
 """
 
+import math
 from typing import Dict, List, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ET
 
@@ -233,8 +234,28 @@ def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return root_track(*root_transform(values))
 
 
+MAX_OFFSET_M = 10.0   # a bone offset in a character URDF is at most this long per axis
+
+
+def _xyz(text: str, link: Optional[str]) -> List[float]:
+    """Return a joint origin's ``xyz``: three finite numbers of at most MAX_OFFSET_M."""
+    try:
+        xyz = [float(x) for x in text.split()]
+    except ValueError:
+        xyz = []
+    if len(xyz) != 3 or not all(math.isfinite(x) and abs(x) <= MAX_OFFSET_M for x in xyz):
+        raise ValueError(f'URDF joint origin of {link!r}: xyz must be three finite numbers of '
+                         f'at most {MAX_OFFSET_M:g} m, got {text[:60]!r}')
+    return xyz
+
+
 def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
-    """Return the skeleton whose offsets a character URDF (``character_urdf``) encodes."""
+    """
+    Return the skeleton whose offsets a character URDF (``character_urdf``) encodes.
+
+    Raises ValueError naming the problem: not XML, a link of the skeleton missing, an
+    origin that is not three finite numbers of at most :data:`MAX_OFFSET_M`.
+    """
     try:
         robot = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -245,14 +266,14 @@ def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
         origin = joint.find('origin')
         if child is None or origin is None:
             continue
-        origins[child.get('link')] = [float(x) for x in origin.get('xyz', '0 0 0').split()]
+        origins[child.get('link')] = (origin.get('xyz', '0 0 0'), child.get('link'))
     offsets = np.zeros((NUM_JOINTS, 3))
     for j in range(1, NUM_JOINTS):
         first = _chain(j)[0][0]
         link = f'{prefix}{first}_link'
         if link not in origins:
             raise ValueError(f'URDF has no link {link!r} (wrong prefix {prefix!r}?)')
-        offsets[j] = from_rep103(np.asarray(origins[link]))
+        offsets[j] = from_rep103(np.asarray(_xyz(*origins[link])))
     return Skeleton(offsets, name=prefix.strip('/') or 'urdf')
 
 
