@@ -247,26 +247,34 @@ def _analyse(kill: Dict[str, object], until_ns: int, probe: np.ndarray, joint: n
 
 
 def faults_bench(seed: int, characters: int, rounds: int, period_s: float,
-                 warmup_s: float, policy: str = 'keep', hog: int = 0) -> Dict[str, object]:
+                 warmup_s: float, policy: str = 'keep', hog: int = 0,
+                 params: Optional[List[str]] = None) -> Dict[str, object]:
     """
     Run the graph, kill its parts in turn (see the module docstring), return the record.
 
     ``policy``: the planner node's; with 'keep' (default) the planner never re-groups, so
     ``partners_kept`` measures the restart alone. ``hog``: busy processes beside the graph
-    for the whole run (``mcis_ros/bench/hog.py``; 0: none).
+    for the whole run (``mcis_ros/bench/hog.py``; 0: none). ``params``: ``[NODE:]NAME=VALUE``
+    overrides as ``mcis scene --param`` takes them (in the record as ``params``).
     """
     if period_s < 10.0:
         raise BenchError(f'--period {period_s:g}: at least 10 s (a restart must settle)')
+    try:
+        parsed = [scene_runner.parse_param(p) for p in params or []]
+    except ValueError as exc:
+        raise BenchError(f'--param: {exc}') from exc
     with cpu_hog(hog) as beside:
-        record = _faults(seed, characters, rounds, period_s, warmup_s, policy)
+        record = _faults(seed, characters, rounds, period_s, warmup_s, policy, parsed)
     record['cpu_hog'] = {'processes': hog, 'matmul_gflop_per_s_2threads_beside_it': beside}
+    record['params'] = list(params or [])
     return record
 
 
 def _faults(seed: int, characters: int, rounds: int, period_s: float, warmup_s: float,
-            policy: str) -> Dict[str, object]:
+            policy: str, parameters=()) -> Dict[str, object]:
     params_file, overrides, resolved = scene_runner.configure(
-        namespace=NAMESPACE, characters=characters, seed=seed, policy=policy)
+        namespace=NAMESPACE, characters=characters, seed=seed, policy=policy,
+        parameters=parameters)
     fps = float(resolved['synthesis']['fps'])
     duration_s = warmup_s + rounds * len(TARGETS) * period_s + SETTLE_S
     with background_node('mcis_faults', f'/{NAMESPACE}') as node, \

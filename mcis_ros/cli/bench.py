@@ -174,6 +174,8 @@ def register(sub) -> None:
                     help="the planner node's policy (default keep: then a partner change "
                          "across a restart is the restart's, not a re-grouping the planner "
                          'decided; learned: the live default)')
+    fa.add_argument('--param', action='append', default=[], metavar='[NODE:]NAME=VALUE',
+                    help='parameter override, as mcis scene --param')
     fa.add_argument('--cpu-hog', type=non_negative_int, default=0, metavar='N',
                     help='N busy processes beside the graph for the whole run, a slower or '
                          'shared machine made on this one (default 0; at most 16; the '
@@ -437,7 +439,7 @@ def _bench_faults(args) -> int:
         raise CliError(f'--cpu-hog {args.cpu_hog}: at most {MAX_PROCESSES}')
     from mcis_ros.bench.faults import faults_bench
     return _emit(faults_bench(args.seed, args.characters, args.rounds, args.period,
-                              args.warmup, args.policy, args.cpu_hog), args.json)
+                              args.warmup, args.policy, args.cpu_hog, args.param), args.json)
 
 
 def _bench_discovery(args) -> int:

@@ -124,8 +124,10 @@ class PlannerNode(Node):
         self.create_subscription(String, topics.SCENE_STATE, self._on_scene_state, qos.events())
         self.create_subscription(String, topics.CLUSTERS, self._on_clusters,
                                  qos.latched_reader())
+        # Depth 8: a clip's message must not be replaced by a later one before it is taken
+        # (beside busy processes, 1 of 44 was so with depth 2 while bad ones came 5 a second).
         self.create_subscription(MultiDOFJointTrajectory, topics.CLIP_ROOTS, self._on_roots,
-                                 qos.events(2), raw=True)
+                                 qos.events(8), raw=True)
         self.wait_timer = self.create_timer(cfg.decision_wait_s, self._on_wait_over)
         self.wait_timer.cancel()
         self.create_timer(1.0, self._diagnostics)

@@ -14,6 +14,7 @@
 
 """The generation child process: lower CPU priority than the streams, same clips."""
 
+import multiprocessing as mp
 from multiprocessing.connection import wait
 import os
 import signal
@@ -23,7 +24,7 @@ from mcis_ros.core import paths
 from mcis_ros.core.config import ConfigError, LiveConfig, SceneConfig
 from mcis_ros.core.errors import SceneError
 from mcis_ros.core.interaction.remote import SceneProcess
-from mcis_ros.core.processes import clip_pipe, ClipReceiver
+from mcis_ros.core.processes import clip_pipe, ClipReceiver, set_policy
 import numpy as np
 import pytest
 import torch
@@ -111,15 +112,38 @@ def test_a_stopped_scene_process_is_continued_and_closes(shipped_bundle):
     assert scene.proc.exitcode == 0, scene.proc.exitcode
 
 
-def test_generation_policy_idle_is_applied_to_the_child(shipped_bundle):
+def test_generation_policy_is_applied_to_the_child(shipped_bundle):
+    # SCHED_BATCH through the whole path (the node's parameter -> the child, which then
+    # generates); not SCHED_IDLE here: beside busy processes (make test-hog) an idle child
+    # gets almost no time, so its start-up (torch) would depend on the machine being free.
     scene = SceneProcess(str(paths.find(paths.DEFAULT_MODEL)), SceneConfig(), seed=0, steps=4,
-                         threads=1, policy='idle')
+                         threads=1, policy='batch')
     try:
         assert scene.policy_refused is None
-        assert os.sched_getscheduler(scene.pid) == os.SCHED_IDLE
+        assert os.sched_getscheduler(scene.pid) == os.SCHED_BATCH
         assert sorted(scene.reset(2)['ids'])  # and it generates
     finally:
         scene.close()
+
+
+def _report_policy(conn, policy):
+    refused = set_policy(policy)
+    conn.send((refused, os.sched_getscheduler(0)))
+
+
+@pytest.mark.parametrize('policy, expected', [('batch', os.SCHED_BATCH),
+                                              ('idle', os.SCHED_IDLE)])
+def test_each_generation_policy_is_the_linux_policy_of_its_name(policy, expected):
+    # A child that does nothing else: under SCHED_IDLE it needs only microseconds to answer.
+    ctx = mp.get_context('spawn')
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_report_policy, args=(child, policy), daemon=True)
+    proc.start()
+    try:
+        assert parent.poll(120.0), 'the child did not answer'
+        assert parent.recv() == (None, expected)
+    finally:
+        proc.join(30.0)
 
 
 def test_unknown_generation_policy_is_refused_by_name():

@@ -124,3 +124,10 @@ def test_the_planner_policy_is_a_choice_of_the_command(capsys):
         main(['bench', 'faults', '--policy', 'sometimes'])
     assert exc.value.code == 2
     assert "invalid choice: 'sometimes'" in capsys.readouterr().err
+
+
+def test_a_malformed_parameter_override_is_refused_before_anything_runs():
+    for bad, why in (('lookahead_clips', 'expected \\[NODE:\\]NAME=VALUE'),
+                     ('nobody:lookahead_clips=3', "unknown node 'nobody'")):
+        with pytest.raises(BenchError, match=why):
+            faults_bench(15, 4, 1, 12.0, 10.0, params=[bad])
