@@ -133,7 +133,7 @@
     # DDIM timestep spacing of the live clips: 'quadratic' keeps clips at the few steps the graph runs under load as smooth as the full-step reference (docs/performance.md); 'trailing', 'leading', or 'model' (the model's own)
     # accepts: 'quadratic', 'trailing', 'leading' or 'model'; read-only while the node runs
     sample_spacing: 'quadratic'
-    # clips generated ahead of playback
+    # clips generated ahead of playback (the stream plays them while a dead child or node restarts; 3 on a machine a third as fast: docs/reliability.md, faults run 13)
     # accepts: an integer in [1, 100]
     lookahead_clips: 2
     # wait this long for the clustering node (s)

@@ -646,7 +646,10 @@ class LiveConfig:
                                              "reference (docs/performance.md); 'trailing', "
                                              "'leading', or 'model' (the model's own)",
                                 choices=SPACINGS + (MODEL_SPACING,), read_only=True)
-    lookahead_clips: int = param(2, 'clips generated ahead of playback', ge=1, le=100)
+    lookahead_clips: int = param(2, 'clips generated ahead of playback (the stream plays them '
+                                    'while a dead child or node restarts; 3 on a machine a '
+                                    'third as fast: docs/reliability.md, faults run 13)',
+                                 ge=1, le=100)
     cluster_timeout_s: float = param(0.15, 'wait this long for the clustering node (s)', ge=0.0,
                                      le=10.0)
     decision_timeout_s: float = param(0.3, 'wait this long for planner decisions (s)', ge=0.0,
