@@ -32,7 +32,6 @@ import random
 import time
 from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 
-from builtin_interfaces.msg import Duration
 from mcis_ros.core.interaction import fuzz
 from mcis_ros.core.interaction.balance import RebalancePlan, SceneSnapshot
 from mcis_ros.core.interaction.ids import MAX_IDS
@@ -50,8 +49,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint, \
-    MultiDOFJointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 INVALID_TYPES = (10, 11, 42, 255)   # value types that are no ParameterType
 REQUEST_KINDS = ('add_bad_id', 'add_non_string_id', 'add_duplicate_real_id',
@@ -465,8 +463,12 @@ def _mutated(rng: random.Random, good: bytes, parser: Callable[[bytes], Any]) ->
             yield bytes(data)
 
 
-def _trajectory_bytes(names: List[str], rows: np.ndarray, times_ns: List[int]) -> bytes:
-    """Return a JointTrajectory's CDR bytes with any names, positions and times (bad ones too)."""
+def _trajectory_bytes(names: List[str], rows, times_ns: List[int]) -> bytes:
+    """
+    Return a JointTrajectory's CDR bytes with any names, positions and times (bad ones too).
+
+    ``rows``: an (F, k) array, or F 1-D rows of any lengths (a ragged trajectory).
+    """
     w = CdrWriter()
     w.pack('iI', 4, 1, 0)
     w.string('world')
@@ -537,10 +539,9 @@ def character_inputs(rng: random.Random, leaf: str) -> Iterator[bytes]:
             wrong[j] = rng.choice(('', 'pelvis_tx', other[j], names[(j + 1) % n]))
             poisoned = list(values)
             poisoned[j] = bad
-            count = rng.choice((0, 1, n - 1, n + 1, 2 * n))
+            count = rng.choice((0, 1, n - 1, n + 1, 2 * n))  # positions: never 69
             for msg_names, positions in (
-                    (names[:count] if count <= n else names, values[:count] if count <= n
-                     else values + values[:count - n]),
+                    (names[:count], (values * 2)[:count]),
                     (wrong, values), (other, values), ([], values), (names, poisoned)):
                 msg = JointState(name=msg_names, position=positions)
                 msg.header.frame_id = 'world'
@@ -555,26 +556,14 @@ def character_inputs(rng: random.Random, leaf: str) -> Iterator[bytes]:
             back[k] = back[k - 1] - rng.randint(1, 10 ** 7)
             swapped = list(names)
             swapped[j], swapped[(j + 1) % n] = swapped[(j + 1) % n], swapped[j]
-            short = rng.choice((0, 1, n - 1, n + 1))
-            ragged = [list(r) for r in rows]
-            ragged[rng.randrange(30)] = [0.0] * short
+            ragged = list(rows)  # one point of 0, 1, 68 or 70 positions
+            ragged[rng.randrange(30)] = np.zeros(rng.choice((0, 1, n - 1, n + 1)))
             yield from [_trajectory_bytes(other, rows, times),
                         _trajectory_bytes(swapped, rows, times),
                         _trajectory_bytes(names, rows[:0], []),
                         _trajectory_bytes(names, poisoned, times),
                         _trajectory_bytes(names, rows, back),
-                        _ragged_trajectory_bytes(names, ragged, times)]
-
-
-def _ragged_trajectory_bytes(names: List[str], rows: List[List[float]],
-                             times_ns: List[int]) -> bytes:
-    """Return a JointTrajectory's bytes whose points may hold any number of positions."""
-    msg = JointTrajectory(joint_names=names)
-    msg.header.frame_id = 'world'
-    for row, t in zip(rows, times_ns):
-        msg.points.append(JointTrajectoryPoint(
-            positions=row, time_from_start=Duration(sec=t // 10 ** 9, nanosec=t % 10 ** 9)))
-    return serialize_message(msg)
+                        _trajectory_bytes(names, ragged, times)]
 
 
 def topic_texts(rng: random.Random, topic: str) -> Iterator[Any]:

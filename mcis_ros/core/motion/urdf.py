@@ -237,7 +237,7 @@ def pelvis_track(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
 MAX_OFFSET_M = 10.0   # a bone offset in a character URDF is at most this long per axis
 
 
-def _xyz(text: str, link: Optional[str]) -> List[float]:
+def _xyz(text: str, link: str) -> List[float]:
     """Return a joint origin's ``xyz``: three finite numbers of at most MAX_OFFSET_M."""
     try:
         xyz = [float(x) for x in text.split()]
@@ -266,14 +266,14 @@ def skeleton_from_urdf(text: str, prefix: str = '') -> Skeleton:
         origin = joint.find('origin')
         if child is None or origin is None:
             continue
-        origins[child.get('link')] = (origin.get('xyz', '0 0 0'), child.get('link'))
+        origins[child.get('link')] = origin.get('xyz', '0 0 0')
     offsets = np.zeros((NUM_JOINTS, 3))
     for j in range(1, NUM_JOINTS):
         first = _chain(j)[0][0]
         link = f'{prefix}{first}_link'
         if link not in origins:
             raise ValueError(f'URDF has no link {link!r} (wrong prefix {prefix!r}?)')
-        offsets[j] = from_rep103(np.asarray(_xyz(*origins[link])))
+        offsets[j] = from_rep103(np.asarray(_xyz(origins[link], link)))
     return Skeleton(offsets, name=prefix.strip('/') or 'urdf')
 
 
